@@ -1,0 +1,1 @@
+"""bridge stage of the SelfOracle pipeline."""

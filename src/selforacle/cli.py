@@ -1,0 +1,52 @@
+"""Command-line interface: the root `selforacle` group.
+
+Thin by design: each command group lives in `selforacle.commands.<area>` (argument parsing only) and is imported
+lazily, so `selforacle --help` does not pay for importing PyTorch or Panda3D.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import click
+
+#: command name -> "module:attribute" of a click command or group
+COMMANDS: dict[str, str] = {
+    "monitor": "selforacle.commands.monitor:monitor",
+    "threshold": "selforacle.commands.monitor:threshold",
+    "sim": "selforacle.commands.sim:sim",
+    "sdc": "selforacle.commands.sdc:sdc",
+    "evaluate": "selforacle.commands.evaluation:evaluate",
+    "study": "selforacle.commands.evaluation:study",
+    "demo": "selforacle.commands.evaluation:demo",
+    "drive": "selforacle.commands.bridge:drive",
+}
+
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        names = set(super().list_commands(ctx))
+        for name, target in COMMANDS.items():
+            module = target.split(":")[0]
+            if importlib.util.find_spec(module) is not None:
+                names.add(name)
+        return sorted(names)
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name in self.commands:
+            return self.commands[cmd_name]
+        target = COMMANDS.get(cmd_name)
+        if target is None:
+            return None
+        module_name, attr = target.split(":")
+        if importlib.util.find_spec(module_name) is None:
+            return None
+        return getattr(importlib.import_module(module_name), attr)
+
+
+@click.group(cls=LazyGroup)
+@click.version_option(package_name="selforacle")
+def main() -> None:
+    """SelfOracle: predict misbehaviours of DNN-driven cars before they happen."""

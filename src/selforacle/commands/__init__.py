@@ -1,0 +1,1 @@
+"""Click command groups, one module per pipeline stage; `selforacle.cli` loads them lazily."""

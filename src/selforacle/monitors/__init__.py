@@ -1,0 +1,1 @@
+"""monitors stage of the SelfOracle pipeline."""

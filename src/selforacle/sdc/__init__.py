@@ -1,0 +1,1 @@
+"""sdc stage of the SelfOracle pipeline."""
