@@ -7,6 +7,7 @@ lazily, so `selforacle --help` does not pay for importing PyTorch or Panda3D.
 from __future__ import annotations
 
 import importlib
+import importlib.util
 
 import click
 

@@ -1,0 +1,279 @@
+"""Udacity-format recordings: a folder with `driving_log.csv` and `IMG/`, read and written.
+
+The reader copes with what the real simulator writes (no header, absolute Windows paths, spaces after commas,
+numbers like ``7.890798E-05``, missing side images); the writer produces the same format with a header and the
+project's own columns, one row flushed per frame so an interrupted run leaves a valid CSV.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+from PIL import Image
+
+from selforacle.errors import DataError
+
+#: The seven columns every Udacity recording starts with.
+UDACITY_COLUMNS: tuple[str, ...] = ("center", "left", "right", "steering", "throttle", "brake", "speed")
+#: Columns the embedded simulator adds after the Udacity ones.
+SIM_COLUMNS: tuple[str, ...] = (
+    "frame", "time_s", "track", "lap", "direction", "condition", "intensity", "daylight",
+    "crashed", "obe", "misbehaviour", "cte",
+)
+#: Columns a live monitor adds.
+MONITOR_COLUMNS: tuple[str, ...] = ("loss", "score", "alarm")
+LOG_NAME = "driving_log.csv"
+IMAGE_DIR = "IMG"
+NUMERIC_COLUMNS = ("steering", "throttle", "brake", "speed")
+
+
+@dataclass
+class LoadReport:
+    """What happened while decoding frames: how many loaded and which were skipped (row, file, reason)."""
+
+    loaded: int = 0
+    skipped: list[tuple[int, str, str]] = field(default_factory=list)
+
+    def summary(self) -> str:
+        text = f"{self.loaded} frames loaded"
+        if self.skipped:
+            text += f", {len(self.skipped)} skipped (first: row {self.skipped[0][0]}: {self.skipped[0][2]})"
+        return text
+
+
+@dataclass
+class Recording:
+    """A parsed recording: its folder, its name (the folder's name) and its log with resolved image paths."""
+
+    root: Path
+    log: pd.DataFrame
+
+    @property
+    def name(self) -> str:
+        return self.root.name
+
+    def __len__(self) -> int:
+        return len(self.log)
+
+    def paths(self, camera: str = "center") -> list[Path | None]:
+        """Resolved image paths of one camera (None where the log names no file or it is missing)."""
+        return list(self.log[f"{camera}_path"])
+
+
+def _looks_like_header(first_row: Sequence[str]) -> bool:
+    return bool(first_row) and first_row[0].strip().lower() == "center"
+
+
+def resolve_image(root: Path, raw: str) -> Path | None:
+    """Find the image a log cell names: as given (absolute or relative to the recording), else by file name in IMG/."""
+    raw = (raw or "").strip()
+    if not raw or raw.lower() == "nan":
+        return None
+    direct = Path(raw)
+    candidates = [direct] if direct.is_absolute() else [root / direct]
+    name = raw.replace("\\", "/").rsplit("/", 1)[-1]
+    candidates.append(root / IMAGE_DIR / name)
+    for candidate in candidates:
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def read_log(root: str | os.PathLike) -> pd.DataFrame:
+    """Parse `driving_log.csv` of a recording folder into a DataFrame with the Udacity columns first.
+
+    Adds `center_path`, `left_path`, `right_path` (resolved, or None) and `row` (0-based data row of the CSV).
+    Raises DataError for a missing folder or log, an empty log, or non-numeric driving values.
+    """
+    root = Path(root)
+    log_path = root / LOG_NAME
+    if not root.is_dir():
+        raise DataError(f"recording folder not found: {root}")
+    if not log_path.is_file():
+        raise DataError(f"no {LOG_NAME} in recording folder {root}")
+    text = log_path.read_text(encoding="utf-8", errors="replace")
+    rows = [r for r in csv.reader(io.StringIO(text), skipinitialspace=True) if any(c.strip() for c in r)]
+    if not rows:
+        raise DataError(f"{log_path} is empty")
+    if _looks_like_header(rows[0]):
+        header = [c.strip() for c in rows[0]]
+        rows = rows[1:]
+    else:
+        width = max(len(r) for r in rows)
+        if width < len(UDACITY_COLUMNS):
+            raise DataError(f"{log_path}: expected at least {len(UDACITY_COLUMNS)} columns, found {width}")
+        header = list(UDACITY_COLUMNS) + [f"extra_{i}" for i in range(width - len(UDACITY_COLUMNS))]
+    if not rows:
+        raise DataError(f"{log_path} has a header but no frames")
+    for i, r in enumerate(rows):
+        if len(r) < len(header):
+            r.extend([""] * (len(header) - len(r)))
+        elif len(r) > len(header):
+            raise DataError(f"{log_path}, row {i + 1}: {len(r)} fields, the header has {len(header)}")
+    log = pd.DataFrame(rows, columns=header)
+    for col in log.columns:
+        log[col] = log[col].str.strip()
+    for col in NUMERIC_COLUMNS:
+        if col in log:
+            values = pd.to_numeric(log[col].replace("", "0"), errors="coerce")
+            bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
+            if bad.any():
+                i = int(np.flatnonzero(bad.to_numpy())[0])
+                raise DataError(f"{log_path}, row {i + 1}: column {col!r} is not a finite number: {log[col].iloc[i]!r}")
+            log[col] = values.astype(float)
+    for col in log.columns:
+        if col in NUMERIC_COLUMNS or col in UDACITY_COLUMNS[:3]:
+            continue
+        converted = pd.to_numeric(log[col], errors="coerce")
+        if converted.notna().sum() == (log[col] != "").sum() and (log[col] != "").any():
+            log[col] = converted
+    if "center" not in log:
+        raise DataError(f"{log_path}: no 'center' column")
+    for cam in ("center", "left", "right"):
+        cells = log[cam] if cam in log else pd.Series([""] * len(log))
+        log[f"{cam}_path"] = [resolve_image(root, c) for c in cells]
+    log["row"] = np.arange(len(log))
+    return log
+
+
+def read_recording(root: str | os.PathLike) -> Recording:
+    """Open a recording folder (see `read_log`)."""
+    root = Path(root)
+    return Recording(root=root, log=read_log(root))
+
+
+def decode_image(path: Path) -> np.ndarray:
+    """Decode one image file to an RGB uint8 array of shape (H, W, 3)."""
+    with Image.open(path) as img:
+        img.draft("RGB", img.size)
+        return np.asarray(img.convert("RGB"))
+
+
+def load_frames(
+    recording: Recording,
+    *,
+    camera: str = "center",
+    transform: Callable[[np.ndarray], np.ndarray] | None = None,
+    skip_bad: bool = False,
+    workers: int | None = None,
+    rows: Iterable[int] | None = None,
+) -> tuple[np.ndarray, np.ndarray, LoadReport]:
+    """Decode the frames of one camera in parallel, applying `transform` to each as soon as it is decoded.
+
+    Returns (frames, kept_rows, report): `frames` stacks the transformed images, `kept_rows` are the log rows
+    they belong to. A missing or corrupt image raises DataError naming the file and row, unless `skip_bad`,
+    in which case it is counted in `report.skipped`. Applying `transform` per image (e.g. crop and resize)
+    keeps peak memory at the size of the result, not of the raw frames.
+    """
+    paths = recording.paths(camera)
+    cells = list(recording.log[camera]) if camera in recording.log else [""] * len(paths)
+    selected = list(range(len(paths))) if rows is None else list(rows)
+    report = LoadReport()
+
+    def work(i: int) -> tuple[int, np.ndarray | None, str]:
+        path = paths[i]
+        if path is None:
+            return i, None, f"image not found: {cells[i] or '(empty cell)'}"
+        try:
+            image = decode_image(path)
+        except Exception as exc:  # PIL raises many types for corrupt files
+            return i, None, f"cannot decode {path}: {exc}"
+        return i, (transform(image) if transform else image), ""
+
+    n_workers = workers or min(8, (os.cpu_count() or 2) * 2)
+    kept: list[int] = []
+    out: list[np.ndarray] = []
+    with ThreadPoolExecutor(max_workers=n_workers) as pool:
+        for i, image, why in pool.map(work, selected):
+            if image is None:
+                if not skip_bad:
+                    raise DataError(f"{recording.root / LOG_NAME}, row {i + 1}, {camera} image: {why}")
+                report.skipped.append((i + 1, str(paths[i] or cells[i]), why))
+                continue
+            kept.append(i)
+            out.append(image)
+    report.loaded = len(out)
+    if not out:
+        raise DataError(f"no loadable {camera} frames in {recording.root}")
+    return np.stack(out), np.asarray(kept, dtype=np.int64), report
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write a file so that readers see either nothing or the whole content."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "wb") as fh:
+        fh.write(data)
+    os.replace(tmp, path)
+
+
+def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
+    """Encode an RGB uint8 array as JPEG bytes."""
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buffer, format="JPEG", quality=quality)
+    return buffer.getvalue()
+
+
+class RecordingWriter:
+    """Write a recording frame by frame in the Udacity format, flushing each row as it is written.
+
+    Parameters
+    ----------
+    root : folder to create (``IMG/`` inside it).
+    extra_columns : columns after the seven Udacity ones, e.g. `SIM_COLUMNS` (+ `MONITOR_COLUMNS`).
+    """
+
+    def __init__(self, root: str | os.PathLike, extra_columns: Sequence[str] = SIM_COLUMNS) -> None:
+        self.root = Path(root)
+        self.columns = list(UDACITY_COLUMNS) + [c for c in extra_columns if c not in UDACITY_COLUMNS]
+        (self.root / IMAGE_DIR).mkdir(parents=True, exist_ok=True)
+        self._fh = open(self.root / LOG_NAME, "w", newline="", encoding="utf-8")
+        self._csv = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="raise")
+        self._csv.writeheader()
+        self._fh.flush()
+        self.count = 0
+
+    def write(
+        self,
+        center: np.ndarray,
+        left: np.ndarray | None = None,
+        right: np.ndarray | None = None,
+        *,
+        name: str | None = None,
+        **fields: object,
+    ) -> None:
+        """Save the camera images as JPEG (atomically) and append one CSV row with `fields`."""
+        stem = name or f"{self.count:06d}"
+        row: dict[str, object] = {c: "" for c in self.columns}
+        for cam, image in (("center", center), ("left", left), ("right", right)):
+            if image is None:
+                continue
+            rel = f"{IMAGE_DIR}/{cam}_{stem}.jpg"
+            atomic_write_bytes(self.root / rel, encode_jpeg(image))
+            row[cam] = rel
+        for key, value in fields.items():
+            if key not in row:
+                raise KeyError(f"unknown recording column {key!r}; known: {', '.join(self.columns)}")
+            row[key] = f"{value:.6g}" if isinstance(value, float) else value
+        self._csv.writerow(row)
+        self._fh.flush()
+        self.count += 1
+
+    def close(self) -> None:
+        if not self._fh.closed:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+
+    def __enter__(self) -> RecordingWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,36 @@
+"""Exceptions of SelfOracle. Messages name the value, what was allowed and, where possible, a fix."""
+
+from __future__ import annotations
+
+import difflib
+
+
+class SelfOracleError(Exception):
+    """Base class: every error the CLI turns into one line and exit status 2."""
+
+
+class DataError(SelfOracleError, ValueError):
+    """Bad input data: a missing folder, an unreadable image, a malformed CSV."""
+
+
+class NotFittedError(SelfOracleError, RuntimeError):
+    """A monitor was used before `fit` (or `load`)."""
+
+
+class ThresholdNotInferredError(SelfOracleError, RuntimeError):
+    """A threshold was asked for before the gamma distribution was fitted."""
+
+
+class UnknownIdError(SelfOracleError, KeyError):
+    """An unknown name (monitor kind, track, condition, agent) with the valid ones and a 'did you mean'."""
+
+    def __init__(self, what: str, value: str, valid: list[str] | tuple[str, ...]) -> None:
+        hint = difflib.get_close_matches(value, list(valid), n=1)
+        message = f"unknown {what} {value!r}; valid: {', '.join(valid)}"
+        if hint:
+            message += f" (did you mean {hint[0]!r}?)"
+        super().__init__(message)
+        self.message = message
+
+    def __str__(self) -> str:
+        return self.message
