@@ -1,1 +1,18 @@
-"""monitors stage of the SelfOracle pipeline."""
+"""Monitors: reconstructors (SAE, DAE, CAE, VAE, LSTM) and DeepRoad behind one interface (`base.Monitor`)."""
+
+from __future__ import annotations
+
+import os
+
+from selforacle.monitors.registry import kinds, make, register, spec
+
+
+def load_monitor(path: str | os.PathLike):
+    """Load a fitted monitor from its file (safely: no code in the file can run)."""
+    from selforacle.monitors.base import read_monitor_file
+
+    payload = read_monitor_file(path)
+    return spec(payload["kind"]).load().from_payload(payload)
+
+
+__all__ = ["kinds", "load_monitor", "make", "register", "spec"]

@@ -1,0 +1,302 @@
+"""The one interface every monitor implements: fit on nominal frames, score frames, stream, save and load.
+
+Subclasses implement `_fit`, `_score`, `_state_dict`/`_load_state_dict` and optionally `stream`; the base owns
+the calibration split, the gamma fit, the thresholds, the choice of the filter k and the file format (in the
+manner of PyOD's one base class for many detectors). Higher scores mean more anomalous.
+
+Frames passed to `fit` and `score` are *prepared*: the output of `monitor.preprocess` applied to each camera
+frame (use it as the `transform` of `selforacle.data.recordings.load_frames`). `stream().push` takes raw frames.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import os
+from abc import ABC, abstractmethod
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from selforacle.data.preprocessing import Preprocessing
+from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
+from selforacle.threshold import DEFAULT_EPSILONS, GammaFit, check_epsilon, fit_gamma
+
+FORMAT = "selforacle-monitor"
+FORMAT_VERSION = 1
+#: Filter k when the calibration errors are too few to estimate their correlation length.
+FALLBACK_FILTER_K = 4
+MAX_FILTER_K = 12
+
+
+def choose_filter_k(errors: np.ndarray, groups: np.ndarray | None = None) -> int:
+    """Filter length from data: the lag at which the autocorrelation of nominal errors drops below 1/e.
+
+    Averaging over about one correlation time removes single-frame outliers without smearing the changes
+    the error really makes; clipped to [1, MAX_FILTER_K] (1 s at 12 fps).
+    """
+    e = np.asarray(errors, dtype=np.float64)
+    mask = np.isfinite(e)
+    if groups is None:
+        groups = np.zeros(len(e), dtype=np.int64)
+    series = [e[(groups == g) & mask] for g in np.unique(groups)]
+    series = [s - s.mean() for s in series if len(s) > 2 * MAX_FILTER_K]
+    if not series:
+        return FALLBACK_FILTER_K
+    var = sum(float((s * s).sum()) for s in series)
+    if var <= 0:
+        return 1
+    for lag in range(1, MAX_FILTER_K + 1):
+        acf = sum(float((s[:-lag] * s[lag:]).sum()) for s in series) / var
+        if acf < 1 / math.e:
+            return lag
+    return MAX_FILTER_K
+
+
+def calibration_mask(groups: np.ndarray, split: float) -> np.ndarray:
+    """True for the held-out calibration frames: the last `split` fraction of each run (contiguous, no leakage)."""
+    mask = np.zeros(len(groups), dtype=bool)
+    if split <= 0:
+        return mask
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        n_cal = int(round(len(idx) * split))
+        if n_cal:
+            mask[idx[-n_cal:]] = True
+    return mask
+
+
+class FrameStream:
+    """Online scoring of single frames: preprocess, then score one at a time."""
+
+    def __init__(self, monitor: Monitor) -> None:
+        self.monitor = monitor
+
+    def push(self, frame: np.ndarray) -> float | None:
+        """Score one raw RGB uint8 frame; None while the monitor cannot score yet (sequence models)."""
+        prepared = self.monitor.preprocess(frame)[None]
+        value = float(self.monitor._score(prepared, np.zeros(1, dtype=np.int64))[0])
+        return value if math.isfinite(value) else None
+
+
+class Monitor(ABC):
+    """Base class of all monitors (reconstructors and DeepRoad).
+
+    Attributes (after fit or load)
+    ------------------------------
+    gamma_ : GammaFit of the calibration errors.
+    thresholds_ : {epsilon: theta} for the stored epsilons.
+    filter_k_ : moving-average length of the time-aware filter.
+    training_ : summary of the training data (frames, runs, calibration frames, epochs, losses).
+    """
+
+    kind: ClassVar[str] = "base"
+    #: Preceding frames needed before a frame can be scored (sequence-based models).
+    context_frames: ClassVar[int] = 0
+
+    def __init__(
+        self,
+        *,
+        epochs: int = 10,
+        batch_size: int = 64,
+        learning_rate: float = 1e-3,
+        seed: int = 0,
+        calibration_split: float = 0.2,
+        filter_k: int | None = None,
+        augment: bool = True,
+        crop_top: int = 60,
+        crop_bottom: int = 25,
+        height: int = 80,
+        width: int = 160,
+    ) -> None:
+        self.epochs = epochs
+        self.batch_size = batch_size
+        self.learning_rate = learning_rate
+        self.seed = seed
+        self.calibration_split = calibration_split
+        self.filter_k = filter_k
+        self.augment = augment
+        self.crop_top = crop_top
+        self.crop_bottom = crop_bottom
+        self.height = height
+        self.width = width
+
+    # -- parameters ---------------------------------------------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        names: list[str] = []
+        for klass in cls.__mro__:
+            init = klass.__dict__.get("__init__")
+            if init is None or klass is object:
+                continue
+            for p in inspect.signature(init).parameters.values():
+                if p.kind == p.KEYWORD_ONLY and p.name not in names:
+                    names.append(p.name)
+        return names
+
+    def get_params(self) -> dict[str, Any]:
+        """Constructor parameters (scikit-learn style)."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    @property
+    def preprocessing(self) -> Preprocessing:
+        return Preprocessing(self.crop_top, self.crop_bottom, self.height, self.width)
+
+    def preprocess(self, frame: np.ndarray) -> np.ndarray:
+        """Raw RGB uint8 camera frame -> prepared frame (uint8) that `fit` and `score` take."""
+        return self.preprocessing(frame)
+
+    # -- to implement -------------------------------------------------------------------------------------
+    @abstractmethod
+    def _fit(self, frames: np.ndarray, groups: np.ndarray, progress: bool) -> dict[str, Any]:
+        """Train on prepared nominal frames; return a summary (e.g. losses per epoch)."""
+
+    @abstractmethod
+    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """Per-frame error of prepared frames (NaN where a frame cannot be scored)."""
+
+    @abstractmethod
+    def _state_dict(self) -> dict[str, Any]:
+        """Learned state as tensors and plain Python values (loadable with weights_only=True)."""
+
+    @abstractmethod
+    def _load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore what `_state_dict` returned."""
+
+    def stream(self) -> FrameStream:
+        """A fresh online scorer that takes raw frames one at a time."""
+        self._check_fitted()
+        return FrameStream(self)
+
+    # -- public API ---------------------------------------------------------------------------------------
+    def _check_params(self) -> None:
+        if not 0 <= self.calibration_split < 1:
+            raise DataError(f"calibration_split must be in [0, 1), got {self.calibration_split}")
+        for name in ("epochs", "batch_size"):
+            if int(getattr(self, name)) < 1:
+                raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.filter_k is not None and int(self.filter_k) < 1:
+            raise DataError(f"filter_k must be >= 1, got {self.filter_k}")
+
+    def fit(self, frames: np.ndarray, groups: np.ndarray | None = None, *, progress: bool = False,
+            extra_training: np.ndarray | None = None,
+            epsilons: tuple[float, ...] = DEFAULT_EPSILONS) -> Monitor:
+        """Train on prepared nominal frames, then fit the gamma on the calibration split and set thresholds.
+
+        `groups` gives each frame's run (sequence models never cross runs; each run's last
+        `calibration_split` fraction is held out). With calibration_split = 0 the gamma is fitted on the
+        training errors, as in the paper (they run low: the model has seen those frames).
+        """
+        self._check_params()
+        frames = np.asarray(frames)
+        if frames.ndim != 4 or frames.shape[0] == 0:
+            raise DataError(f"expected prepared frames of shape (N, H, W, C) with N > 0, got {frames.shape}")
+        groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
+        if len(groups) != len(frames):
+            raise DataError(f"{len(groups)} group labels for {len(frames)} frames")
+        cal = calibration_mask(groups, self.calibration_split)
+        train_idx = np.flatnonzero(~cal)
+        if len(train_idx) < 2:
+            raise DataError(f"too few training frames ({len(train_idx)}) after the calibration split")
+        torch.manual_seed(self.seed)
+        np.random.seed(self.seed)
+        train_frames, train_groups = frames[train_idx], groups[train_idx]
+        n_extra = 0
+        if extra_training is not None and len(extra_training):
+            n_extra = len(extra_training)
+            train_frames = np.concatenate([train_frames, extra_training])
+            train_groups = np.concatenate([train_groups, np.full(n_extra, int(groups.max()) + 1)])
+        summary = self._fit(train_frames, train_groups, progress)
+        cal_idx = np.flatnonzero(cal) if cal.any() else train_idx
+        errors = self._score(frames[cal_idx], groups[cal_idx])
+        finite = errors[np.isfinite(errors)]
+        self.gamma_ = fit_gamma(finite)
+        self.thresholds_ = self.gamma_.thresholds(epsilons)
+        self.filter_k_ = int(self.filter_k) if self.filter_k else choose_filter_k(errors, groups[cal_idx])
+        self.training_ = {
+            "frames": int(len(frames)), "runs": int(len(np.unique(groups))), "training_frames": int(len(train_idx)),
+            "calibration_frames": int(cal.sum()), "extra_training_frames": n_extra,
+            "gamma_fitted_on": "calibration split" if cal.any() else "training errors (paper)",
+            "calibration_error_mean": float(finite.mean()), **summary,
+        }
+        return self
+
+    def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """Per-frame reconstruction error d(x, x') of prepared frames; NaN where not scored. Never augments."""
+        self._check_fitted()
+        frames = np.asarray(frames)
+        groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
+        return self._score(frames, groups)
+
+    def threshold(self, epsilon: float) -> float:
+        """theta at false-alarm rate epsilon (from the stored table, else computed from the gamma fit)."""
+        if not hasattr(self, "gamma_"):
+            raise ThresholdNotInferredError(f"{type(self).__name__} has no fitted gamma: call fit() or load()")
+        epsilon = check_epsilon(epsilon)
+        for eps, theta in self.thresholds_.items():
+            if math.isclose(eps, epsilon, rel_tol=1e-12):
+                return theta
+        return self.gamma_.threshold(epsilon)
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "gamma_"):
+            raise NotFittedError(f"this {type(self).__name__} is not fitted yet: call fit() or load a monitor file")
+
+    def save(self, path: str | os.PathLike) -> None:
+        """Write weights, parameters, preprocessing, gamma, thresholds and filter k to one file, atomically."""
+        self._check_fitted()
+        payload = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "kind": self.kind,
+            "params": {k: v for k, v in self.get_params().items()},
+            "preprocessing": self.preprocessing.to_dict(),
+            "gamma": self.gamma_.to_dict(),
+            "thresholds": [[float(e), float(t)] for e, t in self.thresholds_.items()],
+            "filter_k": int(self.filter_k_),
+            "training": self.training_,
+            "state": self._state_dict(),
+        }
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        torch.save(payload, tmp)
+        os.replace(tmp, path)
+
+    @classmethod
+    def from_payload(cls, payload: dict[str, Any]) -> Monitor:
+        """Rebuild a fitted monitor from a loaded file payload."""
+        monitor = cls(**payload["params"])
+        monitor._load_state_dict(payload["state"])
+        monitor.gamma_ = GammaFit.from_dict(payload["gamma"])
+        monitor.thresholds_ = {float(e): float(t) for e, t in payload["thresholds"]}
+        monitor.filter_k_ = int(payload["filter_k"])
+        monitor.training_ = dict(payload["training"])
+        return monitor
+
+    def info(self) -> dict[str, Any]:
+        """What `selforacle monitor info` prints."""
+        self._check_fitted()
+        return {
+            "kind": self.kind, "format_version": FORMAT_VERSION, "params": self.get_params(),
+            "preprocessing": self.preprocessing.to_dict(), "training": self.training_,
+            "gamma": self.gamma_.to_dict(), "gamma_fit": self.gamma_.describe(),
+            "thresholds": self.thresholds_, "filter_k": self.filter_k_,
+        }
+
+
+def read_monitor_file(path: str | os.PathLike) -> dict[str, Any]:
+    """Load a monitor file safely (no code runs: weights_only=True) and check its format and version."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"monitor file not found: {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        raise DataError(f"{path} is not a loadable monitor file: {exc}".splitlines()[0]) from exc
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise DataError(f"{path} is not a SelfOracle monitor file")
+    if int(payload.get("format_version", 0)) > FORMAT_VERSION:
+        raise DataError(f"{path} has format version {payload['format_version']}; this SelfOracle reads up to "
+                        f"{FORMAT_VERSION}: upgrade selforacle")
+    return payload

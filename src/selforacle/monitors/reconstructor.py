@@ -1,0 +1,124 @@
+"""Common training and scoring of PyTorch reconstructors: the error is d(x, x'), the mean squared pixel error.
+
+Single-image reconstructors only define their network (`build_network`); sequence-based ones (LSTM) also
+override how batches are formed. Prepared uint8 frames are converted to float [0, 1] NCHW tensors batch by batch.
+"""
+
+from __future__ import annotations
+
+from abc import abstractmethod
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm.auto import tqdm
+
+from selforacle.data.augmentation import Augmenter
+from selforacle.monitors.base import Monitor
+
+SCORE_BATCH = 256
+
+
+def to_tensor(frames: np.ndarray) -> torch.Tensor:
+    """uint8 (N, H, W, C) -> float32 (N, C, H, W) in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div_(255.0)
+
+
+def per_frame_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """d(x, x') = mean over channels and pixels of the squared difference, one value per frame."""
+    return (x - y).pow(2).flatten(1).mean(dim=1)
+
+
+def dense_autoencoder(input_dim: int, hidden: list[int]) -> nn.Sequential:
+    """Flatten -> Dense(hidden[0]) ReLU -> ... -> Dense(input_dim) sigmoid."""
+    layers: list[nn.Module] = [nn.Flatten()]
+    width = input_dim
+    for h in hidden:
+        layers += [nn.Linear(width, h), nn.ReLU()]
+        width = h
+    layers += [nn.Linear(width, input_dim), nn.Sigmoid()]
+    return nn.Sequential(*layers)
+
+
+class ReconstructorMonitor(Monitor):
+    """A monitor whose score is the reconstruction error of a PyTorch network."""
+
+    net_: nn.Module
+
+    @property
+    def input_dim(self) -> int:
+        return self.height * self.width * 3
+
+    @abstractmethod
+    def build_network(self) -> nn.Module:
+        """The untrained network; input (N, 3, H, W) in [0, 1]."""
+
+    def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
+        """x' for a batch x, shaped like x."""
+        return self.net_(x).view_as(x)
+
+    def target(self, x: torch.Tensor) -> torch.Tensor:
+        """What the network must reproduce from batch x (x itself; the last frame for sequence models)."""
+        return x
+
+    def training_loss(self, x: torch.Tensor) -> torch.Tensor:
+        return per_frame_mse(self.reconstruct(x), self.target(x)).mean()
+
+    # -- batches: single-image by default ----------------------------------------------------------------
+    def training_items(self, groups: np.ndarray) -> np.ndarray:
+        """Indices of the frames that are training targets."""
+        return np.arange(len(groups))
+
+    def make_batch(self, frames: np.ndarray, idx: np.ndarray, augmenter: Augmenter | None) -> torch.Tensor:
+        batch = frames[idx]
+        if augmenter is not None:
+            batch = augmenter.batch(batch)
+        return to_tensor(batch)
+
+    def _fit(self, frames: np.ndarray, groups: np.ndarray, progress: bool) -> dict[str, Any]:
+        self.net_ = self.build_network()
+        optimiser = torch.optim.Adam(self.net_.parameters(), lr=self.learning_rate)
+        items = self.training_items(groups)
+        if len(items) == 0:
+            raise ValueError("no training items (sequences too short for the context length?)")
+        rng = np.random.default_rng(self.seed)
+        augmenter = Augmenter(p=0.6, seed=self.seed) if self.augment else None
+        n_batches = int(np.ceil(len(items) / self.batch_size))
+        losses: list[float] = []
+        bar = tqdm(total=self.epochs * n_batches, desc=f"train {self.kind}", unit="batch", disable=not progress)
+        self.net_.train()
+        for epoch in range(self.epochs):
+            order = rng.permutation(items)
+            total = 0.0
+            for b in range(n_batches):
+                idx = order[b * self.batch_size:(b + 1) * self.batch_size]
+                loss = self.training_loss(self.make_batch(frames, idx, augmenter))
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+                total += float(loss.detach()) * len(idx)
+                bar.update(1)
+            losses.append(total / len(items))
+            bar.set_postfix(epoch=epoch + 1, loss=f"{losses[-1]:.5f}")
+        bar.close()
+        self.net_.eval()
+        return {"epochs": self.epochs, "loss_per_epoch": losses, "augmented": bool(self.augment)}
+
+    @torch.inference_mode()
+    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        items = self.training_items(groups)
+        out = np.full(len(frames), np.nan)
+        for start in range(0, len(items), SCORE_BATCH):
+            idx = items[start:start + SCORE_BATCH]
+            x = self.make_batch(frames, idx, None)
+            out[idx] = per_frame_mse(self.reconstruct(x), self.target(x)).double().numpy()
+        return out
+
+    def _state_dict(self) -> dict[str, Any]:
+        return {"net": self.net_.state_dict()}
+
+    def _load_state_dict(self, state: dict[str, Any]) -> None:
+        self.net_ = self.build_network()
+        self.net_.load_state_dict(state["net"])
+        self.net_.eval()

@@ -1,0 +1,108 @@
+"""Gamma fit of nominal reconstruction errors and the alarm thresholds theta = F^-1(1 - epsilon).
+
+The paper fits the gamma by maximum likelihood with location 0: the rate equation gives scale = mean / shape,
+and Newton's method solves log(shape) - digamma(shape) = log(mean(e)) - mean(log(e)) for the shape. (The paper
+writes the pdf with a rate beta but then solves beta = mean/alpha, which is a scale: we store scipy's shape and
+scale, scale = 1 / rate.)
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import special, stats
+
+from selforacle.errors import DataError
+
+#: Epsilons whose thresholds a monitor stores by default.
+DEFAULT_EPSILONS: tuple[float, ...] = (0.1, 0.05, 0.01, 0.005, 0.001, 0.0001)
+
+
+def check_epsilon(epsilon: float) -> float:
+    """Validate a false-alarm rate: a number strictly between 0 and 1."""
+    if not isinstance(epsilon, int | float) or not 0.0 < float(epsilon) < 1.0 or math.isnan(epsilon):
+        raise DataError(f"epsilon must be in (0, 1), got {epsilon!r}")
+    return float(epsilon)
+
+
+def check_errors(errors: Iterable[float], *, what: str = "errors") -> np.ndarray:
+    """Return errors as a 1-D float64 array, refusing NaN, infinite, negative or too few values."""
+    e = np.asarray(list(errors) if not isinstance(errors, np.ndarray) else errors, dtype=np.float64).ravel()
+    if e.size < 2:
+        raise DataError(f"need at least 2 {what} to fit a gamma distribution, got {e.size}")
+    bad = ~np.isfinite(e)
+    if bad.any():
+        raise DataError(f"{what} contain {int(bad.sum())} NaN or infinite values (first at index {int(np.argmax(bad))})")
+    if (e <= 0).any():
+        raise DataError(f"{what} must be positive for a gamma fit; found {int((e <= 0).sum())} values <= 0")
+    if np.ptp(e) == 0:
+        raise DataError(f"all {e.size} {what} are equal ({e[0]:g}); a gamma distribution cannot be fitted")
+    return e
+
+
+def gamma_mle_shape(errors: np.ndarray, *, tol: float = 1e-12, max_iter: int = 100) -> float:
+    """Newton's method on the shape of the gamma likelihood (location 0)."""
+    s = math.log(errors.mean()) - float(np.log(errors).mean())
+    if s <= 0:  # only when all values are equal (Jensen); check_errors refuses that
+        raise DataError("errors have no spread; cannot fit a gamma distribution")
+    # Minka's closed-form start is within a few percent of the root.
+    alpha = (3.0 - s + math.sqrt((s - 3.0) ** 2 + 24.0 * s)) / (12.0 * s)
+    for _ in range(max_iter):
+        f = math.log(alpha) - special.digamma(alpha) - s
+        df = 1.0 / alpha - special.polygamma(1, alpha)
+        step = f / df
+        new = alpha - step
+        if new <= 0:
+            new = alpha / 2.0
+        if abs(new - alpha) <= tol * alpha:
+            alpha = new
+            break
+        alpha = new
+    return float(alpha)
+
+
+@dataclass(frozen=True)
+class GammaFit:
+    """A fitted gamma distribution in scipy's parameterisation (location 0) and its goodness of fit."""
+
+    shape: float
+    scale: float
+    n: int
+    ks_statistic: float
+    ks_pvalue: float
+
+    def threshold(self, epsilon: float) -> float:
+        """theta = F^-1(1 - epsilon): in nominal conditions a fraction epsilon of errors exceed it."""
+        return float(stats.gamma.ppf(1.0 - check_epsilon(epsilon), self.shape, loc=0.0, scale=self.scale))
+
+    def thresholds(self, epsilons: Iterable[float] = DEFAULT_EPSILONS) -> dict[float, float]:
+        return {float(e): self.threshold(e) for e in epsilons}
+
+    @property
+    def rate(self) -> float:
+        return 1.0 / self.scale
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict) -> GammaFit:
+        return cls(**{k: (int(v) if k == "n" else float(v)) for k, v in data.items()})
+
+    def describe(self) -> str:
+        verdict = "good" if self.ks_statistic < 0.05 else "fair" if self.ks_statistic < 0.1 else "poor"
+        return (f"gamma shape={self.shape:.4g} scale={self.scale:.4g} (rate={self.rate:.4g}) on {self.n} errors; "
+                f"KS statistic {self.ks_statistic:.3f} (p={self.ks_pvalue:.3g}, {verdict} fit)")
+
+
+def fit_gamma(errors: Iterable[float]) -> GammaFit:
+    """Fit a gamma distribution (location 0) to nominal errors by maximum likelihood."""
+    e = check_errors(errors)
+    shape = gamma_mle_shape(e)
+    scale = float(e.mean() / shape)
+    ks = stats.kstest(e, "gamma", args=(shape, 0.0, scale))
+    return GammaFit(shape=shape, scale=scale, n=int(e.size), ks_statistic=float(ks.statistic),
+                    ks_pvalue=float(ks.pvalue))
