@@ -1,0 +1,230 @@
+"""Count labelled windows at a threshold and compute the paper's metrics (section 5.5.2, issue 5 rules 6-8).
+
+A window raises an alarm when its score >= theta. Anomalous windows are TP (alarm) or FN. Normal windows, in
+order within a run, are TN (no alarm) or FP (alarm), except that an alarming normal window whose predecessor is a
+normal window ending on the frame just before it that also alarmed is not counted ("suppressed": the
+self-healing is already running). AUC-ROC and AUC-PRC use all windows (no suppression), anomalous = 1.
+
+Everything here works on window tables (see `selforacle.evaluation.labelling.WINDOW_COLUMNS`). Sweeps over many
+thresholds are vectorised with sorted scores (`counts_at`, `metrics_sweep`); `evaluate_grid` also sweeps the
+reaction period and the filter k, labelling each run once per reaction and filtering once per k.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from selforacle.evaluation.labelling import (
+    ANOMALOUS,
+    NORMAL,
+    check_params,
+    empty_windows,
+    label_run,
+    label_scores,
+    score_windows,
+    windows_frame,
+)
+from selforacle.evaluation.scores_io import check_scores, split_runs
+from selforacle.oracle import causal_mean
+
+#: The keys of a metrics dict / the JSON of `selforacle evaluate`, in order.
+METRIC_KEYS: tuple[str, ...] = (
+    "tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc",
+    "anomalous_windows", "normal_windows",
+)
+#: Values of the `counted_as` column of an annotated window table.
+COUNTED_AS: tuple[str, ...] = ("tp", "fn", "tn", "fp", "suppressed")
+
+
+def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
+    """Per window: the score of the normal window right before it if both are normal, in the same run and
+    adjacent (it ends on the frame just before this one starts); NaN otherwise."""
+    n = len(windows)
+    out = np.full(n, np.nan)
+    if n < 2:
+        return out
+    run = windows["run"].to_numpy()
+    normal = (windows["kind"] == NORMAL).to_numpy()
+    first = windows["first_pos"].to_numpy()
+    last = windows["last_pos"].to_numpy()
+    score = windows["score"].to_numpy(dtype=np.float64)
+    idx = np.flatnonzero(normal)  # windows are sorted by run, then position; take the previous *normal* window
+    if len(idx) < 2:
+        return out
+    cur, prev = idx[1:], idx[:-1]
+    adjacent = (run[cur] == run[prev]) & (last[prev] + 1 == first[cur])
+    out[cur[adjacent]] = score[prev[adjacent]]
+    return out
+
+
+def annotate(windows: pd.DataFrame, theta: float) -> pd.DataFrame:
+    """Copy of a window table with `alarm` (score >= theta) and `counted_as` (tp, fn, tn, fp or suppressed)."""
+    out = windows.copy()
+    score = out["score"].to_numpy(dtype=np.float64)
+    alarm = score >= theta
+    anomalous = (out["kind"] == ANOMALOUS).to_numpy()
+    suppressed = ~anomalous & alarm & (previous_normal_scores(out) >= theta)
+    counted = np.where(anomalous, np.where(alarm, "tp", "fn"), np.where(alarm, "fp", "tn")).astype(object)
+    counted[suppressed] = "suppressed"
+    out["alarm"] = alarm
+    out["counted_as"] = counted
+    return out
+
+
+def _count_ge(sorted_scores: np.ndarray, thetas: np.ndarray) -> np.ndarray:
+    return len(sorted_scores) - np.searchsorted(sorted_scores, thetas, side="left")
+
+
+def counts_at(windows: pd.DataFrame, thetas: float | Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
+    """TP, FP, TN, FN and suppressed counts for each theta (arrays shaped like `thetas`), vectorised."""
+    t = np.asarray(thetas, dtype=np.float64)
+    score = windows["score"].to_numpy(dtype=np.float64)
+    anomalous = (windows["kind"] == ANOMALOUS).to_numpy()
+    anom = np.sort(score[anomalous])
+    norm = np.sort(score[~anomalous])
+    prev = previous_normal_scores(windows)
+    has_prev = ~anomalous & ~np.isnan(prev)
+    pair = np.sort(np.minimum(score[has_prev], prev[has_prev]))  # suppressed iff both >= theta
+    tp = _count_ge(anom, t)
+    alarmed = _count_ge(norm, t)
+    suppressed = _count_ge(pair, t)
+    return {
+        "tp": tp, "fn": len(anom) - tp, "fp": alarmed - suppressed, "tn": len(norm) - alarmed,
+        "suppressed": suppressed,
+    }
+
+
+def _ratio(num: int, den: int) -> float | None:
+    return num / den if den > 0 else None
+
+
+def rates(tp: int, fp: int, tn: int, fn: int) -> dict[str, float | None]:
+    """TPR, FPR, precision (None when the denominator is 0) and F1 (0 when precision = TPR = 0, None if either is)."""
+    tpr, fpr, precision = _ratio(tp, tp + fn), _ratio(fp, fp + tn), _ratio(tp, tp + fp)
+    if tpr is None or precision is None:
+        f1 = None
+    elif precision + tpr == 0:
+        f1 = 0.0
+    else:
+        f1 = 2 * precision * tpr / (precision + tpr)
+    return {"tpr": tpr, "fpr": fpr, "precision": precision, "f1": f1}
+
+
+def auc_scores(windows: pd.DataFrame) -> tuple[float | None, float | None]:
+    """(AUC-ROC, AUC-PRC) of the window scores, anomalous = 1, over all windows; None when a class is missing."""
+    from sklearn.metrics import average_precision_score, roc_auc_score
+
+    y = (windows["kind"] == ANOMALOUS).to_numpy().astype(int)
+    if len(y) == 0 or y.min() == y.max():
+        return None, None
+    score = windows["score"].to_numpy(dtype=np.float64)
+    return float(roc_auc_score(y, score)), float(average_precision_score(y, score))
+
+
+def _assemble(counts: dict[str, int], aucs: tuple[float | None, float | None], n_anom: int, n_norm: int) -> dict:
+    tp, fp, tn, fn = (int(counts[k]) for k in ("tp", "fp", "tn", "fn"))
+    return {
+        "tp": tp, "fp": fp, "tn": tn, "fn": fn, **rates(tp, fp, tn, fn),
+        "auc_roc": aucs[0], "auc_prc": aucs[1], "anomalous_windows": n_anom, "normal_windows": n_norm,
+    }
+
+
+def metrics_sweep(windows: pd.DataFrame, thetas: Iterable[float]) -> pd.DataFrame:
+    """One row per theta: `theta` and the `METRIC_KEYS` (null = NaN; AUCs are threshold-free, equal on every row).
+
+    The window table must be in run, then position order, as `label_scores` returns it.
+    """
+    t = np.asarray(list(thetas), dtype=np.float64)
+    counts = counts_at(windows, t)
+    aucs = auc_scores(windows)
+    n_anom = int((windows["kind"] == ANOMALOUS).sum())
+    n_norm = len(windows) - n_anom
+    rows = [
+        {"theta": float(theta), **_assemble({k: v[i] for k, v in counts.items()}, aucs, n_anom, n_norm)}
+        for i, theta in enumerate(t)
+    ]
+    return pd.DataFrame(rows, columns=["theta", *METRIC_KEYS])
+
+
+def metrics_at(windows: pd.DataFrame, theta: float) -> dict[str, int | float | None]:
+    """The metrics dict (exactly `METRIC_KEYS`, None for null) of a window table at threshold theta."""
+    return _metrics_dict(windows, _check_theta(theta))
+
+
+def evaluate_scores(
+    df: pd.DataFrame,
+    theta: float,
+    window: int = 30,
+    reaction: int = 50,
+    healing: int = 60,
+    filter_k: int = 1,
+) -> tuple[dict[str, int | float | None], pd.DataFrame]:
+    """Evaluate a scores table (columns run (optional), frame, misbehaviour, loss) at threshold theta.
+
+    Returns the metrics dict (`METRIC_KEYS`) and the annotated window table (`WINDOW_COLUMNS` + alarm,
+    counted_as). Raises `DataError` on malformed scores, ValueError on bad parameters.
+    """
+    theta = _check_theta(theta)
+    windows = label_scores(check_scores(df), window=window, reaction=reaction, healing=healing, filter_k=filter_k)
+    metrics = _metrics_dict(windows, theta)
+    return metrics, annotate(windows, theta)
+
+
+def _check_theta(theta: float) -> float:
+    value = float(theta)
+    if np.isnan(value):
+        raise ValueError("threshold theta must be a number, got NaN")
+    return value
+
+
+def _metrics_dict(windows: pd.DataFrame, theta: float) -> dict[str, int | float | None]:
+    counts = {k: int(v) for k, v in counts_at(windows, theta).items()}
+    n_anom = int((windows["kind"] == ANOMALOUS).sum())
+    return _assemble(counts, auc_scores(windows), n_anom, len(windows) - n_anom)
+
+
+def evaluate_grid(
+    df: pd.DataFrame,
+    thetas: Iterable[float],
+    *,
+    reactions: Iterable[int] = (50,),
+    filter_ks: Iterable[int] = (1,),
+    window: int = 30,
+    healing: int = 60,
+) -> pd.DataFrame:
+    """Metrics for every (filter_k, reaction, theta): columns filter_k, reaction, theta, then `METRIC_KEYS`.
+
+    Each run is labelled once per reaction and filtered once per k, and thresholds are swept on sorted scores,
+    so a grid of thousands of points costs little more than one evaluation.
+    """
+    t = [_check_theta(x) for x in thetas]
+    reactions, filter_ks = [int(r) for r in reactions], [int(k) for k in filter_ks]
+    for r in reactions:
+        for k in filter_ks:
+            check_params(window, r, healing, k)
+    runs = split_runs(check_scores(df))
+    labels = {
+        (run, r): label_run(rows["misbehaviour"].to_numpy(), window=window, reaction=r, healing=healing)
+        for run, rows in runs
+        for r in reactions
+    }
+    out = []
+    for k in filter_ks:
+        filtered = {run: causal_mean(rows["loss"].to_numpy(), k) for run, rows in runs}
+        for r in reactions:
+            parts = [
+                windows_frame(run, labels[run, r], score_windows(filtered[run], labels[run, r]),
+                              rows["frame"].to_numpy())
+                for run, rows in runs
+            ]
+            windows = pd.concat(parts, ignore_index=True) if parts else empty_windows()
+            sweep = metrics_sweep(windows, t)
+            sweep.insert(0, "reaction", r)
+            sweep.insert(0, "filter_k", k)
+            out.append(sweep)
+    if not out:
+        return pd.DataFrame(columns=["filter_k", "reaction", "theta", *METRIC_KEYS])
+    return pd.concat(out, ignore_index=True)
