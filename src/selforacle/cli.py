@@ -19,7 +19,7 @@ COMMANDS: dict[str, str] = {
     "sdc": "selforacle.commands.sdc:sdc",
     "evaluate": "selforacle.commands.evaluation:evaluate",
     "study": "selforacle.commands.evaluation:study",
-    "demo": "selforacle.commands.evaluation:demo",
+    "demo": "selforacle.commands.demo:demo",
     "drive": "selforacle.commands.bridge:drive",
 }
 

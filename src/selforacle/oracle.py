@@ -26,22 +26,20 @@ State = Literal["normal", "warning", "alarm"]
 def causal_mean(errors: np.ndarray, k: int) -> np.ndarray:
     """s[t] = mean of the finite values among errors[max(0, t-k+1)] .. errors[t]; NaN where there are none.
 
-    Vectorised with cumulative sums (O(n)); NaN marks a frame that was not scored.
+    Each window is summed on its own (no running sums), so a tiny error after a large one is not lost to
+    cancellation; NaN marks a frame that was not scored.
     """
     if k < 1:
         raise ValueError(f"filter k must be >= 1, got {k}")
     e = np.asarray(errors, dtype=np.float64)
-    scored = np.isfinite(e)
-    values = np.where(scored, e, 0.0)
-    csum = np.concatenate([[0.0], np.cumsum(values)])
-    ccount = np.concatenate([[0], np.cumsum(scored)])
-    idx = np.arange(len(e))
-    lo = np.maximum(0, idx - k + 1)
-    total = csum[idx + 1] - csum[lo]
-    count = ccount[idx + 1] - ccount[lo]
+    if e.size == 0:
+        return e.copy()
+    padded = np.concatenate([np.full(k - 1, np.nan), np.where(np.isfinite(e), e, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, k)
+    count = np.isfinite(windows).sum(axis=1)
+    total = np.nansum(windows, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.where(count > 0, total / np.maximum(count, 1), np.nan)
-    return out
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
 
 
 class CausalMean:

@@ -20,6 +20,7 @@ import pandas as pd
 from PIL import Image
 
 from selforacle.errors import DataError
+from selforacle.fileio import atomic_write_bytes
 
 #: The seven columns every Udacity recording starts with.
 UDACITY_COLUMNS: tuple[str, ...] = ("center", "left", "right", "steering", "throttle", "brake", "speed")
@@ -206,14 +207,6 @@ def load_frames(
     return np.stack(out), np.asarray(kept, dtype=np.int64), report
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write a file so that readers see either nothing or the whole content."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
-        fh.write(data)
-    os.replace(tmp, path)
-
-
 def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
     """Encode an RGB uint8 array as JPEG bytes."""
     buffer = io.BytesIO()
@@ -256,7 +249,7 @@ class RecordingWriter:
             if image is None:
                 continue
             rel = f"{IMAGE_DIR}/{cam}_{stem}.jpg"
-            atomic_write_bytes(self.root / rel, encode_jpeg(image))
+            atomic_write_bytes(self.root / rel, encode_jpeg(image), durable=False)
             row[cam] = rel
         for key, value in fields.items():
             if key not in row:

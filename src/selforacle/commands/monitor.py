@@ -1,0 +1,158 @@
+"""`selforacle monitor train|score|info` and `selforacle threshold`: argument parsing only."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import click
+
+from selforacle.commands import exits_cleanly
+from selforacle.errors import DataError
+
+EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
+
+
+def _existing_dirs(dirs: tuple[str, ...]) -> list[Path]:
+    paths = [Path(d) for d in dirs]
+    for p in paths:
+        if not p.is_dir():
+            raise DataError(f"recording folder not found: {p}")
+    return paths
+
+
+@click.group()
+def monitor() -> None:
+    """Train monitors on nominal recordings, score recordings, inspect monitor files."""
+
+
+@monitor.command()
+@click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm (deeproad when installed).")
+@click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
+@click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
+@click.option("--batch-size", type=click.IntRange(min=1), default=None)
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--calibration-split", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.2, show_default=True,
+              help="Held-out fraction of each recording the gamma is fitted on; 0 = fit on training errors (paper).")
+@click.option("--filter-k", type=click.IntRange(min=1), default=None,
+              help="Moving-average length (default: chosen from the calibration errors).")
+@click.option("--side-cameras/--no-side-cameras", default=False, show_default=True,
+              help="Add left/right camera frames to the training frames (as the paper's autoencoders did).")
+@click.option("--skip-bad", is_flag=True, help="Skip missing or corrupt images (counted and reported).")
+@click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="DeepRoad only: torchvision VGG19 ImageNet state dict.")
+@click.option("--deeproad-standin", default=None, help="DeepRoad only: a documented stand-in feature extractor.")
+@exits_cleanly
+def train(kind, data, out, epochs, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
+          vgg_weights, deeproad_standin) -> None:
+    """Train a monitor on nominal recordings and fit its gamma threshold."""
+    from selforacle.monitors import make
+    from selforacle.monitors.pipeline import load_training_frames
+
+    params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k}
+    if epochs is not None:
+        params["epochs"] = epochs
+    if batch_size is not None:
+        params["batch_size"] = batch_size
+    if kind == "deeproad":
+        params.update(vgg_weights=vgg_weights, standin=deeproad_standin)
+    elif vgg_weights or deeproad_standin:
+        raise DataError("--vgg-weights and --deeproad-standin apply to --kind deeproad only")
+    model = make(kind, **params)
+    loaded = load_training_frames(model, _existing_dirs(data), side_cameras=side_cameras, skip_bad=skip_bad)
+    for folder, report in loaded.reports.items():
+        click.echo(f"{folder}: {report.summary()}", err=True)
+    model.fit(loaded.frames, loaded.groups, extra_training=loaded.side, progress=True)
+    model.save(out)
+    click.echo(f"wrote {out}: {model.gamma_.describe()}; theta(0.05)={model.threshold(0.05):.6g}, "
+               f"filter k={model.filter_k_}")
+
+
+@monitor.command()
+@click.option("--monitor", "monitor_file", required=True, type=click.Path(dir_okay=False), help="Monitor file.")
+@click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) to score.")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="SCORES.csv to write.")
+@click.option("--epsilon", type=EPSILON, default=0.05, show_default=True, help="False-alarm rate of the alarm column.")
+@click.option("--filter-k", type=click.IntRange(min=1), default=None, help="Moving-average length (default: stored).")
+@click.option("--skip-bad", is_flag=True, help="Leave missing or corrupt frames unscored instead of failing.")
+@exits_cleanly
+def score(monitor_file, data, out, epsilon, filter_k, skip_bad) -> None:
+    """Score every centre frame of the recordings; one CSV row per frame, in recording order."""
+    from selforacle.fileio import atomic_write_csv
+    from selforacle.monitors import load_monitor
+    from selforacle.monitors.pipeline import score_recordings
+
+    model = load_monitor(monitor_file)
+    table, reports = score_recordings(model, _existing_dirs(data), epsilon=epsilon, filter_k=filter_k,
+                                      skip_bad=skip_bad)
+    for folder, report in reports.items():
+        if report.skipped:
+            click.echo(f"{folder}: {report.summary()}", err=True)
+    atomic_write_csv(out, table)
+    click.echo(f"wrote {out}: {len(table)} frames, {int(table['alarm'].sum())} with alarm at epsilon={epsilon}")
+
+
+@monitor.command()
+@click.argument("monitor_file", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+@exits_cleanly
+def info(monitor_file, as_json) -> None:
+    """Show a monitor file: kind, format, training data, preprocessing, gamma fit, thresholds, filter k."""
+    from selforacle.monitors import load_monitor
+
+    details = load_monitor(monitor_file).info()
+    if as_json:
+        details["thresholds"] = {str(k): v for k, v in details["thresholds"].items()}
+        click.echo(json.dumps(details, indent=2, default=str))
+        return
+    click.echo(f"kind: {details['kind']} (format version {details['format_version']})")
+    t = details["training"]
+    click.echo(f"training: {t.get('frames')} frames from {t.get('runs')} run(s); {t.get('training_frames')} trained on"
+               f" (+{t.get('extra_training_frames', 0)} side-camera), {t.get('calibration_frames')} calibration")
+    click.echo(f"gamma fitted on: {t.get('gamma_fitted_on')}")
+    if t.get("loss_per_epoch"):
+        click.echo(f"loss per epoch: {', '.join(f'{v:.5f}' for v in t['loss_per_epoch'])}")
+    click.echo(f"preprocessing: {details['preprocessing']}")
+    click.echo(f"parameters: {details['params']}")
+    click.echo(details["gamma_fit"])
+    for eps, theta in details["thresholds"].items():
+        click.echo(f"  epsilon={eps:g}: theta={theta:.6g}")
+    click.echo(f"filter k: {details['filter_k']}")
+
+
+@click.command()
+@click.argument("losses_csv", type=click.Path(dir_okay=False))
+@click.option("--epsilon", type=EPSILON, required=True, help="False-alarm rate.")
+@click.option("--column", default="loss", show_default=True, help="Column holding the errors.")
+@click.option("--json", "json_out", required=True, type=click.Path(dir_okay=False), help="Where to write the fit.")
+@exits_cleanly
+def threshold(losses_csv, epsilon, column, json_out) -> None:
+    """Fit a gamma (location 0) to a column of nominal errors; write shape, scale, threshold, epsilon as JSON."""
+    import pandas as pd
+
+    from selforacle.fileio import atomic_write_json
+    from selforacle.threshold import fit_gamma
+
+    path = Path(losses_csv)
+    if not path.is_file():
+        raise DataError(f"file not found: {path}")
+    try:
+        table = pd.read_csv(path, dtype=str, keep_default_na=False)
+    except pd.errors.EmptyDataError:
+        raise DataError(f"{path} is empty") from None
+    if column not in table.columns:
+        raise DataError(f"{path} has no column {column!r}; columns: {', '.join(table.columns) or '(none)'}")
+    cells = table[column].str.strip()
+    values = pd.to_numeric(cells, errors="coerce")
+    bad = values.isna() | ~values.map(lambda v: math.isfinite(v) if v == v else False)
+    if len(values) == 0:
+        raise DataError(f"{path} has no rows")
+    if bad.any():
+        i = int(bad.to_numpy().argmax())
+        raise DataError(f"{path}, row {i + 1}: {column!r} is not a finite number: {cells.iloc[i]!r}")
+    fit = fit_gamma(values.to_numpy())
+    result = {"shape": fit.shape, "scale": fit.scale, "threshold": fit.threshold(epsilon), "epsilon": epsilon}
+    atomic_write_json(json_out, result)
+    click.echo(f"{fit.describe()}; theta={result['threshold']:.6g} at epsilon={epsilon}")

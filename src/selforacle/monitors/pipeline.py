@@ -1,0 +1,107 @@
+"""From recordings to a trained monitor and to per-frame scores: what `monitor train` / `monitor score` and the
+study call. Frames are decoded in parallel and prepared as they are decoded, so memory holds only the
+small prepared frames.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from selforacle.data.recordings import LoadReport, load_frames, read_recording
+from selforacle.errors import DataError
+from selforacle.monitors.base import Monitor
+from selforacle.oracle import causal_mean
+
+#: Columns of a SCORES.csv, in order (plus `misbehaviour` when the recording has it).
+SCORE_COLUMNS = ("run", "frame", "image", "loss", "score", "alarm")
+
+
+@dataclass
+class TrainingFrames:
+    """Prepared centre frames with their run index, optional side-camera frames, and what loading reported."""
+
+    frames: np.ndarray
+    groups: np.ndarray
+    side: np.ndarray | None = None
+    reports: dict[str, LoadReport] = field(default_factory=dict)
+
+
+def load_training_frames(
+    monitor: Monitor, dirs: Sequence[str | os.PathLike], *, side_cameras: bool = False, skip_bad: bool = False,
+    fraction: tuple[float, float] = (0.0, 1.0),
+) -> TrainingFrames:
+    """Decode and prepare the centre frames of each recording (and the side cameras when asked).
+
+    `fraction` selects a contiguous part of every recording, e.g. (0, 0.7) for its first 70%.
+    """
+    frames, groups, side = [], [], []
+    reports: dict[str, LoadReport] = {}
+    for g, d in enumerate(dirs):
+        rec = read_recording(d)
+        lo, hi = (int(round(len(rec) * f)) for f in fraction)
+        rows = range(lo, hi)
+        f, _, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad, rows=rows)
+        reports[str(d)] = report
+        frames.append(f)
+        groups.append(np.full(len(f), g, dtype=np.int64))
+        if side_cameras:
+            for cam in ("left", "right"):
+                available = [i for i in rows if rec.log[f"{cam}_path"].iloc[i] is not None]
+                if available:
+                    s, _, _ = load_frames(rec, camera=cam, transform=monitor.preprocess, skip_bad=True, rows=available)
+                    side.append(s)
+    return TrainingFrames(np.concatenate(frames), np.concatenate(groups), np.concatenate(side) if side else None,
+                          reports)
+
+
+def score_recording(
+    monitor: Monitor, directory: str | os.PathLike, *, epsilon: float = 0.05, filter_k: int | None = None,
+    skip_bad: bool = False,
+) -> tuple[pd.DataFrame, LoadReport]:
+    """Score every centre frame of one recording, in recording order.
+
+    Returns a DataFrame with `SCORE_COLUMNS` (+ `misbehaviour` when the recording has it): `loss` is the raw
+    error (NaN where unscored or skipped), `score` the causal moving average over `filter_k` frames (default:
+    the monitor's), `alarm` 1 where score >= theta(epsilon).
+    """
+    rec = read_recording(directory)
+    frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)
+    loss = np.full(len(rec), np.nan)
+    loss[kept] = monitor.score(frames)
+    k = int(filter_k or monitor.filter_k_)
+    score = causal_mean(loss, k)
+    theta = monitor.threshold(epsilon)
+    log = rec.log
+    frame_numbers = log["frame"].to_numpy() if "frame" in log else np.arange(len(rec))
+    out = pd.DataFrame({
+        "run": rec.name,
+        "frame": frame_numbers,
+        "image": log["center"].to_numpy(),
+        "loss": loss,
+        "score": score,
+        "alarm": (np.nan_to_num(score, nan=-np.inf) >= theta).astype(int),
+    })
+    if "misbehaviour" in log:
+        out["misbehaviour"] = pd.to_numeric(log["misbehaviour"], errors="coerce").fillna(0).astype(int).to_numpy()
+    return out, report
+
+
+def score_recordings(
+    monitor: Monitor, dirs: Sequence[str | os.PathLike], **kwargs,
+) -> tuple[pd.DataFrame, dict[str, LoadReport]]:
+    """`score_recording` for each folder, concatenated; run names must be unique."""
+    names = [Path(d).name for d in dirs]
+    duplicates = {n for n in names if names.count(n) > 1}
+    if duplicates:
+        raise DataError(f"recordings must have distinct folder names (the 'run' column); repeated: {sorted(duplicates)}")
+    parts, reports = [], {}
+    for d in dirs:
+        df, reports[str(d)] = score_recording(monitor, d, **kwargs)
+        parts.append(df)
+    return pd.concat(parts, ignore_index=True), reports

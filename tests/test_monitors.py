@@ -1,0 +1,108 @@
+import numpy as np
+import pytest
+import torch
+from sklearn.metrics import roc_auc_score
+
+from selforacle.data.synthetic import CORRUPTIONS, road_frames
+from selforacle.errors import DataError, NotFittedError, UnknownIdError
+from selforacle.monitors import kinds, load_monitor, make
+from selforacle.monitors.base import calibration_mask, choose_filter_k
+from selforacle.oracle import OnlineOracle
+
+KINDS = ["sae", "dae", "cae", "vae", "lstm"]
+
+
+@pytest.fixture(scope="module")
+def prepared():
+    m = make("sae")
+    frames = road_frames(150, seed=4)
+    return np.stack([m.preprocess(f) for f in frames]), frames
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_fit_score_save_load_stream(kind, prepared, tmp_path):
+    frames, raw = prepared
+    m = make(kind, epochs=2, batch_size=32).fit(frames)
+    s = m.score(frames)
+    assert s.shape == (len(frames),)
+    finite = s[np.isfinite(s)]
+    assert (finite > 0).all() and len(finite) >= len(frames) - m.context_frames
+    if kind == "lstm":
+        assert np.isnan(s[: m.context_frames]).all()
+    path = tmp_path / f"{kind}.pt"
+    m.save(path)
+    torch.load(path, weights_only=True)  # loadable without executing code
+    loaded = load_monitor(path)
+    np.testing.assert_allclose(loaded.score(frames), s, rtol=1e-5, equal_nan=True)
+    assert loaded.threshold(0.05) == pytest.approx(m.threshold(0.05))
+    assert loaded.filter_k_ == m.filter_k_
+    stream = loaded.stream()
+    online = [stream.push(f) for f in raw[:8]]
+    batch = loaded.score(frames[:8])
+    for o, b in zip(online, batch, strict=True):
+        if np.isnan(b):
+            assert o is None
+        else:
+            assert o == pytest.approx(b, rel=1e-4)
+
+
+def test_scoring_never_augments(prepared):
+    frames, _ = prepared
+    m = make("sae", epochs=1).fit(frames)
+    np.testing.assert_array_equal(m.score(frames[:10]), m.score(frames[:10]))
+
+
+def test_registry_and_errors(prepared):
+    assert set(KINDS) <= set(kinds())
+    with pytest.raises(UnknownIdError, match="did you mean 'sae'"):
+        make("sea")
+    with pytest.raises(NotFittedError):
+        make("sae").score(prepared[0][:2])
+    with pytest.raises(DataError):
+        make("sae", calibration_split=1.5).fit(prepared[0])
+    with pytest.raises(DataError):
+        load_monitor("/nonexistent.pt")
+
+
+def test_malicious_file_is_refused(tmp_path):
+    import pickle
+
+    class Evil:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    path = tmp_path / "evil.pt"
+    path.write_bytes(pickle.dumps({"format": "selforacle-monitor", "x": Evil()}))
+    with pytest.raises(DataError):
+        load_monitor(path)
+
+
+def test_calibration_split_and_filter_choice():
+    groups = np.array([0] * 10 + [1] * 10)
+    mask = calibration_mask(groups, 0.2)
+    assert mask.sum() == 4 and mask[8:10].all() and mask[18:20].all()
+    rng = np.random.default_rng(0)
+    white = rng.random(500)
+    smooth = np.convolve(rng.random(520), np.ones(8) / 8, mode="valid")[:500]
+    assert choose_filter_k(white) == 1
+    assert choose_filter_k(smooth) > 3
+
+
+@pytest.mark.parametrize("kind", ["sae", "cae"])
+def test_monitor_separates_corrupted_frames(kind):
+    """Integration: trained on clean synthetic roads, errors on night and noise frames are far higher."""
+    m = make(kind, epochs=6, batch_size=32, seed=0)
+    train = road_frames(200, seed=10)
+    test = road_frames(40, seed=11)
+    m.fit(np.stack([m.preprocess(f) for f in train]))
+    clean = m.score(np.stack([m.preprocess(f) for f in test]))
+    theta = m.threshold(0.05)
+    assert (clean >= theta).mean() <= 0.2
+    for name in ("night", "noise"):
+        bad = m.score(np.stack([m.preprocess(f) for f in CORRUPTIONS[name](test)]))
+        labels = np.r_[np.zeros(len(clean)), np.ones(len(bad))]
+        assert roc_auc_score(labels, np.r_[clean, bad]) >= 0.95, name
+        assert (bad >= theta).mean() >= 0.8, name
+    oracle = OnlineOracle(m, epsilon=0.05, healing_frames=5)
+    states = [oracle.step(f).state for f in CORRUPTIONS["noise"](test[:10])]
+    assert states.count("alarm") >= 5
