@@ -79,7 +79,7 @@ def healing_mask(misbehaviour: np.ndarray, healing: int) -> np.ndarray:
     """True on the healing frames: u_i+1 .. min(u_i+h, n-1) after each episode, less misbehaviour frames."""
     m = np.asarray(misbehaviour, dtype=bool)
     _, ends = episodes(m)
-    return _cover(len(m), ends + 1, ends + healing - 1) & ~m
+    return _cover(len(m), ends + 1, ends + healing) & ~m
 
 
 def label_run(misbehaviour: np.ndarray, *, window: int = 30, reaction: int = 50, healing: int = 60) -> RunLabels:
