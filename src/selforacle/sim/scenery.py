@@ -20,8 +20,8 @@ SOFT_KINDS = frozenset({"bush"})
 #: Offset of mountain guard rails from the centre line [m] (beyond the curb).
 BARRIER_OFFSET = HALF_WIDTH + CURB_WIDTH + 0.6
 #: Terrain grid spacing [m] and margin around the track's bounding box [m].
-TERRAIN_STEP = 6.0
-TERRAIN_MARGIN = 170.0
+TERRAIN_STEP = 8.0
+TERRAIN_MARGIN = 130.0
 #: Below this distance from the centre line the terrain is flat, just under the road [m].
 FLAT_DISTANCE = 9.0
 
@@ -181,8 +181,8 @@ def get_scenery(name: str) -> Scenery:
         placer.scatter("bush", 60, 6.0, 20.0, -1.0, (0.5, 1.0), (0.6, 1.2))
     elif name == "jungle":
         placer.along("sign", 0.0, 0.0, 0.15, 2.2, where=np.abs(track.curvature) > 1 / 30.0)
-        placer.scatter("tree", 1000, 6.5, 55.0, None, (0.4, 0.9), (7.0, 14.0))
-        placer.scatter("bush", 500, near + 0.3, 12.0, None, (0.5, 1.2), (0.8, 1.8))
+        placer.scatter("tree", 750, 6.5, 50.0, None, (0.4, 0.9), (7.0, 14.0))
+        placer.scatter("bush", 320, near + 0.3, 12.0, None, (0.5, 1.2), (0.8, 1.8))
         placer.scatter("rock", 60, near + 0.4, 12.0, None, (0.4, 1.0), (0.5, 1.2))
         placer.along("pole", 80.0, near + 0.2, 0.12, 3.0)
     else:
