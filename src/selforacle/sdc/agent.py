@@ -1,0 +1,112 @@
+"""The agent that drives the simulator (and the real Udacity simulator through the bridge) with a driving model.
+
+Contract (called by `selforacle.sim` and `selforacle.bridge`)::
+
+    agent = load_agent("dave2" | "epoch" | "chauffeur" | "path/to/model.pt", speed_limit=30.0)
+    steering, throttle = agent(frame, telemetry)   # frame: (160, 320, 3) uint8 RGB; telemetry["speed"] in mph
+    agent.reset()                                  # after every simulator restart: forgets the frame history
+
+Throttle follows the paper: throttle = 1 - steering^2 - (speed / speed_limit)^2, clipped to [-1, 1].
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from selforacle.errors import DataError, UnknownIdError
+from selforacle.sdc.models import MODELS
+from selforacle.sdc.preprocessing import DrivingPreprocessing, to_tensor_layout
+from selforacle.sdc.weights import default_weights_path, load_model
+
+#: The speed limit of the throttle rule [mph] (Udacity's top speed).
+SPEED_LIMIT = 30.0
+
+
+def throttle_rule(steering: float, speed: float, speed_limit: float = SPEED_LIMIT) -> float:
+    """The paper's throttle: 1 - steering^2 - (speed / limit)^2, clipped to [-1, 1]."""
+    value = 1.0 - steering * steering - (speed / speed_limit) ** 2
+    return float(min(1.0, max(-1.0, value)))
+
+
+class Agent:
+    """A driving model with its preprocessing and the throttle rule, callable once per frame.
+
+    Parameters
+    ----------
+    model : a driving model in eval mode (see `selforacle.sdc.models`).
+    name : the model's name ('dave2', 'epoch', 'chauffeur').
+    preprocessing : the crop/resize/YUV step the model was trained with.
+    speed_limit : limit of the throttle rule [mph].
+    metadata : what the model file says about itself (params, training summary).
+    """
+
+    def __init__(self, model: nn.Module, name: str, preprocessing: DrivingPreprocessing, *,
+                 speed_limit: float = SPEED_LIMIT, metadata: dict[str, Any] | None = None) -> None:
+        if speed_limit <= 0:
+            raise ValueError(f"speed_limit must be positive, got {speed_limit}")
+        self.model = model.eval()
+        self.name = name
+        self.preprocessing = preprocessing
+        self.speed_limit = float(speed_limit)
+        self.metadata = metadata or {}
+        self.sequence_length = int(getattr(model, "sequence_length", 1))
+        self._history: deque[torch.Tensor] = deque(maxlen=self.sequence_length)
+        self.last_steering = 0.0
+
+    def reset(self) -> None:
+        """Forget the frame history (Chauffeur's LSTM window); call after each simulator restart."""
+        self._history.clear()
+        self.last_steering = 0.0
+
+    def predict(self, frame: np.ndarray) -> float:
+        """Steering for one RGB uint8 frame (160, 320, 3), clipped to [-1, 1]."""
+        frame = np.asarray(frame)
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
+        x = torch.from_numpy(to_tensor_layout(self.preprocessing(frame))).unsqueeze(0)
+        with torch.inference_mode():
+            if self.name == "chauffeur":
+                self._history.append(self.model.frame_features(x)[0])
+                steering = float(self.model.head(torch.stack(list(self._history)).unsqueeze(0))[0, -1])
+            else:
+                steering = float(self.model(x)[0])
+        return float(min(1.0, max(-1.0, steering)))
+
+    def __call__(self, frame: np.ndarray, telemetry: dict[str, Any]) -> tuple[float, float]:
+        """(steering, throttle) for one frame and its telemetry (uses telemetry['speed'] in mph)."""
+        steering = self.predict(frame)
+        self.last_steering = steering
+        speed = float(telemetry.get("speed", 0.0) or 0.0)
+        return steering, throttle_rule(steering, speed, self.speed_limit)
+
+    def __repr__(self) -> str:
+        return f"Agent({self.name!r}, speed_limit={self.speed_limit})"
+
+
+def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Agent:
+    """An Agent from a model name (shipped default weights) or a model file written by `sdc train`.
+
+    Raises UnknownIdError for a name that is neither a model nor an existing file, DataError for a missing or
+    invalid file (a path-like spec: one with a separator or a .pt suffix).
+    """
+    text = str(spec)
+    if text in MODELS:
+        path = default_weights_path(text)
+        if not path.is_file():
+            raise DataError(f"no default weights for {text!r} at {path}; train them with "
+                            "`python benchmarks/train_default_models.py` (see docs/driving-models.md)")
+    else:
+        path = Path(text)
+        if not path.is_file():
+            if os.sep in text or "/" in text or path.suffix == ".pt":
+                raise DataError(f"driving-model file not found: {path}")
+            raise UnknownIdError("agent", text, (*MODELS, "PATH.pt"))
+    model, prep, meta = load_model(path)
+    return Agent(model, meta["model"], prep, speed_limit=speed_limit, metadata=meta)
