@@ -1,0 +1,201 @@
+"""The paper's grid of simulations: every driving model on every track under every condition (3 x 3 x 8 = 72).
+
+Each run drives `laps` laps with the agent, records every frame (Udacity format plus the simulator's columns)
+into OUT/recordings/<model>-<track>-<condition>/, and writes OUT/recordings/<...>/run.json when it finishes;
+a later call skips runs with a run.json (resumable). Misbehaviour episodes are counted from the recording
+(a rising edge of the `misbehaviour` column; a crash when `crashed` is set in the episode, else an OBE), so the
+table does not depend on how the run was produced. The table goes to OUT/grid.csv and OUT/grid.md.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from tqdm import tqdm
+
+from selforacle.data.recordings import read_log
+from selforacle.fileio import atomic_write_csv, atomic_write_json, atomic_write_text
+from selforacle.sdc.agent import load_agent
+from selforacle.sdc.models import MODELS
+from selforacle.sim.conditions import CONDITIONS, check_condition
+from selforacle.sim.tracks import TRACKS, check_direction, check_track
+
+GRID_COLUMNS = ("model", "track", "condition", "direction", "laps", "frames", "seconds", "obes", "crashes",
+                "misbehaviours", "recording")
+
+
+@dataclass(frozen=True)
+class GridRun:
+    """One cell of the grid."""
+
+    model: str
+    track: str
+    condition: str
+    direction: str = "normal"
+
+    @property
+    def name(self) -> str:
+        suffix = "" if self.direction == "normal" else f"-{self.direction}"
+        return f"{self.model}-{self.track}-{self.condition}{suffix}"
+
+
+def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
+    """(OBEs, crashes) in a recording's log: one episode per run of consecutive misbehaviour frames."""
+    if "misbehaviour" not in log:
+        return 0, 0
+    flag = pd.to_numeric(log["misbehaviour"], errors="coerce").fillna(0).to_numpy() > 0
+    crashed = (pd.to_numeric(log["crashed"], errors="coerce").fillna(0).to_numpy() > 0
+               if "crashed" in log else np.zeros(len(log), dtype=bool))
+    obes = crashes = 0
+    start = None
+    for i, on in enumerate(np.append(flag, False)):
+        if on and start is None:
+            start = i
+        elif not on and start is not None:
+            if crashed[start:i].any():
+                crashes += 1
+            else:
+                obes += 1
+            start = None
+    return obes, crashes
+
+
+def drive(agent: Any, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
+          max_seconds: float | None = None, seed: int = 0) -> dict[str, Any]:
+    """Drive `laps` laps with `agent` and record them into `out_dir`; uses the simulator's runner when present.
+
+    Falls back to a local loop on `selforacle.sim.simulator.Simulator` (the same recording format).
+    """
+    try:
+        from selforacle.sim.runner import run_simulation
+    except ImportError:
+        run_simulation = None
+    if run_simulation is not None:
+        wanted = {"track": track, "condition": condition, "laps": laps, "agent": agent, "out_dir": out_dir,
+                  "direction": direction, "max_seconds": max_seconds, "seed": seed, "progress": False}
+        accepted = inspect.signature(run_simulation).parameters
+        result = run_simulation(**{k: v for k, v in wanted.items() if k in accepted})
+        return result if isinstance(result, dict) else {}
+    return _drive_local(agent, track, condition, direction, laps, out_dir, max_seconds=max_seconds, seed=seed)
+
+
+def _drive_local(agent: Any, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
+                 max_seconds: float | None, seed: int) -> dict[str, Any]:
+    from selforacle.sim.recorder import SimRecorder
+    from selforacle.sim.simulator import Simulator
+
+    with Simulator(track, condition, direction, seed=seed) as sim, SimRecorder(out_dir) as recorder:
+        frames, telemetry = sim.reset()
+        if hasattr(agent, "reset"):
+            agent.reset()
+        limit = max_seconds if max_seconds is not None else laps * sim.track.length / 4.0  # >= 4 m/s on average
+        while sim.laps_completed < laps and sim.time_s < limit:
+            steering, throttle = agent(frames["center"], telemetry)
+            recorder.write(frames, telemetry, steering, throttle, 0.0)
+            frames, telemetry = sim.step(steering, throttle)
+            if telemetry["restarted"] and hasattr(agent, "reset"):
+                agent.reset()
+        return {"laps_completed": sim.laps_completed, "obes": sim.obes, "crashes": sim.crashes,
+                "seconds": sim.time_s}
+
+
+def plan(models: Sequence[str] = tuple(MODELS), tracks: Sequence[str] = TRACKS,
+         conditions: Sequence[str] = CONDITIONS, directions: Sequence[str] = ("normal",)) -> list[GridRun]:
+    """The runs of a (possibly restricted) grid, in model, track, condition order; names are checked."""
+    for m in models:
+        if m not in MODELS and not Path(m).is_file():
+            load_agent(m)  # raises the right error
+    for t in tracks:
+        check_track(t)
+    for c in conditions:
+        check_condition(c)
+    for d in directions:
+        check_direction(d)
+    return [GridRun(m, t, c, d) for m in models for t in tracks for c in conditions for d in directions]
+
+
+def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, max_seconds: float | None = None,
+             seed: int = 0, progress: bool = True,
+             agent_factory: Callable[[str], Any] | None = None) -> pd.DataFrame:
+    """Drive every run not yet finished, then write grid.csv / grid.md over all finished runs of `runs`."""
+    out = Path(out)
+    rec_root = out / "recordings"
+    rec_root.mkdir(parents=True, exist_ok=True)
+    factory = agent_factory or (lambda spec: load_agent(spec))
+    agents: dict[str, Any] = {}
+    bar = tqdm(runs, desc="grid", unit="run", disable=not progress)
+    for run in bar:
+        target = rec_root / run.name
+        marker = target / "run.json"
+        if marker.is_file():
+            continue
+        bar.set_postfix_str(run.name)
+        if run.model not in agents:
+            agents.clear()  # one model in memory at a time
+            agents[run.model] = factory(run.model)
+        partial = rec_root / f".{run.name}.partial"
+        shutil.rmtree(partial, ignore_errors=True)
+        started = time.perf_counter()
+        result = drive(agents[run.model], run.track, run.condition, run.direction, laps, partial,
+                       max_seconds=max_seconds, seed=seed)
+        shutil.rmtree(target, ignore_errors=True)
+        os.replace(partial, target)
+        log = read_log(target)
+        obes, crashes = count_episodes(log)
+        atomic_write_json(marker, {
+            "model": run.model, "track": run.track, "condition": run.condition, "direction": run.direction,
+            "laps": laps, "frames": len(log), "obes": obes, "crashes": crashes,
+            "laps_completed": result.get("laps_completed"), "wall_seconds": round(time.perf_counter() - started, 1),
+            "sim_seconds": float(log["time_s"].iloc[-1]) if "time_s" in log else None,
+        })
+    table = collect_table(out, runs)
+    atomic_write_csv(out / "grid.csv", table)
+    atomic_write_text(out / "grid.md", markdown_table(table))
+    return table
+
+
+def collect_table(out: Path, runs: Sequence[GridRun]) -> pd.DataFrame:
+    """One row per finished run of `runs` (those with a run.json)."""
+    rows = []
+    for run in runs:
+        marker = out / "recordings" / run.name / "run.json"
+        if not marker.is_file():
+            continue
+        info = json.loads(marker.read_text())
+        rows.append({"model": run.model, "track": run.track, "condition": run.condition, "direction": run.direction,
+                     "laps": info["laps"], "frames": info["frames"],
+                     "seconds": info.get("sim_seconds") or math.nan, "obes": info["obes"],
+                     "crashes": info["crashes"], "misbehaviours": info["obes"] + info["crashes"],
+                     "recording": f"recordings/{run.name}"})
+    return pd.DataFrame(rows, columns=list(GRID_COLUMNS))
+
+
+def markdown_table(table: pd.DataFrame) -> str:
+    """Misbehaviours (OBEs + crashes) as model x track rows and condition columns, plus totals."""
+    if table.empty:
+        return "No finished runs.\n"
+    conditions = [c for c in CONDITIONS if c in set(table["condition"])]
+    lines = ["| model | track | direction | " + " | ".join(conditions) + " | total |",
+             "|---|---|---|" + "---|" * (len(conditions) + 1)]
+    for (model, track, direction), group in table.groupby(["model", "track", "direction"], sort=False):
+        cells = []
+        for c in conditions:
+            row = group[group["condition"] == c]
+            cells.append("" if row.empty else f"{int(row['obes'].iloc[0])}/{int(row['crashes'].iloc[0])}")
+        total = f"{int(group['obes'].sum())}/{int(group['crashes'].sum())}"
+        lines.append(f"| {model} | {track} | {direction} | " + " | ".join(cells) + f" | {total} |")
+    lines.append("")
+    lines.append(f"Cells are OBEs/crashes; {len(table)} runs, {int(table['misbehaviours'].sum())} misbehaviours "
+                 f"in total, {int(table['frames'].sum())} frames.")
+    return "\n".join(lines) + "\n"
