@@ -57,3 +57,4 @@ register("dae", "selforacle.monitors.dae:DAE", description="deep dense autoencod
 register("cae", "selforacle.monitors.cae:CAE", description="convolutional autoencoder")
 register("vae", "selforacle.monitors.vae:VAE", description="variational autoencoder with KL term")
 register("lstm", "selforacle.monitors.lstm:LSTM", description="sequence-based: previous k frames predict the current")
+register("deeproad", "selforacle.monitors.deeproad:DeepRoad", description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
