@@ -47,6 +47,9 @@ class ExpertDriver:
         self._hint: int | None = None
         self._steer = 0.0
 
+    def __repr__(self) -> str:
+        return f"ExpertDriver({self.track.name!r}, noise={self.noise}, recoveries={self.recoveries})"
+
     def reset(self) -> None:
         """Forget the lateral drift (after a restart)."""
         self._offset = self._excursion = self._excursion_target = self._excursion_timer = 0.0

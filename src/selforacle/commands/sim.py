@@ -1,0 +1,129 @@
+"""`selforacle sim`: collect training data, run an agent, preview conditions (argument parsing only)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from collections.abc import Callable
+from functools import wraps
+from typing import Any
+
+import click
+
+from selforacle.errors import SelfOracleError
+
+TRACK_HELP = "lake, jungle or mountain"
+CONDITION_HELP = "nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, daynight+fog"
+
+
+def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Turn SelfOracleError (unknown track/condition, bad agent, missing file) into one line and exit 2."""
+
+    @wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except SelfOracleError as exc:
+            click.echo(f"Error: {exc}", err=True)
+            sys.exit(2)
+
+    return wrapper
+
+
+def _check_names(track: str, condition: str | None = None) -> None:
+    from selforacle.sim.conditions import check_condition
+    from selforacle.sim.tracks import check_track
+
+    check_track(track)
+    if condition is not None:
+        check_condition(condition)
+
+
+@click.group()
+def sim() -> None:
+    """The embedded driving simulator: training data, autonomous runs, condition previews."""
+
+
+@sim.command()
+@click.option("--track", required=True, help=TRACK_HELP)
+@click.option("--laps", type=click.IntRange(min=1), default=10, show_default=True)
+@click.option("--direction", type=click.Choice(["normal", "reverse", "both"]), default="normal", show_default=True)
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="recording folder to write")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--quiet", is_flag=True, help="no progress bar")
+@_one_line_errors
+def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: bool) -> None:
+    """Training mode: the expert drives LAPS nominal laps; all three cameras are recorded."""
+    _check_names(track)
+    from selforacle.sim.runner import collect as collect_laps
+
+    for s in collect_laps(track, laps, out, direction=direction, seed=seed, progress=not quiet):
+        click.echo(f"{s.track}/{s.direction}: {s.frames} frames, {s.laps} laps, {s.obes} OBEs, "
+                   f"{s.crashes} crashes, {s.wall_seconds:.0f} s")
+    click.echo(f"recording written to {out}")
+
+
+@sim.command()
+@click.option("--track", required=True, help=TRACK_HELP)
+@click.option("--condition", default="nominal", show_default=True, help=CONDITION_HELP)
+@click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option("--agent", required=True, help="expert, constant:STEERING, or a driving-model name or file")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="recording folder to write")
+@click.option("--direction", type=click.Choice(["normal", "reverse"]), default="normal", show_default=True)
+@click.option("--speed-limit", type=click.FloatRange(min=1.0, max=30.0), default=30.0, show_default=True,
+              help="mph")
+@click.option("--monitor", "monitor", type=click.Path(dir_okay=False), default=None,
+              help="fitted monitor file to attach as a live online oracle")
+@click.option("--epsilon", type=click.FloatRange(min=0.0, max=1.0, min_open=True, max_open=True), default=0.05,
+              show_default=True, help="false-alarm rate of the oracle's threshold")
+@click.option("--healing", type=click.Choice(["none", "slow", "stop"]), default="none", show_default=True)
+@click.option("--max-seconds", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="end after this many simulated seconds even if the laps are not done")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--cameras", default="center", show_default=True, help="comma-separated: center,left,right")
+@click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
+@click.option("--quiet", is_flag=True, help="no progress bar")
+@_one_line_errors
+def run(track: str, condition: str, laps: int, agent: str, out: str, direction: str, speed_limit: float,
+        monitor: str | None, epsilon: float, healing: str, max_seconds: float | None, seed: int, cameras: str,
+        as_json: bool, quiet: bool) -> None:
+    """Autonomous mode: AGENT drives LAPS laps under CONDITION, every frame recorded."""
+    _check_names(track, condition)
+    if healing != "none" and monitor is None:
+        raise click.UsageError("--healing needs --monitor")
+    oracle = None
+    if monitor is not None:
+        from selforacle.monitors import load_monitor
+        from selforacle.oracle import OnlineOracle
+
+        oracle = OnlineOracle(load_monitor(monitor), epsilon=epsilon)
+    from selforacle.sim.runner import run_simulation
+
+    cams = tuple(c.strip() for c in cameras.split(",") if c.strip())
+    summary = run_simulation(track, condition, laps, agent, out, direction=direction, speed_limit=speed_limit,
+                             oracle=oracle, healing=healing, max_seconds=max_seconds, seed=seed, cameras=cams,
+                             progress=not quiet)
+    if as_json:
+        click.echo(json.dumps(summary.to_dict(), default=str))
+    else:
+        click.echo(f"{summary.track}/{summary.condition}/{summary.direction}: {summary.frames} frames, "
+                   f"{summary.laps} laps, {summary.obes} OBEs, {summary.crashes} crashes, "
+                   f"{summary.alarms} alarm frames, {summary.wall_seconds:.0f} s wall; recording in {out}")
+
+
+@sim.command()
+@click.option("--track", required=True, help=TRACK_HELP)
+@click.option("--condition", default="nominal", show_default=True, help=CONDITION_HELP)
+@click.option("--out", "out", required=True, type=click.Path(dir_okay=False), help="PNG file to write")
+@click.option("--direction", type=click.Choice(["normal", "reverse"]), default="normal", show_default=True)
+@click.option("--period", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
+              help="intensity cycle length [s]")
+@click.option("--seed", type=int, default=0, show_default=True)
+@_one_line_errors
+def preview(track: str, condition: str, out: str, direction: str, period: float, seed: int) -> None:
+    """Write a contact sheet of 8 frames across one intensity cycle."""
+    _check_names(track, condition)
+    from selforacle.sim.preview import write_preview
+
+    path = write_preview(track, condition, out, direction=direction, period_s=period, seed=seed, scale=0.75)
+    click.echo(f"preview written to {path}")

@@ -1,0 +1,65 @@
+"""Agent specs for `sim run --agent`: 'expert', 'constant:STEERING', or a driving model (delegated to sdc).
+
+An agent is any callable ``agent(frame, telemetry) -> (steering, throttle)``: frame is the centre camera,
+uint8 (160, 320, 3) RGB (None when rendering is off), telemetry the simulator's dict (speed in mph);
+steering in [-1, 1] (positive = right), throttle in [-1, 1] (negative = brake). An optional ``reset()`` is
+called after every automatic restart.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from selforacle.errors import SelfOracleError
+from selforacle.sim.expert import ExpertDriver
+from selforacle.sim.tracks import Track
+
+Agent = Callable[[np.ndarray | None, dict[str, Any]], tuple[float, float]]
+
+
+class ConstantAgent:
+    """Always the same steering; full throttle below the speed limit, none above it."""
+
+    def __init__(self, steering: float, *, speed_limit: float = 30.0) -> None:
+        if not -1.0 <= steering <= 1.0:
+            raise ValueError(f"constant steering must be in [-1, 1], got {steering}")
+        self.steering = float(steering)
+        self.speed_limit = speed_limit
+
+    def __call__(self, frame: np.ndarray | None, telemetry: dict[str, Any]) -> tuple[float, float]:
+        return self.steering, 1.0 if float(telemetry["speed"]) < self.speed_limit else 0.0
+
+    def __repr__(self) -> str:
+        return f"ConstantAgent({self.steering})"
+
+
+def make_agent(spec: str | Agent, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
+               fps: float = 12.0, training: bool = False) -> Agent:
+    """Turn an agent spec into a callable; a callable is returned as it is.
+
+    'expert' is the pure-pursuit driver (with edge recoveries only in training mode); 'constant:S' steers S;
+    anything else goes to `selforacle.sdc.agent.load_agent(spec, speed_limit=...)`.
+    """
+    if callable(spec):
+        return spec
+    text = str(spec)
+    if text == "expert":
+        return ExpertDriver(track, speed_limit=speed_limit, seed=seed, fps=fps,
+                            noise=1.0 if training else 0.5, recoveries=training)
+    if text.startswith("constant:"):
+        try:
+            value = float(text.split(":", 1)[1])
+        except ValueError:
+            raise SelfOracleError(f"bad agent {text!r}: expected constant:STEERING with a number in [-1, 1]") from None
+        if not -1.0 <= value <= 1.0:
+            raise SelfOracleError(f"bad agent {text!r}: constant steering must be in [-1, 1]")
+        return ConstantAgent(value, speed_limit=speed_limit)
+    try:
+        from selforacle.sdc.agent import load_agent
+    except ImportError as exc:
+        raise SelfOracleError(f"agent {text!r} needs a driving model, but selforacle.sdc.agent cannot be "
+                              f"imported ({exc}); use 'expert' or 'constant:STEERING'") from None
+    return load_agent(text, speed_limit=speed_limit)

@@ -1,0 +1,50 @@
+"""Write simulator runs as Udacity-format recordings (thin layer on `selforacle.data.recordings`)."""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
+
+
+class SimRecorder:
+    """One row per frame: images of the rendered cameras, the command, and the simulator's own columns."""
+
+    def __init__(self, out_dir: str | os.PathLike, *, monitor: bool = False) -> None:
+        columns = SIM_COLUMNS + (MONITOR_COLUMNS if monitor else ())
+        self.monitor = monitor
+        self.writer = RecordingWriter(out_dir, columns)
+        self.root = self.writer.root
+
+    def write(self, frames: dict[str, np.ndarray], telemetry: dict[str, Any], steering: float, throttle: float,
+              brake: float, oracle_step: Any = None) -> None:
+        """Append the frame's images and row (throttle >= 0 and brake >= 0, as Udacity writes them)."""
+        fields: dict[str, object] = {
+            "steering": float(steering), "throttle": float(max(throttle, 0.0)), "brake": float(brake),
+            "speed": float(telemetry["speed"]),
+        }
+        for key in SIM_COLUMNS:
+            fields[key] = telemetry[key]
+        fields["time_s"] = round(float(telemetry["time_s"]), 4)
+        if self.monitor:
+            loss = getattr(oracle_step, "loss", None)
+            score = getattr(oracle_step, "score", None)
+            fields["loss"] = "" if loss is None or loss != loss else float(loss)
+            fields["score"] = "" if score is None else float(score)
+            fields["alarm"] = int(bool(getattr(oracle_step, "alarm", False)))
+        center = frames.get("center")
+        if center is None:
+            raise ValueError("a recording needs the centre camera")
+        self.writer.write(center, frames.get("left"), frames.get("right"), **fields)
+
+    def close(self) -> None:
+        self.writer.close()
+
+    def __enter__(self) -> SimRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,185 @@
+"""Runs of the simulator: autonomous mode (`run_simulation`) and training mode (`collect`).
+
+A run drives until `laps` laps are done, or `max_seconds` simulated seconds (default: three times the time of
+the requested laps at 30 mph, so a car that keeps failing still ends). With an online oracle attached, each
+centre frame is scored before the agent acts; with `healing` 'slow' the speed limit drops to `SLOW_MPH`
+while healing is active, with 'stop' the car brakes to a halt. Healing starts on an alarm and ends when the
+filtered score falls back below the threshold.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from selforacle.errors import UnknownIdError
+from selforacle.sim.agents import Agent, make_agent
+from selforacle.sim.recorder import SimRecorder
+from selforacle.sim.simulator import CAMERAS, Simulator
+from selforacle.sim.tracks import lap_seconds
+
+HEALING: tuple[str, ...] = ("none", "slow", "stop")
+#: Speed limit while the 'slow' healing action is active [mph].
+SLOW_MPH = 10.0
+
+
+@dataclass
+class RunSummary:
+    """What a run did: frames, whole laps, OBE and crash episodes, alarms, simulated and wall time."""
+
+    track: str
+    condition: str
+    direction: str
+    frames: int
+    laps: int
+    obes: int
+    crashes: int
+    misbehaviour_frames: int
+    alarms: int
+    sim_seconds: float
+    wall_seconds: float
+    out_dir: str | None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def fps(self) -> float:
+        """Simulated frames per wall-clock second."""
+        return self.frames / self.wall_seconds if self.wall_seconds > 0 else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "fps": self.fps}
+
+
+def limit_speed(throttle: float, speed: float, limit: float) -> tuple[float, float]:
+    """Enforce a speed limit [mph] on a throttle command: returns (throttle >= 0 or 0, brake)."""
+    brake = 0.0
+    if throttle < 0:
+        brake, throttle = -throttle, 0.0
+    if speed > limit:
+        throttle = 0.0
+        brake = max(brake, min(1.0, 0.1 * (speed - limit)))
+    return throttle, brake
+
+
+def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="lap", bar_format="{l_bar}{bar}| {n:.2f}/{total} laps {postfix}")
+
+
+def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None, oracle: Any = None,
+          healing: str = "none", speed_limit: float = 30.0, max_seconds: float | None = None,
+          progress: Any = None) -> dict[str, int]:
+    """Drive `sim` with `agent` from its current state; returns counts of frames, misbehaviour frames, alarms."""
+    if healing not in HEALING:
+        raise UnknownIdError("healing action", healing, HEALING)
+    limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
+    start_frame, start_progress = sim.frame, sim.progress
+    frames, tel = sim.observe(), sim.telemetry
+    counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0}
+    healing_on = False
+    reset_agent = getattr(agent, "reset", None)
+    while True:
+        step = oracle.step(frames["center"]) if oracle is not None else None
+        if step is not None:
+            if step.alarm:
+                healing_on = True
+            elif step.score is not None and step.score < step.threshold:
+                healing_on = False
+            counts["alarms"] += int(step.alarm)
+        steering, throttle = agent(frames.get("center"), tel)
+        limit = SLOW_MPH if healing == "slow" and healing_on else speed_limit
+        throttle, brake = limit_speed(float(throttle), float(tel["speed"]), limit)
+        if healing == "stop" and healing_on:
+            throttle, brake = 0.0, 1.0
+        if recorder is not None:
+            recorder.write(frames, tel, steering, throttle, brake, step)
+        counts["frames"] += 1
+        counts["misbehaviour_frames"] += int(tel["misbehaviour"])
+        frames, tel = sim.step(steering, throttle, brake)
+        if tel["restarted"]:
+            if oracle is not None:
+                oracle.reset()
+            healing_on = False
+            if callable(reset_agent):
+                reset_agent()
+        done_laps = (sim.progress - start_progress) / sim.track.length
+        if progress is not None and sim.frame % 12 == 0:
+            progress.n = round(min(max(done_laps, 0.0), laps), 2)
+            progress.set_postfix_str(f"obe {sim.obes} crash {sim.crashes}", refresh=True)
+        if done_laps >= laps or (sim.frame - start_frame) * sim.dt >= limit_s:
+            break
+    return counts
+
+
+def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, out_dir: str | os.PathLike | None,
+                   *, direction: str = "normal", speed_limit: float = 30.0, oracle: Any = None,
+                   healing: str = "none", max_seconds: float | None = None, seed: int = 0,
+                   cameras: tuple[str, ...] = ("center",), progress: bool = True, render: bool = True,
+                   fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0) -> RunSummary:
+    """Autonomous mode: drive `laps` laps of `track` under `condition`, recording every frame to `out_dir`.
+
+    `agent` is a callable or a spec ('expert', 'constant:S', a driving-model name or file); `oracle` an
+    `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` records nothing. Returns a RunSummary.
+    """
+    if healing not in HEALING:
+        raise UnknownIdError("healing action", healing, HEALING)
+    if laps < 1:
+        raise ValueError(f"laps must be >= 1, got {laps}")
+    cams = tuple(dict.fromkeys(("center", *cameras))) if render else ()
+    for cam in cams:
+        if cam not in CAMERAS:
+            raise UnknownIdError("camera", cam, CAMERAS)
+    t0 = time.perf_counter()
+    sim = Simulator(track, condition, direction, seed=seed, fps=fps, cameras=cams or ("center",), render=render,
+                    period_s=period_s, daynight_period_s=period_s, restart_pause_s=restart_pause_s)
+    pilot = make_agent(agent, sim.track, speed_limit=speed_limit, seed=seed, fps=fps)
+    recorder = SimRecorder(out_dir, monitor=oracle is not None) if out_dir is not None and render else None
+    bar = _progress_bar(progress, laps, f"{track}/{condition}/{direction}")
+    try:
+        counts = drive(sim, pilot, laps, recorder=recorder, oracle=oracle, healing=healing,
+                       speed_limit=speed_limit, max_seconds=max_seconds, progress=bar)
+    finally:
+        if recorder is not None:
+            recorder.close()
+        if bar is not None:
+            bar.close()
+        sim.close()
+    return RunSummary(sim.track_name, condition, direction, counts["frames"], sim.laps_completed, sim.obes,
+                      sim.crashes, counts["misbehaviour_frames"], counts["alarms"], sim.time_s,
+                      time.perf_counter() - t0, None if recorder is None else str(out_dir),
+                      {"healing": healing, "seed": seed, "agent": repr(pilot)})
+
+
+def collect(track: str, laps: int, out_dir: str | os.PathLike, *, direction: str = "normal", seed: int = 0,
+            progress: bool = True, fps: float = 12.0) -> list[RunSummary]:
+    """Training mode: the expert (with noise and edge recoveries) drives nominal laps, all three cameras.
+
+    `direction` 'both' drives the laps in the normal direction, then in reverse, into one recording (the
+    `direction` column tells them apart).
+    """
+    directions = ("normal", "reverse") if direction == "both" else (direction,)
+    recorder = SimRecorder(out_dir)
+    summaries = []
+    try:
+        for k, d in enumerate(directions):
+            t0 = time.perf_counter()
+            sim = Simulator(track, "nominal", d, seed=seed + k, fps=fps, cameras=CAMERAS)
+            expert = make_agent("expert", sim.track, seed=seed + k, fps=fps, training=True)
+            bar = _progress_bar(progress, laps, f"collect {track}/{d}")
+            try:
+                counts = drive(sim, expert, laps, recorder=recorder, progress=bar)
+            finally:
+                if bar is not None:
+                    bar.close()
+                sim.close()
+            summaries.append(RunSummary(sim.track_name, "nominal", d, counts["frames"], sim.laps_completed,
+                                        sim.obes, sim.crashes, counts["misbehaviour_frames"], 0, sim.time_s,
+                                        time.perf_counter() - t0, str(out_dir)))
+    finally:
+        recorder.close()
+    return summaries
