@@ -28,7 +28,10 @@ def _where(i: int, lines: np.ndarray | None) -> str:
 
 
 def _text(col: pd.Series) -> pd.Series:
-    return col.map(lambda v: "" if v is None or (isinstance(v, float) and np.isnan(v)) else str(v).strip())
+    """Cells as stripped strings ('' for missing), converting each distinct value once."""
+    codes, uniques = pd.factorize(col.to_numpy(dtype=object), use_na_sentinel=True)
+    cleaned = np.array([str(v).strip() for v in uniques] + [""], dtype=object)  # code -1 (missing) -> ""
+    return pd.Series(cleaned[codes], index=col.index, dtype=object)
 
 
 def _numbers(col: pd.Series, name: str, lines: np.ndarray | None, *, allow_empty: bool) -> np.ndarray:
@@ -76,10 +79,10 @@ def _misbehaviour(col: pd.Series, lines: np.ndarray | None) -> np.ndarray:
 
 def _run_order(runs: pd.Series) -> pd.Series:
     """Sort key of the run names: numeric when every name is an integer, else the names themselves."""
-    as_int = pd.to_numeric(runs, errors="coerce")
-    finite = np.isfinite(as_int.to_numpy(dtype=np.float64))
-    if finite.all() and (as_int == np.floor(as_int)).all():
-        return as_int
+    names = pd.unique(runs.to_numpy(dtype=object))
+    as_num = pd.to_numeric(pd.Series(names, dtype=object), errors="coerce").to_numpy(dtype=np.float64)
+    if np.isfinite(as_num).all() and (as_num == np.floor(as_num)).all():
+        return runs.map(dict(zip(names, as_num, strict=True)))
     return runs
 
 
