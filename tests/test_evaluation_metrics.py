@@ -36,6 +36,13 @@ def test_consecutive_alarming_normal_windows_count_once():
     assert (m["fp"], m["tn"], m["normal_windows"]) == (2, 1, 5)
 
 
+def test_row_order_of_the_window_table_does_not_matter():
+    w = table([("r", "N", 0, 5), ("r", "N", 3, 5), ("s", "N", 3, 5), ("r", "N", 6, 0), ("s", "N", 0, 5)])
+    shuffled = w.iloc[[4, 2, 1, 3, 0]]
+    assert annotate(shuffled, 1.0)["counted_as"].tolist() == ["fp", "suppressed", "suppressed", "tn", "fp"]
+    assert metrics_at(shuffled, 1.0) == metrics_at(w, 1.0)
+
+
 def test_suppression_needs_adjacency_and_the_same_run():
     # a gap of one frame between the windows, then a window of another run at the "next" position
     w = table([("r", "N", 0, 5), ("r", "N", 4, 5), ("s", "N", 7, 5), ("s", "N", 10, 5)])

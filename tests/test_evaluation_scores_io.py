@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from selforacle.errors import DataError, SelfOracleError
 from selforacle.evaluation.scores_io import check_scores, read_scores, split_runs
@@ -71,3 +73,23 @@ def test_csv_errors_carry_the_path_and_the_file_line(tmp_path):
         read_scores(path)
     with pytest.raises(DataError, match="no such file"):
         read_scores(tmp_path / "none.csv")
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["a", "b", "10", "9"]), st.integers(-50, 50), st.booleans(),
+                          st.one_of(st.none(), st.floats(-1e6, 1e6, allow_nan=False))), max_size=30))
+def test_csv_round_trip_equals_the_dataframe_path(tmp_path_factory, rows):
+    seen, unique = set(), []
+    for r in rows:
+        if (r[0], r[1]) not in seen:
+            seen.add((r[0], r[1]))
+            unique.append(r)
+    if not unique:
+        return
+    df = pd.DataFrame([(run, f, int(m), np.nan if x is None else x) for run, f, m, x in unique],
+                      columns=["run", "frame", "misbehaviour", "loss"])
+    path = tmp_path_factory.mktemp("csv") / "s.csv"
+    df.to_csv(path, index=False)  # NaN -> empty cell
+    from_csv, from_df = read_scores(path), check_scores(df)
+    assert from_csv[["run", "frame", "misbehaviour"]].equals(from_df[["run", "frame", "misbehaviour"]])
+    np.testing.assert_array_equal(from_csv["loss"].to_numpy(), from_df["loss"].to_numpy())

@@ -46,12 +46,13 @@ def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
     out = np.full(n, np.nan)
     if n < 2:
         return out
-    run = windows["run"].to_numpy()
+    run = pd.factorize(windows["run"].to_numpy(dtype=object))[0]
     normal = (windows["kind"] == NORMAL).to_numpy()
     first = windows["first_pos"].to_numpy()
     last = windows["last_pos"].to_numpy()
     score = windows["score"].to_numpy(dtype=np.float64)
-    idx = np.flatnonzero(normal)  # windows are sorted by run, then position; take the previous *normal* window
+    order = np.lexsort((first, run))  # by run, then position, whatever order the table came in
+    idx = order[normal[order]]  # normal windows only: the previous *normal* window is the candidate
     if len(idx) < 2:
         return out
     cur, prev = idx[1:], idx[:-1]
@@ -135,7 +136,7 @@ def _assemble(counts: dict[str, int], aucs: tuple[float | None, float | None], n
 def metrics_sweep(windows: pd.DataFrame, thetas: Iterable[float]) -> pd.DataFrame:
     """One row per theta: `theta` and the `METRIC_KEYS` (null = NaN; AUCs are threshold-free, equal on every row).
 
-    The window table must be in run, then position order, as `label_scores` returns it.
+    The window table may come in any row order: adjacency is found by run and position.
     """
     t = np.asarray(list(thetas), dtype=np.float64)
     counts = counts_at(windows, t)
