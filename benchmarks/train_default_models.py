@@ -1,11 +1,11 @@
 """Produce the shipped default weights (src/selforacle/weights/{dave2,epoch,chauffeur}.pt) in one command.
 
-    .venv/bin/python benchmarks/train_default_models.py [--data DIR] [--laps 2] [--models dave2 epoch chauffeur]
+    .venv/bin/python benchmarks/train_default_models.py [--data DIR] [--laps 1] [--models dave2 epoch chauffeur]
 
 1. Nominal training data: every track in both directions, `--laps` laps each, three cameras, recorded by the
    simulator's expert driver into DIR/<track>-<direction>/ (default runs/sdc-training, git-ignored) (skipped when that recording is already there). It
-   uses `selforacle sim collect` when the simulator provides it, else drives the expert itself with
-   `selforacle.sim.simulator.Simulator` (same format, same columns).
+   is what `selforacle sim collect --track T --laps N --direction D` does (`selforacle.sim.runner.collect`),
+   one recording per track and direction, seed 10 * track index + direction index.
 2. Each model is trained on all six recordings with the settings below and written to the package's weights
    folder; the training time is printed and stored in each file's metadata (`selforacle sdc info FILE`).
 """
@@ -14,52 +14,23 @@ from __future__ import annotations
 
 import argparse
 import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 WEIGHTS = ROOT / "src" / "selforacle" / "weights"
-#: Settings of the default models: (epochs, samples per epoch, subsample, extra model params).
+#: TrainingConfig overrides of the default models: bounded epochs so that each trains in minutes on 2 cores
+#: (Chauffeur's samples are windows of 10 frames, each frame a target).
 SETTINGS: dict[str, dict] = {
-    "dave2": {"epochs": 12, "samples_per_epoch": 12000},
-    "epoch": {"epochs": 8, "samples_per_epoch": 6000},
-    "chauffeur": {"epochs": 8, "samples_per_epoch": 1500, "batch_size": 16},
+    "dave2": {"epochs": 10, "samples_per_epoch": 8000},
+    "epoch": {"epochs": 6, "samples_per_epoch": 3000},
+    "chauffeur": {"epochs": 6, "samples_per_epoch": 600, "batch_size": 16},
 }
-
-
-def _collect_with_expert(track: str, direction: str, laps: int, out: Path, seed: int) -> None:
-    """Fallback collector: the simulator's expert driver, three cameras, Udacity format with SIM_COLUMNS."""
-    from tqdm import tqdm
-
-    from selforacle.data.recordings import SIM_COLUMNS, RecordingWriter
-    from selforacle.sim.expert import ExpertDriver
-    from selforacle.sim.simulator import Simulator
-
-    tmp = out.with_name(out.name + ".partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    with Simulator(track, "nominal", direction, seed=seed, cameras=("center", "left", "right")) as sim:
-        frames, tel = sim.reset()
-        expert = ExpertDriver(sim.track, seed=seed, fps=sim.fps)
-        bar = tqdm(total=laps, desc=f"collect {track}-{direction}", unit="lap")
-        with RecordingWriter(tmp, SIM_COLUMNS) as writer:
-            while sim.laps_completed < laps:
-                steering, throttle = expert(frames["center"], tel)
-                writer.write(frames["center"], frames["left"], frames["right"], steering=steering,
-                             throttle=throttle, brake=0.0, speed=tel["speed"],
-                             **{c: tel[c] for c in SIM_COLUMNS if c in tel})
-                frames, tel = sim.step(steering, throttle)
-                if tel["restarted"]:
-                    expert.reset()
-                bar.n = sim.laps_completed
-                bar.refresh()
-        bar.close()
-    tmp.rename(out)
 
 
 def collect(data: Path, laps: int) -> list[Path]:
     """Record nominal driving on every track in both directions; returns the recording folders."""
+    from selforacle.sim.runner import collect as run_collect
     from selforacle.sim.tracks import DIRECTIONS, TRACKS
 
     dirs = []
@@ -69,23 +40,17 @@ def collect(data: Path, laps: int) -> list[Path]:
             dirs.append(out)
             if (out / "driving_log.csv").is_file():
                 continue
-            try:
-                import selforacle.commands.sim  # noqa: F401  # the simulator's own collector when it exists
-                has_collect = True
-            except ImportError:
-                has_collect = False
-            if has_collect:
-                subprocess.run([sys.executable, "-m", "selforacle.cli", "sim", "collect", "--track", track,
-                                "--laps", str(laps), "--direction", direction, "--out", str(out)], check=True)
-            else:
-                _collect_with_expert(track, direction, laps, out, seed=10 * t + d)
+            partial = out.with_name(out.name + ".partial")
+            shutil.rmtree(partial, ignore_errors=True)
+            run_collect(track, laps, partial, direction=direction, seed=10 * t + d)
+            partial.rename(out)
     return dirs
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=ROOT / "runs" / "sdc-training")
-    parser.add_argument("--laps", type=int, default=2)
+    parser.add_argument("--laps", type=int, default=1)
     parser.add_argument("--models", nargs="+", default=list(SETTINGS))
     parser.add_argument("--out", type=Path, default=WEIGHTS)
     parser.add_argument("--seed", type=int, default=0)

@@ -9,7 +9,6 @@ table does not depend on how the run was produced. The table goes to OUT/grid.cs
 
 from __future__ import annotations
 
-import inspect
 import json
 import math
 import os
@@ -73,41 +72,12 @@ def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
 
 def drive(agent: Any, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
           max_seconds: float | None = None, seed: int = 0) -> dict[str, Any]:
-    """Drive `laps` laps with `agent` and record them into `out_dir`; uses the simulator's runner when present.
+    """Drive `laps` laps with `agent` and record them into `out_dir` (the simulator's `run_simulation`)."""
+    from selforacle.sim.runner import run_simulation
 
-    Falls back to a local loop on `selforacle.sim.simulator.Simulator` (the same recording format).
-    """
-    try:
-        from selforacle.sim.runner import run_simulation
-    except ImportError:
-        run_simulation = None
-    if run_simulation is not None:
-        wanted = {"track": track, "condition": condition, "laps": laps, "agent": agent, "out_dir": out_dir,
-                  "direction": direction, "max_seconds": max_seconds, "seed": seed, "progress": False}
-        accepted = inspect.signature(run_simulation).parameters
-        result = run_simulation(**{k: v for k, v in wanted.items() if k in accepted})
-        return result if isinstance(result, dict) else {}
-    return _drive_local(agent, track, condition, direction, laps, out_dir, max_seconds=max_seconds, seed=seed)
-
-
-def _drive_local(agent: Any, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
-                 max_seconds: float | None, seed: int) -> dict[str, Any]:
-    from selforacle.sim.recorder import SimRecorder
-    from selforacle.sim.simulator import Simulator
-
-    with Simulator(track, condition, direction, seed=seed) as sim, SimRecorder(out_dir) as recorder:
-        frames, telemetry = sim.reset()
-        if hasattr(agent, "reset"):
-            agent.reset()
-        limit = max_seconds if max_seconds is not None else laps * sim.track.length / 4.0  # >= 4 m/s on average
-        while sim.laps_completed < laps and sim.time_s < limit:
-            steering, throttle = agent(frames["center"], telemetry)
-            recorder.write(frames, telemetry, steering, throttle, 0.0)
-            frames, telemetry = sim.step(steering, throttle)
-            if telemetry["restarted"] and hasattr(agent, "reset"):
-                agent.reset()
-        return {"laps_completed": sim.laps_completed, "obes": sim.obes, "crashes": sim.crashes,
-                "seconds": sim.time_s}
+    summary = run_simulation(track, condition, laps, agent, out_dir, direction=direction, max_seconds=max_seconds,
+                             seed=seed, progress=False)
+    return summary.to_dict()
 
 
 def plan(models: Sequence[str] = tuple(MODELS), tracks: Sequence[str] = TRACKS,
@@ -156,7 +126,8 @@ def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, 
         atomic_write_json(marker, {
             "model": run.model, "track": run.track, "condition": run.condition, "direction": run.direction,
             "laps": laps, "frames": len(log), "obes": obes, "crashes": crashes,
-            "laps_completed": result.get("laps_completed"), "wall_seconds": round(time.perf_counter() - started, 1),
+            "laps_completed": result.get("laps"), "runner_obes": result.get("obes"),
+            "runner_crashes": result.get("crashes"), "wall_seconds": round(time.perf_counter() - started, 1),
             "sim_seconds": float(log["time_s"].iloc[-1]) if "time_s" in log else None,
         })
     table = collect_table(out, runs)
