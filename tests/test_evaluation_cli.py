@@ -161,3 +161,10 @@ def test_epsilon_and_monitor_with_a_real_monitor(scores_csv, tmp_path):
     bad = tmp_path / "not-a-monitor.pt"
     bad.write_bytes(b"junk")
     assert run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(bad), "--json", str(out)).exit_code == 2
+
+
+def test_root_help_lists_evaluate_and_study_placeholder_exits_2():
+    res = CliRunner().invoke(main, ["--help"])
+    assert res.exit_code == 0 and "evaluate" in res.output
+    res = CliRunner().invoke(main, ["study", "--out", "x"])
+    assert res.exit_code == 2 and "not implemented yet" in res.output

@@ -1,7 +1,7 @@
-"""`selforacle evaluate` (and, appended later, `study` and `demo`): argument parsing only.
+"""`selforacle evaluate` (and, appended later, `study`): argument parsing only.
 
 The work happens in `selforacle.evaluation`; each command here is one click command object at module level
-(the names `selforacle.cli` loads: `evaluate`, `study`, `demo`), decorated with `exits_cleanly` so bad input is one
+(the names `selforacle.cli` loads from here: `evaluate`, `study`), decorated with `exits_cleanly` so bad input is one
 line on stderr and exit status 2. Heavy imports stay inside the command bodies.
 """
 
@@ -82,3 +82,22 @@ def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, hea
 
 def _fmt(value: float | None) -> str:
     return "null" if value is None else f"{value:.4g}"
+
+
+# --- placeholder ----------------------------------------------------------------------------------------------
+# `selforacle.cli` loads `study` from this module; without that object `selforacle --help` fails with an
+# AttributeError. Replace the placeholder by the real command of the same name (issue 5, deliverable 3).
+
+
+def _not_yet(name: str) -> click.Command:
+    @click.command(name=name, hidden=True, context_settings={"ignore_unknown_options": True})
+    @click.argument("args", nargs=-1, type=click.UNPROCESSED)
+    def placeholder(args: tuple[str, ...]) -> None:
+        click.echo(f"error: `selforacle {name}` is not implemented yet (issue 5)", err=True)
+        raise SystemExit(2)
+
+    placeholder.help = f"Not implemented yet: `selforacle {name}` (issue 5)."
+    return placeholder
+
+
+study = _not_yet("study")
