@@ -168,3 +168,38 @@ def test_root_help_lists_evaluate_and_study_placeholder_exits_2():
     assert res.exit_code == 0 and "evaluate" in res.output
     res = CliRunner().invoke(main, ["study", "--out", "x"])
     assert res.exit_code == 2 and "not implemented yet" in res.output
+
+
+def test_monitor_score_output_feeds_evaluate(tmp_path):
+    """`selforacle monitor score` writes a SCORES.csv that `selforacle evaluate` reads as is."""
+    try:
+        from selforacle.data.synthetic import fog, road_frames, write_recording
+        from selforacle.monitors import make
+    except ImportError:
+        pytest.skip("selforacle.monitors not importable")
+    import torch
+
+    torch.set_num_threads(1)
+    model = make("sae", epochs=1)
+    model.fit(np.stack([model.preprocess(f) for f in road_frames(48, seed=2)]))
+    monitor_file = tmp_path / "sae.pt"
+    model.save(monitor_file)
+    frames = road_frames(120, seed=3)
+    frames[60:] = fog(frames[60:])
+    mis = np.zeros(120, int)
+    mis[90:93] = 1
+    write_recording(tmp_path / "run-fog", frames, misbehaviour=mis)
+    scores = tmp_path / "SCORES.csv"
+    res = CliRunner().invoke(main, ["monitor", "score", "--monitor", str(monitor_file), "--data",
+                                    str(tmp_path / "run-fog"), "--out", str(scores)])
+    if res.exit_code != 0 and "No such command" in res.output:
+        pytest.skip("selforacle monitor score not available")
+    assert res.exit_code == 0, res.output
+    out = tmp_path / "m.json"
+    res = run(str(scores), "--epsilon", "0.05", "--monitor", str(monitor_file), "--window", "10", "--reaction",
+              "10", "--healing", "10", "--json", str(out))
+    assert res.exit_code == 0, res.output
+    got = json.loads(out.read_text())
+    assert list(got) == KEYS
+    assert got["anomalous_windows"] == 1 and got["tp"] + got["fn"] == 1  # window [70,79] before frame 90
+    assert got["normal_windows"] == 7  # frames 0..69 -> [0,9] .. [60,69]; 103..119 are healing or the tail
