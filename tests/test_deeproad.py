@@ -187,3 +187,10 @@ def test_score_is_mean_distance_to_k_nearest_training_points(fitted):
     dist = np.sqrt(((points[:, None, :] - m.points_[None]) ** 2).sum(axis=2))
     expected = np.sort(dist, axis=1)[:, : m.k_].mean(axis=1)
     np.testing.assert_allclose(m.score(prepared[60:66]), expected, rtol=1e-6)
+
+
+def test_display_name_of_any_monitor(fitted):
+    from selforacle.monitors.deeproad import display_name_of
+
+    assert display_name_of(make("sae")) == "SAE"
+    assert display_name_of(fitted[0]) == fitted[0].display_name != "DeepRoad"

@@ -119,6 +119,11 @@ class StreamingPCA:
         return [float(v) ** 2 / total for v in self.singular_values_]
 
 
+def display_name_of(monitor: Any) -> str:
+    """Table/report name of any monitor: DeepRoad's labelled display_name, else the kind in capitals (SAE ...)."""
+    return getattr(monitor, "display_name", None) or str(monitor.kind).upper()
+
+
 def parse_input_size(value: str | int) -> tuple[int, int]:
     """'224' -> (224, 224); '120x90' (width x height, as in the DeepRoad paper) -> (90, 120) as (height, width)."""
     text = str(value).strip().lower()
