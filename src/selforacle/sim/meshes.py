@@ -59,17 +59,17 @@ def _jitter(rng: np.random.Generator, colour: tuple[float, float, float], n: int
 
 
 def ribbon(track: Track, lo: float, hi: float, dz: float, colour: np.ndarray | tuple[float, float, float],
-           material: int, *, mask: np.ndarray | None = None, dz_outer: float | None = None, stride: int = 2) -> Mesh:
+           material: int, *, mask: np.ndarray | None = None, dz_outer: float | None = None, stride: int = 4) -> Mesh:
     """A strip between lateral offsets lo < hi [m] along the whole loop, as separate quads (so colours can vary).
 
     Quads join every `stride`-th sample; `mask` (N,) keeps only the quads starting where it is True; `colour`
     may be per sample (N, 3).
     """
     n = len(track)
-    idx = np.arange(0, n - n % stride, stride)
+    idx = np.arange(0, n, stride)
     if mask is not None:
         idx = idx[mask[idx]]
-    j = (idx + stride) % n
+    j = np.minimum(idx + stride, n) % n
     z0, z1 = dz, dz if dz_outer is None else dz_outer
     corners = []
     for k in (idx, j):
@@ -97,9 +97,12 @@ def road_meshes(track: Track, palette: dict[str, tuple[float, float, float]], rn
     for side in (-1, 1):
         lo, hi = sorted((side * (hw - 0.25), side * (hw - 0.25 - LINE_WIDTH)))
         parts.append(ribbon(track, lo, hi, 0.03, white, MATERIALS["marking"]))
-    dash = (track.s % (DASH + GAP)) < DASH
-    parts.append(ribbon(track, -0.08, 0.08, 0.03, (0.95, 0.8, 0.2), MATERIALS["marking"], mask=dash))
-    stripe = ((track.s // 2.0) % 2).astype(bool)
+    per = track.length / n
+    dash_len, period = int(round(DASH / per)), int(round((DASH + GAP) / per))
+    dash = np.arange(n) % period == 0  # one quad per dash
+    parts.append(ribbon(track, -0.08, 0.08, 0.03, (0.95, 0.8, 0.2), MATERIALS["marking"], mask=dash,
+                        stride=dash_len))
+    stripe = ((np.arange(n) // 4) % 2).astype(bool)  # 2 m red, 2 m white: one quad each
     curb = np.where(stripe[:, None], np.array([[0.8, 0.12, 0.1]]), np.array([[0.93, 0.93, 0.93]]))
     for side in (-1, 1):
         lo, hi = sorted((side * hw, side * (hw + CURB_WIDTH)))

@@ -22,7 +22,7 @@ def _prism(sides: int, r: float, h: float, z0: float = 0.0, top: float | None = 
         p1 = [r * np.cos(a[i + 1]), r * np.sin(a[i + 1]), z0]
         q0 = [rt * np.cos(a[i]), rt * np.sin(a[i]), z0 + h]
         q1 = [rt * np.cos(a[i + 1]), rt * np.sin(a[i + 1]), z0 + h]
-        tris += [p0, p1, q1, p0, q1, q0]
+        tris += [p0, p1, q1] if rt == 0 else [p0, p1, q1, p0, q1, q0]
         if cap and rt > 0:
             tris += [[0, 0, z0 + h], q0, q1]
     return np.asarray(tris, dtype=np.float64)
@@ -119,9 +119,10 @@ def props_mesh(props: Props, track: Track) -> Mesh:
 
 
 def barrier_mesh(scenery: Scenery) -> Mesh:
-    """Guard rails: a 0.35 m metal band at 0.45-0.8 m on posts every 2 m, along each barrier polyline."""
+    """Guard rails: a 0.35 m metal band at 0.45-0.8 m (2 m segments) on posts every 4 m, along each polyline."""
     parts = []
-    for rail in scenery.barriers:
+    for full in scenery.barriers:
+        rail = full[::4] if len(full) % 4 == 1 else np.vstack([full[::4], full[-1:]])
         a, b = rail[:-1], rail[1:]
         lo, hi = np.array([0, 0, 0.45]), np.array([0, 0, 0.8])
         quad = np.stack([a + lo, b + lo, b + hi, a + lo, b + hi, a + hi], axis=1).reshape(-1, 3)
@@ -132,7 +133,7 @@ def barrier_mesh(scenery: Scenery) -> Mesh:
         col = np.tile([0.72, 0.73, 0.75], (len(quad), 1))
         parts.append(Mesh(_vertices(quad, normal, col, MATERIALS["prop"]),
                           np.arange(len(quad), dtype=np.uint32).reshape(-1, 3)))
-        posts = rail[:-1:4]
+        posts = rail[:-1:2]
         box = _box(0.15, 0.15, 0.8, -0.2)
         world = box[None] + posts[:, None, :]
         tris = world.reshape(len(posts), -1, 3, 3)

@@ -159,10 +159,10 @@ def _scene(track_name: str):  # noqa: ANN202 - (root NodePath, sky NodePath)
     for i, mesh in enumerate(_split_tiles(road_meshes(track, palette, rng))):
         np_ = root.attach_new_node(_geom_node(p3d, fmt, mesh, f"road{i}"))
         np_.set_depth_offset(1)
-    objects = Mesh.concat([props_mesh(scenery.props, track), barrier_mesh(scenery)])
-    for i, mesh in enumerate(_split_tiles(objects)):
-        np_ = root.attach_new_node(_geom_node(p3d, fmt, mesh, f"props{i}"))
-        np_.set_two_sided(True)
+    for i, mesh in enumerate(_split_tiles(props_mesh(scenery.props, track))):
+        root.attach_new_node(_geom_node(p3d, fmt, mesh, f"props{i}"))  # closed, outward-wound: back faces culled
+    for i, mesh in enumerate(_split_tiles(barrier_mesh(scenery))):
+        root.attach_new_node(_geom_node(p3d, fmt, mesh, f"rail{i}")).set_two_sided(True)
     sky = root.attach_new_node(_geom_node(p3d, fmt, sky_dome(), "sky"))
     sky.set_two_sided(True)
     sky.set_bin("fixed", 0)  # drawn last: hidden sky pixels fail the depth test instead of being shaded
