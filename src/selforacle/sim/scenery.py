@@ -187,7 +187,8 @@ def get_scenery(name: str) -> Scenery:
         placer.along("pole", 80.0, near + 0.2, 0.12, 3.0)
     else:
         barriers = _barrier_rails(track, BARRIER_OFFSET)
-        placer.along("sign", 0.0, 0.0, 0.15, 2.2, where=(np.abs(track.curvature) > 1 / 25.0) & (track.curvature > 0))
+        placer.along("sign", 12.0, -(near + 0.7), 0.15, 2.2, where=np.abs(track.curvature) > 1 / 30.0)
+        placer.along("pole", 75.0, -(near + 0.3), 0.15, 5.0)
         placer.scatter("rock", 160, near + 0.5, 18.0, -1.0, (0.5, 1.6), (0.6, 2.2))
         placer.scatter("pine", 220, 10.0, 45.0, -1.0, (0.4, 0.7), (6.0, 11.0))
         placer.scatter("pine", 40, 12.0, 30.0, 1.0, (0.4, 0.7), (6.0, 11.0))
