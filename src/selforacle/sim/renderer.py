@@ -51,7 +51,7 @@ uniform mat4 p3d_ModelMatrix;
 uniform vec3 u_ambient; uniform vec3 u_sun; uniform vec3 u_sundir; uniform vec3 u_campos;
 uniform vec3 u_zenith; uniform vec3 u_horizon; uniform vec3 u_fogcol; uniform vec4 u_fx;
 in vec4 p3d_Vertex; in vec3 p3d_Normal; in vec4 p3d_Color; in vec2 p3d_MultiTexCoord0;
-out vec3 v_world; out vec3 v_normal; out vec3 v_albedo; out vec3 v_lit; out float v_fog;
+out vec3 v_world; out vec3 v_normal; out vec3 v_albedo; out vec3 v_lit; out float v_fog; out float v_dist;
 void main() {
   gl_Position = p3d_ModelViewProjectionMatrix * p3d_Vertex;
   v_world = (p3d_ModelMatrix * p3d_Vertex).xyz;
@@ -60,7 +60,7 @@ void main() {
   if (mat == 4) {  // sky: gradient, fogged as seen from far away; no lighting
     vec3 d = normalize(v_world - u_campos);
     vec3 sky = mix(u_horizon, u_zenith, sqrt(clamp(d.z, 0.0, 1.0)));
-    v_lit = mix(u_fogcol, sky, exp(-u_fx.x * 250.0)); v_albedo = vec3(0.0); v_fog = 0.0; return;
+    v_lit = mix(u_fogcol, sky, exp(-u_fx.x * 250.0)); v_albedo = vec3(0.0); v_fog = 0.0; v_dist = 0.0; return;
   }
   vec3 albedo = p3d_Color.rgb; float wet = u_fx.y;
   albedo *= mat == 1 ? 1.0 - 0.5 * wet : (mat == 2 ? 1.0 - 0.3 * wet : (mat == 3 ? 1.0 : 1.0 - 0.25 * wet));
@@ -70,15 +70,22 @@ void main() {
   if (mat == 3) lit = mix(lit, u_horizon * 0.7, 0.3);
   if (mat == 1) lit += wet * 0.12 * u_horizon;
   v_albedo = albedo; v_lit = lit; v_fog = 1.0;
+  v_dist = length(v_world - u_campos);  // interpolated distance: fog stays exponential per fragment
 }
 """
+#: Fragment program without headlights: lighting was computed per vertex (about twice as fast on llvmpipe).
+FRAGMENT_DAY = """#version 130
+in vec3 v_lit; in float v_dist; uniform vec3 u_fogcol; uniform vec4 u_fx; out vec4 o_colour;
+void main() { o_colour = vec4(mix(u_fogcol, v_lit, exp(-u_fx.x * v_dist)), 1.0); }
+"""
+#: Fragment program with headlights: a per-fragment spot cone, and per-fragment fog.
 FRAGMENT = """#version 130
 in vec3 v_world; in vec3 v_normal; in vec3 v_albedo; in vec3 v_lit; in float v_fog;
 uniform vec3 u_campos; uniform vec3 u_lightpos; uniform vec3 u_fwd; uniform vec3 u_fogcol; uniform vec4 u_fx;
 out vec4 o_colour;
 void main() {
   vec3 colour = v_lit;
-  if (u_fx.w > 0.0) {  // headlights: a spot cone from the car, falling off with distance
+  {  // headlights: a spot cone from the car, falling off with distance
     vec3 l = v_world - u_lightpos; float ld = length(l); l /= ld;
     float cone = smoothstep(0.86, 0.97, dot(l, u_fwd));
     float lambert = 0.3 + 0.7 * abs(dot(normalize(v_normal), l));
@@ -144,7 +151,7 @@ def _geom_node(p3d, fmt, mesh: Mesh, name: str):  # noqa: ANN001, ANN202
 
 
 @lru_cache(maxsize=3)
-def _scene(track_name: str):  # noqa: ANN202 - (root NodePath, sky NodePath)
+def _scene(track_name: str):  # noqa: ANN202 - (root NodePath, sky NodePath, (day shader, night shader))
     p3d, _, _ = _panda()
     fmt = _vertex_format(p3d)
     track = get_track(track_name)
@@ -169,8 +176,10 @@ def _scene(track_name: str):  # noqa: ANN202 - (root NodePath, sky NodePath)
     sky.set_depth_write(False)
     sky.node().set_bounds(p3d.OmniBoundingVolume())
     sky.node().set_final(True)
-    root.set_shader(p3d.Shader.make(p3d.Shader.SL_GLSL, VERTEX, FRAGMENT))
-    return root, sky
+    shaders = (p3d.Shader.make(p3d.Shader.SL_GLSL, VERTEX, FRAGMENT_DAY),
+               p3d.Shader.make(p3d.Shader.SL_GLSL, VERTEX, FRAGMENT))
+    root.set_shader(shaders[0])
+    return root, sky, shaders
 
 
 class Renderer:
@@ -181,7 +190,7 @@ class Renderer:
         p3d, pipe, engine = _panda()
         self._p3d, self._engine = p3d, engine
         self.cameras, self.seed, self.height, self.width = tuple(cameras), abs(int(seed)), height, width
-        self.root, self.sky = _scene(track)
+        self.root, self.sky, self._shaders = _scene(track)
         fbp = p3d.FrameBufferProperties()
         fbp.set_rgb_color(True)
         fbp.set_rgba_bits(8, 8, 8, 0)
@@ -223,6 +232,7 @@ class Renderer:
         el = math.radians(8.0 + 62.0 * max(look.sun_elevation, 0.0))
         sundir = p3d.Vec3(math.cos(el) * 0.6, math.cos(el) * 0.8, math.sin(el))
         r = self.root
+        r.set_shader(self._shaders[1 if look.headlights > 0.0 else 0])
         r.set_shader_input("u_ambient", p3d.Vec3(*look.ambient))
         r.set_shader_input("u_sun", p3d.Vec3(*look.sun))
         r.set_shader_input("u_sundir", sundir)
