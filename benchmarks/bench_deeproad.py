@@ -101,17 +101,25 @@ def main() -> None:
         print(json.dumps(result))
         return
     command = "python -m benchmarks.bench_deeproad " + " ".join(sys.argv[1:])
-    scores = [run_child(["score", "deeproad", size, str(args.score_frames)]) for size in SIZES]
-    scores += [run_child(["score", kind, "-", str(args.score_frames)]) for kind in ("sae", "vae")]
-    trains = [run_child(["train", "224", n]) for n in args.train_224.split(",") if n]
-    trains += [run_child(["train", "120x90", n]) for n in args.train_120.split(",") if n]
-    write_results("deeproad", "DeepRoad cost and memory", command, report(scores, trains, args.score_frames))
+    jobs = [["score", kind, "-", str(args.score_frames)] for kind in ("sae", "vae")]
+    jobs += [["score", "deeproad", size, str(args.score_frames)] for size in SIZES]
+    jobs += [["train", "224", n] for n in args.train_224.split(",") if n]
+    jobs += [["train", "120x90", n] for n in args.train_120.split(",") if n]
+    scores: list[dict] = []
+    trains: list[dict] = []
+    for job in jobs:  # results are rewritten after every measurement, so a long run leaves what it finished
+        (scores if job[0] == "score" else trains).append(run_child(job))
+        if len(scores) >= 2:
+            write_results("deeproad", "DeepRoad cost and memory", command,
+                          report(scores, trains, args.score_frames, len(trains) + len(scores) < len(jobs)))
 
 
-def report(scores: list[dict], trains: list[dict], n_score: int) -> str:
+def report(scores: list[dict], trains: list[dict], n_score: int, partial: bool = False) -> str:
     by = {(s["kind"], s["size"]): s for s in scores}
     sae, vae = by[("sae", None)], by[("vae", None)]
-    lines = ["## Scoring (batched, 2 threads, stride 1; stride N divides the DeepRoad cost by N)", "",
+    lines = ["(PARTIAL: the run is still going or was stopped; rows below are the measurements it finished.)", ""] \
+        if partial else []
+    lines += ["## Scoring (batched, 2 threads, stride 1; stride N divides the DeepRoad cost by N)", "",
              f"{n_score} synthetic frames per kind.", "",
              "| monitor | input | frames/s | ms/frame | x SAE | x VAE |", "|---|---|---|---|---|---|"]
     for s in scores:

@@ -194,3 +194,13 @@ def test_display_name_of_any_monitor(fitted):
 
     assert display_name_of(make("sae")) == "SAE"
     assert display_name_of(fitted[0]) == fitted[0].display_name != "DeepRoad"
+
+
+def test_study_params():
+    from selforacle.monitors.deeproad import QUICK_PARAMS, STUDY_PARAMS, study_params
+
+    assert study_params() is None
+    assert study_params(standin="random-vgg19") == {**STUDY_PARAMS, "vgg_weights": None, "standin": "random-vgg19"}
+    p = study_params("w.pth", "random-vgg19", quick=True, seed=3)
+    assert p == {**QUICK_PARAMS, "vgg_weights": "w.pth", "standin": None, "seed": 3}
+    assert make("deeproad", **p).display_name == "DeepRoad"

@@ -38,6 +38,10 @@ STANDINS: dict[str, str] = {
 }
 #: Settings the study uses for DeepRoad (see docs/deeproad.md and benchmarks/results-deeproad.md).
 STUDY_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 4, "pca_frames": 1000}
+#: The quick study's (`selforacle study --quick`, minutes in all): fewer PCA frames, a longer stride.
+QUICK_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 8, "pca_frames": 300}
+#: The SelfOracle paper's re-implementation, for a full-cost run.
+PAPER_PARAMS: dict[str, Any] = {"input_size": "224", "score_stride": 1, "pca_frames": 3000}
 N_COMPONENTS = 3
 #: Columns per chunk when forming the small Gram matrix of a wide batch (bounds the float64 temporaries).
 GRAM_CHUNK = 1 << 16
@@ -117,6 +121,19 @@ class StreamingPCA:
         """Fraction of the total variance along each component."""
         total = self.total_ss_ if self.total_ss_ > 0 else 1.0
         return [float(v) ** 2 / total for v in self.singular_values_]
+
+
+def study_params(vgg_weights: str | None = None, standin: str | None = None, *, quick: bool = False,
+                 **overrides: Any) -> dict[str, Any] | None:
+    """`make("deeproad", **study_params(...))` arguments for the study; None when neither weights nor stand-in.
+
+    None means DeepRoad is skipped with a notice (the study never fails for want of weights). With weights the
+    stand-in is ignored: real features always win.
+    """
+    if vgg_weights is None and standin is None:
+        return None
+    preset = QUICK_PARAMS if quick else STUDY_PARAMS
+    return {**preset, "vgg_weights": vgg_weights, "standin": None if vgg_weights else standin, **overrides}
 
 
 def display_name_of(monitor: Any) -> str:
@@ -247,12 +264,13 @@ class DeepRoad(Monitor):
             out[start:start + len(batch)] = self.extractor_(batch).numpy()
         return out
 
-    def _project(self, frames: np.ndarray) -> np.ndarray:
-        """3-D PCA coordinates of prepared frames, extracting features `pca_batch` frames at a time."""
-        points = np.empty((len(frames), N_COMPONENTS), dtype=np.float64)
+    def _project(self, frames: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """3-D PCA coordinates of prepared frames[idx] (all when None), `pca_batch` frames at a time (no copy)."""
+        idx = np.arange(len(frames)) if idx is None else np.asarray(idx)
+        points = np.empty((len(idx), N_COMPONENTS), dtype=np.float64)
         comp, mean = self.components_, self.mean_
-        for start in range(0, len(frames), int(self.pca_batch)):
-            feats = torch.from_numpy(self._features(frames[start:start + int(self.pca_batch)]))
+        for start in range(0, len(idx), int(self.pca_batch)):
+            feats = torch.from_numpy(self._features(frames[idx[start:start + int(self.pca_batch)]]))
             points[start:start + len(feats)] = ((feats - mean) @ comp.T).double().numpy()
         return points
 
@@ -279,7 +297,7 @@ class DeepRoad(Monitor):
         self.components_ = pca.components_
         self.explained_variance_ratio_ = pca.explained_variance_ratio_
         t1 = time.perf_counter()
-        self.points_ = self._project(frames[idx])  # pass 2: the k-NN reference points
+        self.points_ = self._project(frames, idx)  # pass 2: the k-NN reference points
         bar.update(n)
         bar.close()
         k = int(self.k_neighbours) if self.k_neighbours else max(1, n // 6)
@@ -315,7 +333,7 @@ class DeepRoad(Monitor):
         out = np.full(len(frames), np.nan)
         scored = np.flatnonzero(self.scored_mask(groups))
         if len(scored):
-            dist, _ = self.index_.kneighbors(self._project(frames[scored]), n_neighbors=self.k_)
+            dist, _ = self.index_.kneighbors(self._project(frames, scored), n_neighbors=self.k_)
             out[scored] = dist.mean(axis=1)
         return out
 
