@@ -70,6 +70,7 @@ def test_refuses_without_weights_or_standin():
     assert "random-vgg19" in str(err.value) and "--deeproad-standin" in str(err.value)
     with pytest.raises(UnknownIdError, match="random-vgg19"):
         make("deeproad", standin="imagenet", **SMALL).fit(frames)
+    make("deeproad", standin="random-vgg19").check_source()
     with pytest.raises(DataError, match="not both"):
         make("deeproad", standin="random-vgg19", vgg_weights="x.pt", **SMALL).fit(frames)
 

@@ -227,6 +227,11 @@ class DeepRoad(Monitor):
                 raise DataError(f"{name} must be >= {low}, got {getattr(self, name)}")
         if self.k_neighbours is not None and int(self.k_neighbours) < 1:
             raise DataError(f"k_neighbours must be >= 1, got {self.k_neighbours}")
+        self.check_source()
+
+    def check_source(self) -> None:
+        """Raise DataError unless exactly one of VGG19 weights or a documented stand-in is set (cheap: call it
+        before loading data; `fit` calls it too)."""
         if self.vgg_weights is not None and self.standin is not None:
             raise DataError("give either VGG19 weights (--vgg-weights) or a stand-in (--deeproad-standin), not both")
         if self.vgg_weights is None and self.standin is None:
