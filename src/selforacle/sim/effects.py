@@ -18,22 +18,29 @@ SNOW_VISIBLE_S = 0.3
 
 
 def _blend(img: np.ndarray, ys: np.ndarray, xs: np.ndarray, colour: np.ndarray, alpha: float) -> None:
+    """Alpha-blend `colour` into the pixels (ys, xs) that fall inside the image (integer arithmetic)."""
     h, w = img.shape[:2]
     ok = (ys >= 0) & (ys < h) & (xs >= 0) & (xs < w)
-    ys, xs = ys[ok], xs[ok]
-    px = img[ys, xs].astype(np.float32)
-    img[ys, xs] = (px * (1 - alpha) + colour * alpha).astype(np.uint8)
+    flat = img.reshape(-1, 3)
+    idx = ys[ok] * w + xs[ok]
+    a = int(round(alpha * 256))
+    add = (np.asarray(colour, np.float32) * a).astype(np.uint32)
+    flat[idx] = ((flat[idx].astype(np.uint32) * (256 - a) + add) >> 8).astype(np.uint8)
 
 
 def rain(img: np.ndarray, env: Environment, look: Appearance, rng: np.random.Generator) -> np.ndarray:
     """Smear the frame like water on the lens and draw slanted streaks, more and brighter with intensity."""
     w = env.weather_intensity
     out = img
-    if w > 0.05:
-        smear = (img[:-2].astype(np.uint16) + img[1:-1] + img[2:]) // 3
+    if w > 0.05:  # out = (1 - k) img + k (mean of the pixel and its vertical neighbours)
+        a = int(round(0.6 * w * 256))
+        acc = img[:-2].astype(np.uint32)
+        acc += img[1:-1]
+        acc += img[2:]
+        acc *= a
+        acc += img[1:-1].astype(np.uint32) * (3 * (256 - a))
         out = img.copy()
-        k = 0.6 * w
-        out[1:-1] = (img[1:-1] * (1 - k) + smear * k).astype(np.uint8)
+        out[1:-1] = (acc // 768).astype(np.uint8)
     n = int(env.rate * RAIN_VISIBLE_S)
     if n <= 0:
         return out
