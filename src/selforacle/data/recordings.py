@@ -227,7 +227,7 @@ class RecordingWriter:
         self.root = Path(root)
         self.columns = list(UDACITY_COLUMNS) + [c for c in extra_columns if c not in UDACITY_COLUMNS]
         (self.root / IMAGE_DIR).mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.root / LOG_NAME, "w", newline="", encoding="utf-8")
+        self._fh = open(self.root / LOG_NAME, "w", newline="", encoding="utf-8")  # noqa: SIM115 (closed in close())
         self._csv = csv.DictWriter(self._fh, fieldnames=self.columns, extrasaction="raise")
         self._csv.writeheader()
         self._fh.flush()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import nn
 
-from selforacle.monitors.reconstructor import ReconstructorMonitor
+from selforacle.monitors.reconstructor import AroundMean, Centre, ReconstructorMonitor
 
 
 def conv_encoder(channels: tuple[int, ...]) -> nn.Sequential:
@@ -18,12 +18,12 @@ def conv_encoder(channels: tuple[int, ...]) -> nn.Sequential:
 
 
 def conv_decoder(channels: tuple[int, ...]) -> nn.Sequential:
-    """Mirror of `conv_encoder`: transposed convs doubling height and width, sigmoid RGB output."""
+    """Mirror of `conv_encoder`: transposed convs doubling height and width, RGB logits (see AroundMean)."""
     layers: list[nn.Module] = []
     rev = tuple(reversed(channels))
     for c_in, c_out in zip(rev, rev[1:], strict=False):
         layers += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1), nn.BatchNorm2d(c_out), nn.ReLU()]
-    layers += [nn.ConvTranspose2d(rev[-1], 3, 4, stride=2, padding=1), nn.Sigmoid()]
+    layers += [nn.ConvTranspose2d(rev[-1], 3, 4, stride=2, padding=1)]
     return nn.Sequential(*layers)
 
 
@@ -38,4 +38,5 @@ class CAE(ReconstructorMonitor):
 
     def build_network(self) -> nn.Module:
         channels = tuple(int(c) for c in self.channels)
-        return nn.Sequential(conv_encoder(channels), conv_decoder(channels))
+        return nn.Sequential(Centre(self.image_shape), conv_encoder(channels), conv_decoder(channels),
+                             AroundMean(self.image_shape))

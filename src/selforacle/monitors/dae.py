@@ -17,4 +17,4 @@ class DAE(ReconstructorMonitor):
         self.hidden = hidden
 
     def build_network(self) -> nn.Module:
-        return dense_autoencoder(self.input_dim, [int(h) for h in self.hidden])
+        return dense_autoencoder(self.image_shape, [int(h) for h in self.hidden])

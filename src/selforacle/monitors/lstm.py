@@ -18,7 +18,13 @@ from torch import nn
 from selforacle.data.augmentation import Augmenter
 from selforacle.monitors.base import FrameStream
 from selforacle.monitors.cae import conv_decoder, conv_encoder
-from selforacle.monitors.reconstructor import ReconstructorMonitor, per_frame_mse, to_tensor
+from selforacle.monitors.reconstructor import (
+    AroundMean,
+    Centre,
+    ReconstructorMonitor,
+    per_frame_mse,
+    to_tensor,
+)
 
 
 class SequenceNet(nn.Module):
@@ -28,10 +34,12 @@ class SequenceNet(nn.Module):
         super().__init__()
         self.grid = (channels[-1], height // 2 ** len(channels), width // 2 ** len(channels))
         flat = int(np.prod(self.grid))
-        self.encoder = nn.Sequential(conv_encoder(channels), nn.Flatten(), nn.Linear(flat, code), nn.ReLU())
+        shape = (3, height, width)
+        self.encoder = nn.Sequential(Centre(shape), conv_encoder(channels), nn.Flatten(), nn.Linear(flat, code),
+                                     nn.ReLU())
         self.lstm = nn.LSTM(code, hidden, batch_first=True)
         self.expand = nn.Sequential(nn.Linear(hidden, flat), nn.ReLU())
-        self.decoder = conv_decoder(channels)
+        self.decoder = nn.Sequential(conv_decoder(channels), AroundMean(shape))
 
     def encode(self, frames: torch.Tensor) -> torch.Tensor:
         """(N, C, H, W) -> (N, code)."""

@@ -17,4 +17,4 @@ class SAE(ReconstructorMonitor):
         self.hidden = hidden
 
     def build_network(self) -> nn.Module:
-        return dense_autoencoder(self.input_dim, [self.hidden])
+        return dense_autoencoder(self.image_shape, [self.hidden])

@@ -10,18 +10,20 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from selforacle.monitors.reconstructor import ReconstructorMonitor, per_frame_mse
+from selforacle.monitors.reconstructor import AroundMean, Centre, ReconstructorMonitor, per_frame_mse
 
 
 class VAENet(nn.Module):
     """Encoder to (mu, log-variance), reparameterised sample, decoder to pixels in [0, 1]."""
 
-    def __init__(self, input_dim: int, hidden: int, latent: int) -> None:
+    def __init__(self, shape: tuple[int, int, int], hidden: int, latent: int) -> None:
         super().__init__()
-        self.encoder = nn.Sequential(nn.Flatten(), nn.Linear(input_dim, hidden), nn.ReLU())
+        input_dim = shape[0] * shape[1] * shape[2]
+        self.encoder = nn.Sequential(Centre(shape), nn.Flatten(), nn.Linear(input_dim, hidden), nn.ReLU())
         self.mu = nn.Linear(hidden, latent)
         self.log_var = nn.Linear(hidden, latent)
-        self.decoder = nn.Sequential(nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, input_dim), nn.Sigmoid())
+        self.decoder = nn.Sequential(nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, input_dim),
+                                     AroundMean(shape))
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         h = self.encoder(x)
@@ -44,7 +46,7 @@ class VAE(ReconstructorMonitor):
         self.beta = beta
 
     def build_network(self) -> nn.Module:
-        return VAENet(self.input_dim, self.hidden, self.latent)
+        return VAENet(self.image_shape, self.hidden, self.latent)
 
     def training_loss(self, x: torch.Tensor) -> torch.Tensor:
         net: VAENet = self.net_  # type: ignore[assignment]

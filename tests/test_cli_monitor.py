@@ -1,0 +1,78 @@
+import json
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from selforacle.cli import main
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory, nominal_recording):
+    out = tmp_path_factory.mktemp("m") / "sae.pt"
+    result = CliRunner().invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(nominal_recording),
+                                       "--out", str(out), "--epochs", "2", "--batch-size", "32", "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    return out
+
+
+def test_train_info_score(trained, test_recording, tmp_path):
+    runner = CliRunner()
+    info = runner.invoke(main, ["monitor", "info", str(trained)])
+    assert info.exit_code == 0
+    for word in ("kind: sae", "format version 1", "calibration split", "KS statistic", "epsilon=0.05", "filter k"):
+        assert word in info.output
+    info_json = json.loads(runner.invoke(main, ["monitor", "info", str(trained), "--json"]).output)
+    assert info_json["kind"] == "sae" and "0.05" in info_json["thresholds"]
+
+    out = tmp_path / "scores.csv"
+    result = runner.invoke(main, ["monitor", "score", "--monitor", str(trained), "--data", str(test_recording),
+                                  "--out", str(out), "--epsilon", "0.05", "--filter-k", "3"])
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(out)
+    assert list(table.columns) == ["run", "frame", "image", "loss", "score", "alarm", "misbehaviour"]
+    assert len(table) == 40 and (table["run"] == "test-run").all()
+    assert list(table["frame"]) == list(range(40))
+    assert table["score"].iloc[2] == pytest.approx(table["loss"].iloc[:3].mean())
+    assert set(table["alarm"]) <= {0, 1}
+
+
+def test_threshold_command(tmp_path):
+    import numpy as np
+    from scipy import stats
+
+    losses = stats.gamma.rvs(5, scale=0.01, size=500, random_state=np.random.default_rng(0))
+    csv = tmp_path / "losses.csv"
+    pd.DataFrame({"err": losses}).to_csv(csv, index=False)
+    out = tmp_path / "t.json"
+    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.01", "--column", "err", "--json", str(out)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(out.read_text())
+    assert set(data) == {"shape", "scale", "threshold", "epsilon"}
+    assert data["threshold"] == pytest.approx(stats.gamma.ppf(0.99, data["shape"], scale=data["scale"]))
+
+
+@pytest.mark.parametrize(
+    "content, extra",
+    [("", []), ("loss\n", []), ("loss\n0.1\nNaN\n0.2\n", []), ("loss\n0.1\nabc\n", []), ("x\n1\n2\n", [])],
+)
+def test_threshold_bad_input_exits_2_and_writes_nothing(tmp_path, content, extra):
+    csv = tmp_path / "losses.csv"
+    csv.write_text(content)
+    out = tmp_path / "t.json"
+    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.05", "--json", str(out), *extra])
+    assert result.exit_code == 2
+    assert result.output.strip().count("\n") == 0  # one clear line
+    assert not out.exists()
+
+
+def test_bad_train_input_exits_2(tmp_path, nominal_recording):
+    runner = CliRunner()
+    r = runner.invoke(main, ["monitor", "train", "--kind", "nope", "--data", str(nominal_recording), "--out", "x.pt"])
+    assert r.exit_code == 2 and "valid: sae" in r.output
+    r = runner.invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(tmp_path / "missing"),
+                             "--out", str(tmp_path / "x.pt")])
+    assert r.exit_code == 2 and "not found" in r.output
+    assert not (tmp_path / "x.pt").exists()
+    r = runner.invoke(main, ["monitor", "info", str(tmp_path / "none.pt")])
+    assert r.exit_code == 2
