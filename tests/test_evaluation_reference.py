@@ -140,7 +140,9 @@ def study(draw):
     k = draw(st.integers(1, 5))
     runs, rows = [], []
     for run in range(draw(st.integers(1, 3))):
-        blocks = draw(st.lists(st.tuples(st.booleans(), st.integers(1, 45)), max_size=10))
+        # block lengths near the boundaries of the rules (h, r + a, a) as well as arbitrary ones
+        edges = st.sampled_from(sorted({max(1, x) for x in (h - 1, h, h + 1, r + a - 1, r + a, r + a + 1, a, a + 1)}))
+        blocks = draw(st.lists(st.tuples(st.booleans(), st.one_of(st.integers(1, 45), edges)), max_size=10))
         m = [flag for flag, length in blocks for _ in range(length)]
         n = len(m)
         raw = draw(st.lists(st.one_of(st.none(), st.integers(0, 6)), min_size=n, max_size=n))
