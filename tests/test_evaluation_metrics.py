@@ -11,8 +11,10 @@ from selforacle.evaluation.metrics import (
     METRIC_KEYS,
     annotate,
     counts_at,
+    curves,
     evaluate_grid,
     evaluate_scores,
+    frame_alarm_rate,
     metrics_at,
     metrics_sweep,
     rates,
@@ -144,3 +146,23 @@ def test_sweep_and_grid_agree_with_single_evaluations():
 def test_nan_theta_rejected():
     with pytest.raises(ValueError):
         evaluate_scores(pd.DataFrame({"frame": [0], "misbehaviour": [0], "loss": [1.0]}), float("nan"))
+
+
+def test_frame_alarm_rate_counts_frames_with_a_defined_score():
+    df = pd.DataFrame({"run": ["a"] * 4 + ["b"] * 3, "frame": [0, 1, 2, 3, 0, 1, 2],
+                       "misbehaviour": [0] * 7, "loss": [np.nan, 1.0, 3.0, 1.0, 5.0, np.nan, 0.0]})
+    assert frame_alarm_rate(df, 2.0) == pytest.approx(2 / 5)
+    # k=2: a -> [nan, 1, 2, 2], b -> [5, 5, 0] (no mixing across runs): 4 of 6 >= 2
+    assert frame_alarm_rate(df, 2.0, filter_k=2) == pytest.approx(4 / 6)
+    assert frame_alarm_rate(df.assign(loss=np.nan), 2.0) is None
+
+
+def test_curves_match_the_aucs():
+    w = table([("r", "N", 0, 4), ("r", "N", 3, 1), ("r", "A", 10, 3), ("r", "N", 20, 2), ("r", "A", 30, 5)])
+    roc, pr = curves(w)
+    m = metrics_at(w, 0)
+    assert np.trapezoid(roc["tpr"], roc["fpr"]) == pytest.approx(m["auc_roc"])
+    ap = -np.sum(np.diff(pr["recall"]) * pr["precision"].to_numpy()[:-1])
+    assert ap == pytest.approx(m["auc_prc"])
+    roc, pr = curves(table([("r", "N", 0, 4)]))
+    assert len(roc) == len(pr) == 0

@@ -229,3 +229,35 @@ def evaluate_grid(
     if not out:
         return pd.DataFrame(columns=["filter_k", "reaction", "theta", *METRIC_KEYS])
     return pd.concat(out, ignore_index=True)
+
+
+def frame_alarm_rate(df: pd.DataFrame, theta: float, *, filter_k: int = 1) -> float | None:
+    """Fraction of frames with a defined filtered score whose score >= theta (the direct check of epsilon on
+    nominal runs); None when no frame has a defined score."""
+    theta = _check_theta(theta)
+    check_params(1, 0, 0, filter_k)
+    alarms = defined = 0
+    for _, rows in split_runs(check_scores(df)):
+        s = causal_mean(rows["loss"].to_numpy(), filter_k)
+        ok = ~np.isnan(s)
+        defined += int(ok.sum())
+        alarms += int((s[ok] >= theta).sum())
+    return alarms / defined if defined else None
+
+
+def curves(windows: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """ROC (fpr, tpr, threshold) and precision-recall (precision, recall, threshold) points of the window scores,
+    from sklearn's `roc_curve` / `precision_recall_curve`; both empty when a class is missing."""
+    from sklearn.metrics import precision_recall_curve, roc_curve
+
+    y = (windows["kind"] == ANOMALOUS).to_numpy().astype(int)
+    if len(y) == 0 or y.min() == y.max():
+        return (pd.DataFrame(columns=["fpr", "tpr", "threshold"]),
+                pd.DataFrame(columns=["precision", "recall", "threshold"]))
+    score = windows["score"].to_numpy(dtype=np.float64)
+    fpr, tpr, roc_t = roc_curve(y, score)
+    precision, recall, pr_t = precision_recall_curve(y, score)
+    roc = pd.DataFrame({"fpr": fpr, "tpr": tpr, "threshold": roc_t})
+    pr = pd.DataFrame({"precision": precision, "recall": recall,
+                       "threshold": np.concatenate([pr_t, [np.nan]])})  # the last point (recall 0) has none
+    return roc, pr
