@@ -46,9 +46,7 @@ class DrivingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self.sim.seed = int(self.np_random.integers(2**31 - 1))
-        if self.sim._renderer is not None:
-            self.sim._renderer.seed = self.sim.seed
+        self.sim.reseed(int(self.np_random.integers(2**31 - 1)))
         frames, telemetry = self.sim.reset()
         self._frame = frames["center"]
         self._steps = 0

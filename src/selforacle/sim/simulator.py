@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from selforacle.errors import UnknownIdError
 from selforacle.sim.acods import Acods
 from selforacle.sim.conditions import appearance, check_condition, environment_at
 from selforacle.sim.scenery import get_scenery
@@ -57,8 +58,6 @@ class Simulator:
         self.track_name = self.track.name
         for cam in cameras:
             if cam not in CAMERAS:
-                from selforacle.errors import UnknownIdError
-
                 raise UnknownIdError("camera", cam, CAMERAS)
         if fps <= 0 or substeps < 1 or period_s <= 0 or daynight_period_s <= 0 or restart_pause_s < 0:
             raise ValueError("fps, substeps and periods must be positive and restart_pause_s >= 0")
@@ -93,6 +92,12 @@ class Simulator:
         self._restarted = False
         self.telemetry = self._telemetry()
         return self.observe(), self.telemetry
+
+    def reseed(self, seed: int) -> None:
+        """Change the seed of the weather particles (takes effect from the next rendered frame)."""
+        self.seed = int(seed)
+        if self._renderer is not None:
+            self._renderer.seed = abs(self.seed)
 
     def _place(self, index: int) -> None:
         t = self.track
@@ -195,8 +200,3 @@ class Simulator:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def top_speed_mph() -> float:
-    """The car's top speed [mph]."""
-    return TOP_SPEED / MPH

@@ -157,10 +157,6 @@ class Track:
         dist, idx = self._tree.query(np.asarray(points, dtype=float))
         return dist, idx
 
-    def height_at(self, index: int, lateral: float = 0.0) -> float:
-        """Road surface elevation [m] at a sample (the road is flat across)."""
-        return float(self.z[index])
-
 
 def _build_centre_line(spec: TrackSpec) -> tuple[np.ndarray, np.ndarray]:
     theta = np.linspace(0.0, 2 * np.pi, 40000, endpoint=False)
