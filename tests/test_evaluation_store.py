@@ -169,3 +169,26 @@ def test_bad_arguments_raise_before_writing(tmp_path):
             store.put_metrics("sae", "x", {"tp": 1}, theta=1, window=30, reaction=50, healing=60, filter_k=1)
         with pytest.raises(sqlite3.IntegrityError):
             store.put_frames(sid, [0], [2])  # misbehaviour must be 0/1
+
+
+def test_two_processes_write_the_same_file(tmp_path):
+    path = tmp_path / "r.db"
+    ResultsStore(path).close()
+    script = textwrap.dedent("""
+        import sys
+        import numpy as np
+        from selforacle.evaluation.store import ResultsStore
+        name = sys.argv[2]
+        with ResultsStore(sys.argv[1]) as store:
+            for i in range(25):
+                sid = store.put_setting("m", "t", name, i)
+                with store.transaction():
+                    store.put_frames(sid, np.arange(50), np.zeros(50, int))
+                    store.put_distances(sid, "sae", np.arange(50), np.ones(50))
+                    store.mark_done(f"{name}/{i}")
+    """)
+    procs = [subprocess.Popen([sys.executable, "-c", script, str(path), name], stderr=subprocess.PIPE)
+             for name in ("a", "b")]
+    errors = [p.communicate(timeout=120)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errors
+    assert count(path, "steps") == 50 and count(path, "distances") == 50 * 50 and count(path, "settings") == 50
