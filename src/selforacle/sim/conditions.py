@@ -24,7 +24,7 @@ CONDITIONS: tuple[str, ...] = (
 RATES: dict[str, tuple[float, float]] = {"rain": (100.0, 10000.0), "snow": (100.0, 800.0), "fog": (100.0, 2000.0)}
 #: Exponential fog density [1/m] at minimum and maximum intensity, per weather ('none': light haze).
 FOG_DENSITY: dict[str, tuple[float, float]] = {
-    "none": (0.0015, 0.0015), "rain": (0.003, 0.06), "snow": (0.003, 0.07), "fog": (0.004, 0.15),
+    "none": (0.003, 0.003), "rain": (0.004, 0.06), "snow": (0.004, 0.07), "fog": (0.005, 0.15),
 }
 Colour = tuple[float, float, float]
 

@@ -144,7 +144,7 @@ def barrier_mesh(scenery: Scenery) -> Mesh:
     return Mesh.concat(parts)
 
 
-def sky_dome(radius: float = 420.0, rings: int = 8, segments: int = 24) -> Mesh:
+def sky_dome(radius: float = 320.0, rings: int = 8, segments: int = 24) -> Mesh:
     """A dome from 20 degrees below the horizon to the zenith, centred on the origin (it follows the car)."""
     el = np.radians(np.linspace(-20, 90, rings + 1))
     az = np.linspace(0, 2 * np.pi, segments + 1)

@@ -209,7 +209,7 @@ class Renderer:
             cam = p3d.Camera(f"cam-{name}")
             lens = p3d.PerspectiveLens()
             lens.set_fov(FOV_H, FOV_V)
-            lens.set_near_far(0.3, 500.0)
+            lens.set_near_far(0.3, 340.0)
             cam.set_lens(lens)
             cnp = self.rig.attach_new_node(cam)
             cnp.set_pos(side[name], CAMERA_FORWARD, CAMERA_HEIGHT)
