@@ -6,9 +6,12 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from selforacle.sim import TRACKS, ExpertDriver, Simulator, run_simulation
 from selforacle.sim.acods import Acods
+from selforacle.sim.runner import limit_speed
 from selforacle.sim.scenery import BARRIER_OFFSET, get_scenery
 from selforacle.sim.tracks import CURB_WIDTH, HALF_WIDTH, get_track
 from selforacle.sim.vehicle import VehicleState
@@ -112,3 +115,33 @@ def test_obe_threshold_and_mountain_rail():
     assert acods.check(x, y, float(track.yaw[i]), offset, 0.0).kind == "crash"
     rev = Acods(track.directed("reverse"), get_scenery("mountain"))
     assert rev.check(x, y, float(track.yaw[i]), -offset, 0.0).kind == "crash"
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.sampled_from(TRACKS), st.floats(-1.0, 1.0), st.floats(0.3, 1.0), st.integers(0, 3))
+def test_flagged_runs_span_detection_to_restart(track, steering, throttle, pause):
+    """For any constant command: each misbehaviour episode flags exactly pause_frames + 1 frames, one kind each."""
+    sim = Simulator(track, render=False, restart_pause_s=pause / 12.0)
+    flags, kinds = [], []
+    for _ in range(12 * 30):
+        tel = sim.advance(steering, throttle)
+        flags.append(tel["misbehaviour"])
+        kinds.append((tel["obe"], tel["crashed"]))
+        assert tel["misbehaviour"] == tel["obe"] + tel["crashed"]
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], flags, [0]])))
+    starts, ends = edges[::2], edges[1::2]
+    assert len(starts) == sim.obes + sim.crashes
+    for a, b in zip(starts[:-1], ends[:-1], strict=True):
+        assert b - a == sim.pause_frames + 1
+        assert len(set(kinds[a:b])) == 1
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.floats(-1, 1), st.floats(0, 40), st.floats(1, 30))
+def test_speed_limit_never_accelerates_above_the_limit(throttle, speed, limit):
+    out, brake = limit_speed(throttle, speed, limit)
+    assert 0.0 <= out <= 1.0 and 0.0 <= brake <= 1.0
+    if speed > limit:
+        assert out == 0.0
+    if throttle < 0:
+        assert brake >= min(-throttle, 1.0) - 1e-12
