@@ -8,6 +8,7 @@ line on stderr and exit status 2. Heavy imports stay inside the command bodies.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import click
 
@@ -84,20 +85,38 @@ def _fmt(value: float | None) -> str:
     return "null" if value is None else f"{value:.4g}"
 
 
-# --- placeholder ----------------------------------------------------------------------------------------------
-# `selforacle.cli` loads `study` from this module; without that object `selforacle --help` fails with an
-# AttributeError. Replace the placeholder by the real command of the same name (issue 5, deliverable 3).
+@click.command()
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
+@click.option("--models", default="dave2,epoch,chauffeur", show_default=True, help="Driving models.")
+@click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
+@click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
+@click.option("--monitors", default="sae,dae,cae,vae,lstm,deeproad", show_default=True, help="Monitor kinds.")
+@click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
+              help="torchvision VGG19 ImageNet state dict for DeepRoad.")
+@click.option("--deeproad-standin", default=None, help="Run DeepRoad with a documented stand-in (labelled as such).")
+@click.option("--laps", type=click.IntRange(min=1), default=None, help="Laps per simulation (default 2; --quick: 1).")
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Local worker processes for the simulations.")
+@click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@exits_cleanly
+def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, quick,
+          seed) -> None:
+    """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
+    from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
+    from selforacle.sdc.models import MODELS
+    from selforacle.sim.conditions import CONDITIONS
+    from selforacle.sim.tracks import TRACKS
 
-
-def _not_yet(name: str) -> click.Command:
-    @click.command(name=name, hidden=True, context_settings={"ignore_unknown_options": True})
-    @click.argument("args", nargs=-1, type=click.UNPROCESSED)
-    def placeholder(args: tuple[str, ...]) -> None:
-        click.echo(f"error: `selforacle {name}` is not implemented yet (issue 5)", err=True)
-        raise SystemExit(2)
-
-    placeholder.help = f"Not implemented yet: `selforacle {name}` (issue 5)."
-    return placeholder
-
-
-study = _not_yet("study")
+    options = {"models": parse_list(models, tuple(MODELS), "driving model"),
+               "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
+               "workers": workers, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
+    if tracks:
+        options["tracks"] = parse_list(tracks, TRACKS, "track")
+    if conditions:
+        options["conditions"] = parse_list(conditions, CONDITIONS, "condition")
+    if laps:
+        options["laps"] = laps
+    config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
+    report = run_study(config, log=lambda text: click.echo(text, err=True))
+    click.echo(f"report: {report}")

@@ -1,0 +1,329 @@
+"""The study's evaluation and report: Table 1 as in the paper, the nominal alarm rate beside epsilon, RQ2 (AUC-PRC
+against the reaction period), a sweep of the filter k, ROC and PR curves, per-run timelines, and the datasheet.
+
+Metric rows and windows go to the results store; the report is one Markdown file with PNG plots beside it.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.evaluation.metrics import evaluate_grid, evaluate_scores, frame_alarm_rate
+from selforacle.fileio import atomic_write_csv, atomic_write_text
+
+if TYPE_CHECKING:
+    from selforacle.evaluation.study import Study
+
+EPSILONS = (0.05, 0.01)
+K_SWEEP = (1, 2, 4, 6, 8, 12, 16, 24)
+TABLE_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "f1", "precision")
+
+
+def _fmt(value: Any) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "n.a."
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return f"{int(value):,}"
+
+
+class Evaluation:
+    """Metrics of every monitor over the study's runs, per driving model and in total."""
+
+    def __init__(self, study: Study, monitors: dict[str, Any]) -> None:
+        from selforacle.monitors.deeproad import display_name_of
+
+        self.study = study
+        self.cfg = study.cfg
+        self.store = study.store
+        self.monitors = monitors
+        self.names = {kind: display_name_of(m) for kind, m in monitors.items()}
+        settings = self.store.settings()
+        meta = settings.rename(columns={"id": "setting_id", "run": "direction"})[
+            ["setting_id", "model", "track", "condition"]]
+        self.scores = {kind: self.store.scores(self.names[kind]).merge(meta, on="setting_id", how="left")
+                       for kind in monitors}
+        self.windows: dict[str, pd.DataFrame] = {}
+        self.fps = float(np.median([s.get("fps", 12.0) for s in settings["info"]])) if len(settings) else 12.0
+
+    def subset(self, kind: str, *, model: str | None, nominal: bool) -> pd.DataFrame:
+        df = self.scores[kind]
+        mask = (df["condition"] == "nominal") if nominal else (df["condition"] != "nominal")
+        if model is not None:
+            mask &= df["model"] == model
+        return df[mask]
+
+    def params(self, kind: str) -> dict[str, int]:
+        return {"window": self.cfg.window, "reaction": self.cfg.reaction, "healing": self.cfg.healing,
+                "filter_k": int(self.monitors[kind].filter_k_)}
+
+    def table_rows(self) -> list[dict[str, Any]]:
+        """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too."""
+        rows = []
+        scopes = [*self.cfg.models, None]
+        for scope in scopes:
+            label = scope or "total"
+            for kind, monitor in self.monitors.items():
+                name, params = self.names[kind], self.params(kind)
+                unexpected = self.subset(kind, model=scope, nominal=False)
+                nominal = self.subset(kind, model=scope, nominal=True)
+                row: dict[str, Any] = {"scope": label, "monitor": name}
+                for eps in EPSILONS:
+                    theta = monitor.threshold(eps)
+                    m, windows = (evaluate_scores(unexpected, theta, **params) if len(unexpected)
+                                  else ({}, pd.DataFrame()))
+                    n, _ = evaluate_scores(nominal, theta, **params) if len(nominal) else ({}, None)
+                    if m:
+                        self.store.put_metrics(name, f"{label}/unexpected", m, theta=theta, epsilon=eps, **params)
+                    if n:
+                        self.store.put_metrics(name, f"{label}/nominal", n, theta=theta, epsilon=eps, **params)
+                    row["auc_prc"], row["auc_roc"] = m.get("auc_prc"), m.get("auc_roc")
+                    for key in TABLE_COUNTS:
+                        row[f"{key}@{eps}"] = m.get(key)
+                    row[f"nominal_fpr@{eps}"] = n.get("fpr")
+                    row[f"frame_alarm_rate@{eps}"] = (frame_alarm_rate(nominal, theta, filter_k=params["filter_k"])
+                                                      if len(nominal) else None)
+                    if scope is None and eps == EPSILONS[0] and len(windows):
+                        self._store_windows(name, unexpected, windows, params)
+                        self.windows[name] = windows
+                rows.append(row)
+        return rows
+
+    def _store_windows(self, name: str, scores: pd.DataFrame, windows: pd.DataFrame, params: dict) -> None:
+        ids = dict(zip(scores["run"], scores["setting_id"], strict=False))
+        for run, part in windows.groupby("run"):
+            self.store.put_windows(int(ids[run]), name, part, **params)
+
+    def rq2(self) -> pd.DataFrame:
+        """AUC-PRC of every monitor against reaction periods of 1..10 s (total, unexpected conditions)."""
+        rows = []
+        reactions = sorted({max(1, round(s * self.fps)) for s in range(1, 11)})
+        for kind, monitor in self.monitors.items():
+            df = self.subset(kind, model=None, nominal=False)
+            if not len(df):
+                continue
+            grid = evaluate_grid(df, [monitor.threshold(0.05)], reactions=reactions,
+                                 filter_ks=[monitor.filter_k_], window=self.cfg.window, healing=self.cfg.healing)
+            for r in grid.itertuples(index=False):
+                rows.append({"monitor": self.names[kind], "reaction_frames": r.reaction,
+                             "reaction_s": r.reaction / self.fps, "auc_prc": r.auc_prc, "tpr": r.tpr})
+        return pd.DataFrame(rows)
+
+    def k_sweep(self) -> pd.DataFrame:
+        rows = []
+        for kind, monitor in self.monitors.items():
+            df = self.subset(kind, model=None, nominal=False)
+            if not len(df):
+                continue
+            grid = evaluate_grid(df, [monitor.threshold(0.05)], reactions=[self.cfg.reaction], filter_ks=K_SWEEP,
+                                 window=self.cfg.window, healing=self.cfg.healing)
+            for r in grid.itertuples(index=False):
+                rows.append({"monitor": self.names[kind], "filter_k": r.filter_k, "auc_prc": r.auc_prc,
+                             "auc_roc": r.auc_roc, "f1": r.f1, "fpr": r.fpr, "tpr": r.tpr})
+        return pd.DataFrame(rows)
+
+
+def table1_markdown(rows: list[dict[str, Any]]) -> str:
+    head = ["monitor", "AUC-PRC", "AUC-ROC"]
+    for eps in EPSILONS:
+        head += [f"{k.upper() if len(k) <= 3 else k.capitalize()} ({eps})" for k in TABLE_COUNTS]
+        head += [f"nominal FPR ({eps})"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    scope = None
+    for row in rows:
+        if row["scope"] != scope:
+            scope = row["scope"]
+            lines.append(f"| **{scope}** |" + " |" * (len(head) - 1))
+        cells = [row["monitor"], _fmt(row["auc_prc"]), _fmt(row["auc_roc"])]
+        for eps in EPSILONS:
+            cells += [_fmt(row[f"{k}@{eps}"]) for k in TABLE_COUNTS] + [_fmt(row[f"nominal_fpr@{eps}"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def datasheet_markdown(grid: pd.DataFrame) -> str:
+    """The dataset's datasheet: episodes (OBEs, crashes) and frames per driving model, track and condition."""
+    lines = ["# Datasheet: the study's labelled recordings", "",
+             "Each simulation is one Udacity-format recording under `grid/recordings/<model>-<track>-<condition>/`"
+             " (`driving_log.csv` + `IMG/`), with per-frame `misbehaviour`, `crashed`, `obe`, `cte`, `intensity`"
+             " and `daylight` columns (see docs/simulator.md). A misbehaviour episode is a maximal run of"
+             " misbehaviour frames; it is a crash when any of its frames has `crashed` set, else an OBE.", "",
+             "| model | track | condition | frames | simulated s | OBEs | crashes |", "|---|---|---|---|---|---|---|"]
+    for r in grid.itertuples(index=False):
+        lines.append(f"| {r.model} | {r.track} | {r.condition} | {int(r.frames):,} | {float(r.seconds):.0f} | "
+                     f"{int(r.obes)} | {int(r.crashes)} |")
+    lines += ["", f"Totals: {len(grid)} recordings, {int(grid['frames'].sum()):,} frames, "
+              f"{int(grid['obes'].sum())} OBEs and {int(grid['crashes'].sum())} crashes "
+              f"({int(grid['misbehaviours'].sum())} episodes)."]
+    by = grid.groupby("condition", sort=False)[["obes", "crashes"]].sum()
+    lines += ["", "| condition | OBEs | crashes |", "|---|---|---|"]
+    lines += [f"| {c} | {int(v.obes)} | {int(v.crashes)} |" for c, v in by.iterrows()]
+    return "\n".join(lines) + "\n"
+
+
+def _timeline_runs(grid: pd.DataFrame, limit: int = 4) -> list[str]:
+    """Runs to draw: the non-nominal runs with the most misbehaviours, one per condition, plus one nominal run."""
+    unexpected = grid[grid["condition"] != "nominal"].sort_values("misbehaviours", ascending=False)
+    picked = unexpected.drop_duplicates("condition").head(limit - 1)
+    nominal = grid[grid["condition"] == "nominal"].head(1)
+    return [f"{r.model}-{r.track}-{r.condition}" for r in pd.concat([picked, nominal]).itertuples(index=False)]
+
+
+def write_report(study: Study, monitors: dict[str, Any], grid: pd.DataFrame) -> Path:
+    """Evaluate every monitor, write the SCORES.csv files, the plots, the datasheet and report.md."""
+    from selforacle.evaluation import plots
+
+    out = study.out
+    report_dir = out / "report"
+    report_dir.mkdir(parents=True, exist_ok=True)
+    ev = Evaluation(study, monitors)
+    for kind, df in ev.scores.items():
+        atomic_write_csv(out / "scores" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
+    rows = ev.table_rows()
+    rq2 = ev.rq2()
+    sweep = ev.k_sweep()
+    atomic_write_csv(report_dir / "table1.csv", pd.DataFrame(rows))
+    atomic_write_csv(report_dir / "rq2.csv", rq2)
+    atomic_write_csv(report_dir / "k_sweep.csv", sweep)
+    figures = {}
+    if len(rq2):
+        figures["rq2"] = plots.rq2_plot(rq2, report_dir / "rq2.png")
+    if len(sweep):
+        figures["k"] = plots.k_sweep_plot(sweep, report_dir / "k_sweep.png")
+    if ev.windows:
+        figures["curves"] = plots.curves_plot(ev.windows, report_dir / "curves.png")
+    timelines = []
+    for run in _timeline_runs(grid):
+        sid = ev.store.setting_id(*run.split("-", 2), "normal") if run.count("-") >= 2 else None
+        if sid is None:
+            continue
+        truth = ev.store.frames(sid)
+        series = {}
+        for kind, m in monitors.items():
+            df = ev.scores[kind]
+            loss = df[df["setting_id"] == sid].sort_values("frame")["loss"].to_numpy(dtype=float)
+            if len(loss) == len(truth):
+                series[ev.names[kind]] = (loss, m.threshold(0.05), int(m.filter_k_))
+        if series:
+            timelines.append(plots.timeline_plot(run, truth, series, ev.fps, report_dir / f"timeline-{run}.png"))
+    atomic_write_text(out / "datasheet.md", datasheet_markdown(grid))
+    text = render_markdown(study, ev, rows, rq2, sweep, grid, figures, timelines)
+    path = report_dir / "report.md"
+    atomic_write_text(path, text)
+    return path
+
+#: The paper's Table 1 totals (AUC-PRC, AUC-ROC, nominal FPR at 0.05 and 0.01), for the comparison section.
+PAPER_TOTALS = {
+    "VAE": (0.320, 0.924, 0.046, 0.002), "DAE": (0.301, 0.911, 0.045, 0.009), "SAE": (0.312, 0.907, 0.052, 0.002),
+    "CAE": (0.255, 0.864, 0.022, 0.0), "LSTM": (0.329, 0.915, 0.0, 0.0), "DeepRoad": (0.159, 0.799, 0.054, 0.040),
+}
+
+
+def _paper_key(name: str) -> str:
+    return "DeepRoad" if name.startswith("DeepRoad") else name
+
+
+def comparison_markdown(rows: list[dict[str, Any]], rq2: pd.DataFrame) -> list[str]:
+    """Where this study agrees or disagrees with the paper, decided from the numbers."""
+    total = [r for r in rows if r["scope"] == "total"]
+    lines = ["## Agreement with the paper", ""]
+    if not total:
+        return lines + ["No results."]
+    ranked = sorted(total, key=lambda r: -(r["auc_prc"] if r["auc_prc"] is not None else -1))
+    lines.append("| monitor | AUC-PRC here | paper | AUC-ROC here | paper | nominal FPR 0.05 here | paper |")
+    lines.append("|---|---|---|---|---|---|---|")
+    for r in ranked:
+        p = PAPER_TOTALS.get(_paper_key(r["monitor"]))
+        paper = [_fmt(v) for v in p] if p else ["n.a."] * 4
+        lines.append(f"| {r['monitor']} | {_fmt(r['auc_prc'])} | {paper[0]} | {_fmt(r['auc_roc'])} | {paper[1]} | "
+                     f"{_fmt(r['nominal_fpr@0.05'])} | {paper[2]} |")
+    lines.append("")
+    if ranked[0]["auc_prc"] is None:
+        lines.append("- **RQ1 (effectiveness).** No AUC: the unexpected-condition runs have no anomalous window "
+                     "(no misbehaviour far enough into a run), so nothing can be compared with the paper.")
+    else:
+        lines.append(f"- **RQ1 (effectiveness).** Best AUC-PRC here: {ranked[0]['monitor']}. In the paper LSTM "
+                     f"(0.329) and VAE (0.320) were best and CAE the weakest autoencoder; here the order is "
+                     f"{', '.join(r['monitor'] for r in ranked)}.")
+    checks = []
+    for r in total:
+        for eps in EPSILONS:
+            fpr = r.get(f"nominal_fpr@{eps}")
+            if fpr is not None:
+                checks.append(f"{r['monitor']} {fpr:.3f} at {eps}")
+    lines.append("- **Gamma model (nominal FPR beside epsilon).** " + ("; ".join(checks) or "no nominal runs") +
+                 ". The paper found values near epsilon at 0.05 and near zero at 0.01; window FPR is not a per-frame "
+                 "rate (a window alarms when any of its 30 frames does), see the per-frame alarm rates above.")
+    if len(rq2):
+        trend = []
+        for name, part in rq2.groupby("monitor", sort=False):
+            vals = part["auc_prc"].dropna().to_numpy()
+            if len(vals) >= 2:
+                trend.append(f"{name} {vals[0]:.3f} at {part['reaction_s'].iloc[0]:.0f} s -> {vals[-1]:.3f} at "
+                             f"{part['reaction_s'].iloc[-1]:.0f} s")
+        lines.append("- **RQ2 (prediction over time).** " + ("; ".join(trend) or "no AUC-PRC defined") +
+                     ". The paper reports AUC-PRC "
+                     "decreasing as the reaction period grows, with useful prediction several seconds ahead.")
+    deeproad = [r for r in total if r["monitor"].startswith("DeepRoad")]
+    if deeproad:
+        d = deeproad[0]
+        others = [r["auc_prc"] for r in total if not r["monitor"].startswith("DeepRoad") and r["auc_prc"] is not None]
+        verdict = ("below" if others and d["auc_prc"] is not None and d["auc_prc"] < max(others) else "not below")
+        lines.append(f"- **RQ3 (DeepRoad).** {d['monitor']}: AUC-PRC {_fmt(d['auc_prc'])}, {verdict} the best "
+                     "autoencoder; the paper found DeepRoad clearly worse (0.159 vs 0.329) and far more expensive. "
+                     + ("This row used a stand-in, not ImageNet VGG19: it is not DeepRoad."
+                        if "stand-in" in d["monitor"] else ""))
+    else:
+        lines.append("- **RQ3 (DeepRoad).** Not run: no VGG19 weights and no stand-in were given.")
+    return lines
+
+
+def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figures, timelines) -> str:
+    from selforacle.sdc.grid import markdown_table
+
+    cfg = study.config_summary()
+    steps = study.store.steps()
+    times = {k.removeprefix("time/"): v.get("seconds") for k, v in zip(steps["key"], steps["info"], strict=True)
+             if k.startswith("time/")} if len(steps) else {}
+    lines = ["# SelfOracle study report", "",
+             f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
+             f"{', '.join(cfg['conditions'])}; {cfg['laps']} lap(s) per run"
+             + (f" (at most {cfg['max_seconds']:.0f} s)" if cfg["max_seconds"] else "") + f"; quick: {cfg['quick']}.",
+             f"Labelling: window {cfg['window']}, reaction {cfg['reaction']}, healing {cfg['healing']} frames at "
+             f"{ev.fps:.1f} fps; each monitor's own filter k.", "",
+             "Wall time per step (summed over sessions): "
+             + ", ".join(f"{k} {v:.0f} s" for k, v in times.items() if v is not None)
+             + f"; total {sum(v for v in times.values() if v):.0f} s.", ""]
+    lines += ["## Monitors", "", "| monitor | kind | filter k | theta 0.05 | theta 0.01 | gamma fit |", "|---|---|---|---|---|---|"]
+    for kind, m in ev.monitors.items():
+        lines.append(f"| {ev.names[kind]} | {kind} | {m.filter_k_} | {m.threshold(0.05):.5g} | {m.threshold(0.01):.5g} | "
+                     f"{m.gamma_.describe()} |")
+    deeproad = [n for n in ev.names.values() if n.startswith("DeepRoad")]
+    if deeproad:
+        m = ev.monitors.get("deeproad")
+        lines += ["", f"DeepRoad rows: {deeproad[0]}; settings "
+                  f"{ {k: m.get_params()[k] for k in ('input_size', 'score_stride', 'pca_frames') if k in m.get_params()} }."]
+    lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", markdown_table(grid).strip(), "",
+              "## Table 1", "", "AUCs and counts over the unexpected-condition runs; nominal FPR over the nominal runs.",
+              "", table1_markdown(rows), "", "## Per-frame alarm rate on nominal runs beside epsilon", "",
+              "| monitor | epsilon 0.05 | epsilon 0.01 |", "|---|---|---|"]
+    for r in rows:
+        if r["scope"] == "total":
+            lines.append(f"| {r['monitor']} | {_fmt(r['frame_alarm_rate@0.05'])} | {_fmt(r['frame_alarm_rate@0.01'])} |")
+    if "rq2" in figures:
+        lines += ["", "## RQ2: prediction capability as the reaction period grows", "", f"![RQ2]({figures['rq2']})"]
+    if "k" in figures:
+        lines += ["", "## Filter k sweep", "", f"![k sweep]({figures['k']})"]
+    if "curves" in figures:
+        lines += ["", "## ROC and precision-recall curves (windows, total)", "", f"![curves]({figures['curves']})"]
+    if timelines:
+        lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in timelines]
+    lines += [""] + comparison_markdown(rows, rq2)
+    lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md), `scores/<kind>.csv` (for `selforacle "
+              "evaluate`), `report/table1.csv`, `report/rq2.csv`, `report/k_sweep.csv`, `datasheet.md`."]
+    return "\n".join(lines) + "\n"

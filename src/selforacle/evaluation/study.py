@@ -1,0 +1,288 @@
+"""The whole study in one resumable command: collect nominal data, train the monitors, run the 72 simulations,
+score every frame with every monitor, evaluate, report.
+
+Every step records itself in the SQLite results store (`steps` table) in the same transaction as its results,
+and every file it writes is renamed into place when complete, so a rerun after a kill skips what is finished
+and recomputes nothing that is stored. Simulations run in parallel on local worker processes.
+
+Layout of OUT: data/collect-<track>/ (nominal recordings), monitors/<kind>.pt, grid/recordings/<run>/ (the
+dataset: one Udacity-format recording per simulation), grid/grid.md, results.sqlite, scores/<monitor>.csv
+(SCORES.csv files that `selforacle evaluate` reads), report/report.md with its plots, datasheet.md.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from tqdm.auto import tqdm
+
+from selforacle.data.recordings import load_frames, read_recording
+from selforacle.evaluation.store import ResultsStore
+
+MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
+EPSILONS = (0.05, 0.01)
+
+
+@dataclass
+class StudyConfig:
+    """What the study runs; `quick()` gives the reduced study of the demo and the smoke test."""
+
+    out: Path
+    models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
+    tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
+    conditions: tuple[str, ...] | None = None  # None: the paper's eight
+    monitors: tuple[str, ...] = MONITOR_KINDS
+    laps: int = 2
+    collect_laps: int = 2
+    max_seconds: float | None = None
+    workers: int = 2
+    vgg_weights: str | None = None
+    deeproad_standin: str | None = None
+    monitor_epochs: dict[str, int] = field(default_factory=dict)
+    window: int = 30
+    reaction: int = 50
+    healing: int = 60
+    seed: int = 0
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
+        """One track, one short lap per run, few monitor epochs: minutes on two cores."""
+        base = {"tracks": ("lake",), "laps": 1, "collect_laps": 1, "max_seconds": 45.0, "quick": True,
+                "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
+        return cls(out=Path(out), **{**base, **overrides})
+
+    def conditions_or_all(self) -> tuple[str, ...]:
+        from selforacle.sim.conditions import CONDITIONS
+
+        return tuple(self.conditions or CONDITIONS)
+
+
+def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, max_seconds: float | None,
+              seed: int) -> str:
+    """Worker: drive one grid cell (skipped when its recording is finished)."""
+    import torch
+
+    from selforacle.sdc.grid import GridRun, run_grid
+
+    torch.set_num_threads(1)
+    run_grid(grid_out, [GridRun(model, track, condition)], laps=laps, max_seconds=max_seconds, seed=seed,
+             progress=False)
+    return f"{model}-{track}-{condition}"
+
+
+def _collect(out_dir: str, track: str, laps: int, seed: int) -> str:
+    """Worker: nominal training data of one track, both directions, into a folder renamed when complete."""
+    from selforacle.sim.runner import collect
+
+    final = Path(out_dir)
+    partial = final.with_name(f".{final.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    collect(track, laps, partial, direction="both", seed=seed, progress=False)
+    os.replace(partial, final)
+    return track
+
+
+class Study:
+    """Runs the steps of a `StudyConfig`, skipping those the store says are done."""
+
+    def __init__(self, config: StudyConfig, *, log=print) -> None:
+        self.cfg = config
+        self.out = Path(config.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.store = ResultsStore(self.out / "results.sqlite")
+        self.log = log
+        self.timings: dict[str, float] = {}
+
+    # -- helpers ----------------------------------------------------------------------------------------
+    def _timed(self, name: str, func, *args) -> Any:
+        started = time.perf_counter()
+        result = func(*args)
+        elapsed = time.perf_counter() - started
+        previous = (self.store.step_info(f"time/{name}") or {}).get("seconds", 0.0)
+        self.store.mark_done(f"time/{name}", seconds=previous + elapsed)
+        self.timings[name] = elapsed
+        return result
+
+    def _pool(self, jobs: list[tuple], func, desc: str) -> None:
+        if not jobs:
+            return
+        bar = tqdm(total=len(jobs), desc=desc, unit="job")
+        if self.cfg.workers <= 1:
+            for job in jobs:
+                func(*job)
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=self.cfg.workers) as pool:
+                for future in as_completed([pool.submit(func, *job) for job in jobs]):
+                    future.result()
+                    bar.update(1)
+        bar.close()
+
+    @property
+    def collect_dirs(self) -> list[Path]:
+        return [self.out / "data" / f"collect-{t}" for t in self.cfg.tracks]
+
+    def grid_runs(self) -> list:
+        from selforacle.sdc.grid import plan
+
+        return plan(self.cfg.models, self.cfg.tracks, self.cfg.conditions_or_all())
+
+    # -- steps --------------------------------------------------------------------------------------------
+    def collect(self) -> None:
+        """Nominal training data of every track (the expert, both directions, three cameras)."""
+        jobs = [(str(d), t, self.cfg.collect_laps, self.cfg.seed)
+                for d, t in zip(self.collect_dirs, self.cfg.tracks, strict=True) if not d.is_dir()]
+        self._pool(jobs, _collect, "collect nominal data")
+
+    def monitor_specs(self) -> dict[str, dict[str, Any]]:
+        """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
+        specs: dict[str, dict[str, Any]] = {}
+        for kind in self.cfg.monitors:
+            params: dict[str, Any] = {"seed": self.cfg.seed}
+            if kind == "deeproad":
+                from selforacle.monitors.deeproad import study_params
+
+                extra = study_params(self.cfg.vgg_weights, self.cfg.deeproad_standin, quick=self.cfg.quick)
+                if extra is None:
+                    self.log("notice: DeepRoad skipped: no --vgg-weights and no --deeproad-standin given")
+                    continue
+                params.update(extra)
+            elif kind in self.cfg.monitor_epochs:
+                params["epochs"] = self.cfg.monitor_epochs[kind]
+            specs[kind] = params
+        return specs
+
+    def train_monitors(self) -> dict[str, Any]:
+        """Train (or reuse) every monitor on the collected nominal data, centre and side cameras."""
+        from selforacle.monitors import load_monitor, make
+        from selforacle.monitors.deeproad import display_name_of
+        from selforacle.monitors.pipeline import load_training_frames
+
+        monitors = {}
+        for kind, params in self.monitor_specs().items():
+            path = self.out / "monitors" / f"{kind}.pt"
+            if not (path.is_file() and self.store.is_done(f"monitor/{kind}")):
+                model = make(kind, **params)
+                data = load_training_frames(model, self.collect_dirs, side_cameras=kind != "lstm")
+                self.log(f"training {kind} on {len(data.frames)} centre frames"
+                         f" (+{0 if data.side is None else len(data.side)} side-camera)")
+                model.fit(data.frames, data.groups, extra_training=data.side, progress=True)
+                model.save(path)
+                with self.store.transaction():
+                    self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(),
+                                           gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
+                    self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
+            monitors[kind] = load_monitor(path)
+        return monitors
+
+    def simulate(self) -> pd.DataFrame:
+        """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
+        from selforacle.sdc.grid import run_grid
+
+        grid_out = self.out / "grid"
+        runs = self.grid_runs()
+        jobs = [(str(grid_out), r.model, r.track, r.condition, self.cfg.laps, self.cfg.max_seconds, self.cfg.seed)
+                for r in runs if not (grid_out / "recordings" / r.name / "run.json").is_file()]
+        self._pool(jobs, _simulate, "simulations")
+        return run_grid(grid_out, runs, laps=self.cfg.laps, max_seconds=self.cfg.max_seconds, progress=False)
+
+    def ground_truth(self) -> dict[str, int]:
+        """Store each run's frames and misbehaviour flags (once); returns run name -> setting id."""
+        ids = {}
+        for run in self.grid_runs():
+            key = f"frames/{run.name}"
+            if self.store.is_done(key):
+                ids[run.name] = self.store.setting_id(run.model, run.track, run.condition, run.direction)
+                continue
+            log = read_recording(self.out / "grid" / "recordings" / run.name).log
+            fps = _frame_rate(log)
+            with self.store.transaction():
+                sid = self.store.put_setting(run.model, run.track, run.condition, run.direction, fps=fps,
+                                             recording=f"grid/recordings/{run.name}", frames=len(log))
+                self.store.put_frames(sid, log["frame"].to_numpy(), log["misbehaviour"].to_numpy(),
+                                      crashed=log["crashed"].to_numpy(), obe=log["obe"].to_numpy(),
+                                      intensity=log["intensity"].to_numpy())
+                self.store.mark_done(key)
+            ids[run.name] = sid
+        return ids
+
+    def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
+        """Every monitor's error on every frame of every run; frames decoded once per preprocessing."""
+        from selforacle.monitors.deeproad import display_name_of
+
+        names = {kind: display_name_of(m) for kind, m in monitors.items()}
+        todo = [(run, sid) for run, sid in ids.items()
+                if any(not self.store.is_done(f"score/{names[k]}/{run}") for k in monitors)]
+        for run, sid in tqdm(todo, desc="scoring", unit="run"):
+            rec = read_recording(self.out / "grid" / "recordings" / run)
+            frames = rec.log["frame"].to_numpy()
+            by_prep: dict[Any, list[str]] = {}
+            for kind, m in monitors.items():
+                if not self.store.is_done(f"score/{names[kind]}/{run}"):
+                    by_prep.setdefault(repr(getattr(m, "preprocess_key", m.preprocessing)), []).append(kind)
+            for kinds in by_prep.values():
+                prepared, kept, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
+                for kind in kinds:
+                    loss = np.full(len(rec), np.nan)
+                    loss[kept] = monitors[kind].score(prepared)
+                    with self.store.transaction():
+                        self.store.put_distances(sid, names[kind], frames, loss)
+                        self.store.mark_done(f"score/{names[kind]}/{run}")
+                del prepared
+
+    def run(self) -> Path:
+        """All steps, then the report; returns the report's path."""
+        from selforacle.evaluation.report import write_report
+
+        started = time.perf_counter()
+        self._timed("collect", self.collect)
+        monitors = self._timed("train monitors", self.train_monitors)
+        grid = self._timed("simulations", self.simulate)
+        ids = self._timed("ground truth", self.ground_truth)
+        self._timed("scoring", self.score, monitors, ids)
+        report = self._timed("evaluation and report", write_report, self, monitors, grid)
+        self.log(f"study finished in {time.perf_counter() - started:.0f} s this session")
+        return report
+
+    def config_summary(self) -> dict[str, Any]:
+        data = asdict(self.cfg)
+        data["out"] = str(self.cfg.out)
+        data["conditions"] = list(self.cfg.conditions_or_all())
+        return data
+
+
+def _frame_rate(log: pd.DataFrame) -> float:
+    """Frames per second of a recording, from its time_s column (12 when it has none)."""
+    if "time_s" not in log or len(log) < 2:
+        return 12.0
+    dt = np.diff(pd.to_numeric(log["time_s"], errors="coerce").to_numpy())
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    return float(1.0 / np.median(dt)) if len(dt) else 12.0
+
+
+def run_study(config: StudyConfig, log=print) -> Path:
+    """Run (or resume) a study; returns the path of its report."""
+    return Study(config, log=log).run()
+
+
+def parse_list(value: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
+    """'a,b' -> ('a', 'b'), each checked against `valid`."""
+    from selforacle.errors import UnknownIdError
+
+    if value is None:
+        return None
+    items = tuple(v.strip() for v in value.split(",") if v.strip())
+    for item in items:
+        if item not in valid:
+            raise UnknownIdError(what, item, tuple(valid))
+    return items
