@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -113,7 +114,8 @@ def _split_tiles(mesh: Mesh, size: float = TILE) -> list[Mesh]:
 
 
 @lru_cache(maxsize=1)
-def _panda():  # noqa: ANN202 - returns (module, pipe, engine)
+def _panda() -> tuple[Any, Any, Any]:
+    """(panda3d.core, the headless pipe, the graphics engine), configured once per process."""
     try:
         import panda3d.core as p3d
     except ImportError as exc:  # pragma: no cover
@@ -125,7 +127,8 @@ def _panda():  # noqa: ANN202 - returns (module, pipe, engine)
     return p3d, pipe, p3d.GraphicsEngine.get_global_ptr()
 
 
-def _vertex_format(p3d):  # noqa: ANN001, ANN202
+def _vertex_format(p3d: Any) -> Any:
+    """Interleaved float32 format: position 3, normal 3, colour 4, texcoord 2 (the layout of Mesh.vertices)."""
     arr = p3d.GeomVertexArrayFormat()
     arr.add_column(p3d.InternalName.get_vertex(), 3, p3d.Geom.NT_float32, p3d.Geom.C_point)
     arr.add_column(p3d.InternalName.get_normal(), 3, p3d.Geom.NT_float32, p3d.Geom.C_normal)
@@ -134,7 +137,8 @@ def _vertex_format(p3d):  # noqa: ANN001, ANN202
     return p3d.GeomVertexFormat.register_format(p3d.GeomVertexFormat(arr))
 
 
-def _geom_node(p3d, fmt, mesh: Mesh, name: str):  # noqa: ANN001, ANN202
+def _geom_node(p3d: Any, fmt: Any, mesh: Mesh, name: str) -> Any:
+    """A GeomNode whose vertex and index arrays are filled straight from the NumPy buffers."""
     vdata = p3d.GeomVertexData(name, fmt, p3d.Geom.UH_static)
     vdata.unclean_set_num_rows(len(mesh.vertices))
     memoryview(vdata.modify_array(0)).cast("B")[:] = np.ascontiguousarray(mesh.vertices, np.float32).tobytes()
@@ -151,7 +155,8 @@ def _geom_node(p3d, fmt, mesh: Mesh, name: str):  # noqa: ANN001, ANN202
 
 
 @lru_cache(maxsize=3)
-def _scene(track_name: str):  # noqa: ANN202 - (root NodePath, sky NodePath, (day shader, night shader))
+def _scene(track_name: str) -> tuple[Any, Any, tuple[Any, Any]]:
+    """(root NodePath, sky NodePath, (day shader, night shader)) of a track, built once per process."""
     p3d, _, _ = _panda()
     fmt = _vertex_format(p3d)
     track = get_track(track_name)
