@@ -78,18 +78,33 @@ def _face_normals(tris: np.ndarray) -> np.ndarray:
     return np.repeat(n[..., None, :], 3, axis=-2)
 
 
-def _local(template: np.ndarray, mode: str, h: np.ndarray, r: np.ndarray, shade: np.ndarray) -> np.ndarray:
+_SCALES = {"h": "hhh", "rrh": "rrh", "rock": "RSh", "fixed": "111", "top": "111"}
+#: Modes whose parts are welded and smooth-shaded (shared vertices: about 4x fewer to shade).
+SMOOTH = frozenset({"h", "rrh", "rock"})
+
+
+def _scale(mode: str, h: np.ndarray, r: np.ndarray, shade: np.ndarray) -> np.ndarray:
     ones = np.ones_like(h)
-    scale = {"h": (h, h, h), "rrh": (r, r, h), "rock": (r * 1.3, r * 1.1 * shade, h),
-             "fixed": (ones, ones, ones), "top": (ones, ones, ones)}[mode]
-    local = template[None, :, :] * np.stack(scale, axis=1)[:, None, :]
-    if mode == "top":
-        local[..., 2] += h[:, None]
-    return local
+    pick = {"h": h, "r": r, "R": r * 1.3, "S": r * 1.1 * shade, "1": ones}
+    return np.stack([pick[c] for c in _SCALES[mode]], axis=1)
+
+
+def _weld(soup: np.ndarray, smooth: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vertices, normals, faces) of a template: shared vertices with averaged normals when `smooth`."""
+    tris = soup.reshape(-1, 3, 3)
+    face_n = _face_normals(tris).reshape(-1, 3)
+    if not smooth:
+        return soup, face_n, np.arange(len(soup)).reshape(-1, 3)
+    verts, inverse = np.unique(np.round(soup, 9), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    normals = np.zeros_like(verts)
+    np.add.at(normals, inverse, face_n)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-9)
+    return verts, normals, inverse.reshape(-1, 3)
 
 
 def props_mesh(props: Props, track: Track) -> Mesh:
-    """All props as one triangle soup (grouped later into tiles by the renderer)."""
+    """All props as one mesh (grouped later into tiles by the renderer)."""
     parts = []
     templates = _templates()
     for code, kind in enumerate(PROP_KINDS):
@@ -101,20 +116,24 @@ def props_mesh(props: Props, track: Track) -> Mesh:
         if kind in ("sign", "pole"):  # face the road
             _, idx = track.distance_to_road(np.stack([props.x[sel], props.y[sel]], axis=1))
             yaw = track.yaw[idx]
-        c, s = np.cos(yaw), np.sin(yaw)
-        for template, colour, mode in templates[kind]:
-            local = _local(template, mode, h, r, shade)
+        c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
+        for soup, colour, mode in templates[kind]:
+            verts, normals, faces = _weld(soup, mode in SMOOTH)
+            scale = _scale(mode, h, r, shade)[:, None, :]
+            local = verts[None] * scale
+            if mode == "top":
+                local[..., 2] += h[:, None]
+            nrm = normals[None] / scale  # inverse-transpose of the scaling
+            nrm /= np.linalg.norm(nrm, axis=-1, keepdims=True)
             world = np.empty_like(local)
-            world[..., 0] = local[..., 0] * c[:, None] - local[..., 1] * s[:, None] + props.x[sel][:, None]
-            world[..., 1] = local[..., 0] * s[:, None] + local[..., 1] * c[:, None] + props.y[sel][:, None]
+            world[..., 0] = local[..., 0] * c - local[..., 1] * s + props.x[sel][:, None]
+            world[..., 1] = local[..., 0] * s + local[..., 1] * c + props.y[sel][:, None]
             world[..., 2] = local[..., 2] + props.z[sel][:, None]
-            tris = world.reshape(len(sel), -1, 3, 3)
-            normals = _face_normals(tris).reshape(-1, 3)
-            col = np.clip(np.asarray(colour)[None, :] * shade[:, None], 0, 1)
-            col = np.repeat(col, template.shape[0], axis=0)
-            pos = world.reshape(-1, 3)
-            verts = _vertices(pos, normals, col, MATERIALS["prop"])
-            parts.append(Mesh(verts, np.arange(len(pos), dtype=np.uint32).reshape(-1, 3)))
+            wn = np.stack([nrm[..., 0] * c - nrm[..., 1] * s, nrm[..., 0] * s + nrm[..., 1] * c, nrm[..., 2]], -1)
+            col = np.repeat(np.clip(np.asarray(colour)[None, :] * shade[:, None], 0, 1), len(verts), axis=0)
+            tris = (faces[None] + (np.arange(len(sel)) * len(verts))[:, None, None]).reshape(-1, 3)
+            parts.append(Mesh(_vertices(world.reshape(-1, 3), wn.reshape(-1, 3), col, MATERIALS["prop"]),
+                              tris.astype(np.uint32)))
     return Mesh.concat(parts)
 
 
