@@ -87,16 +87,37 @@ def ribbon(track: Track, lo: float, hi: float, dz: float, colour: np.ndarray | t
     return Mesh(_vertices(pos, normal, col, material), tris)
 
 
+def strip(track: Track, lo: float, hi: float, dz: float, colour: np.ndarray | tuple[float, float, float],
+          material: int, *, stride: int = 4, dz_outer: float | None = None) -> Mesh:
+    """Like `ribbon` over the whole loop, but consecutive quads share their vertices (half as many to shade)."""
+    n = len(track)
+    idx = np.arange(0, n, stride)
+    m = len(idx)
+    c, nrm, z = track.xy[idx], track.normal[idx], track.z[idx]
+    z_lo = z + (dz_outer if dz_outer is not None and lo < 0 else dz)
+    z_hi = z + (dz_outer if dz_outer is not None and hi > 0 else dz)
+    a = np.column_stack([c + nrm * lo, z_lo])
+    b = np.column_stack([c + nrm * hi, z_hi])
+    pos = np.stack([a, b], axis=1).reshape(-1, 3)  # a_k = 2k, b_k = 2k + 1
+    col = np.asarray(colour, dtype=np.float32)
+    col = np.repeat(col[idx] if col.ndim == 2 else col[None, :].repeat(m, 0), 2, axis=0)
+    k = np.arange(m, dtype=np.uint32)
+    k1 = (k + 1) % m
+    tris = np.concatenate([np.stack([2 * k, 2 * k1, 2 * k + 1], 1), np.stack([2 * k + 1, 2 * k1, 2 * k1 + 1], 1)])
+    normal = np.tile([0.0, 0.0, 1.0], (len(pos), 1))
+    return Mesh(_vertices(pos, normal, col, material), tris.astype(np.uint32))
+
+
 def road_meshes(track: Track, palette: dict[str, tuple[float, float, float]], rng: np.random.Generator) -> Mesh:
     """Asphalt, edge lines, dashed centre line, red/white curbs and gravel shoulders."""
     n = len(track)
     hw = HALF_WIDTH
     asphalt = _jitter(rng, palette["asphalt"], n, 0.06)
-    parts = [ribbon(track, -hw, hw, 0.0, asphalt, MATERIALS["road"])]
+    parts = [strip(track, -hw, hw, 0.0, asphalt, MATERIALS["road"])]
     white = (0.92, 0.92, 0.9)
     for side in (-1, 1):
         lo, hi = sorted((side * (hw - 0.25), side * (hw - 0.25 - LINE_WIDTH)))
-        parts.append(ribbon(track, lo, hi, 0.03, white, MATERIALS["marking"]))
+        parts.append(strip(track, lo, hi, 0.03, white, MATERIALS["marking"]))
     per = track.length / n
     dash_len, period = int(round(DASH / per)), int(round((DASH + GAP) / per))
     dash = np.arange(n) % period == 0  # one quad per dash
@@ -109,8 +130,8 @@ def road_meshes(track: Track, palette: dict[str, tuple[float, float, float]], rn
         parts.append(ribbon(track, lo, hi, 0.04, curb, MATERIALS["curb"]))
     shoulder = _jitter(rng, palette["shoulder"], n, 0.1)
     outer = hw + CURB_WIDTH
-    parts.append(ribbon(track, outer, outer + 2.6, 0.0, shoulder, MATERIALS["ground"], dz_outer=-0.36))
-    parts.append(ribbon(track, -outer - 2.6, -outer, 0.0, shoulder, MATERIALS["ground"], dz_outer=-0.36))
+    parts.append(strip(track, outer, outer + 2.6, 0.0, shoulder, MATERIALS["ground"], dz_outer=-0.36))
+    parts.append(strip(track, -outer - 2.6, -outer, 0.0, shoulder, MATERIALS["ground"], dz_outer=-0.36))
     return Mesh.concat(parts)
 
 
