@@ -1,0 +1,242 @@
+"""The drive server: what the Udacity simulator connects to (socket.io over Engine.IO 3, port 4567).
+
+`Bridge` holds the logic and no I/O: it turns one `telemetry` packet into one reply (decode, driving model,
+online oracle, self-healing, recording). `make_app` wraps it in a python-socketio 4.x server and `serve` runs
+that on eventlet's WSGI server. Eventlet is used *without* `eventlet.monkey_patch()`: only the listening socket
+and the WSGI server are eventlet's, so nothing else in the process (PyTorch, files, threads) is patched. The
+model runs inside the request's green thread; one simulator is served at a time, so nothing waits on it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import statistics
+import time
+import warnings
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from selforacle.bridge.protocol import (
+    FRAME_SHAPE,
+    SAFE_COMMAND,
+    Command,
+    PacketError,
+    decode_telemetry,
+    encode_steer,
+    is_manual,
+)
+from selforacle.errors import UnknownIdError
+
+log = logging.getLogger("selforacle.bridge")
+
+HEALING: tuple[str, ...] = ("none", "slow", "stop")
+#: Speed limit while the 'slow' healing action is active [mph] (as `selforacle.sim.runner.SLOW_MPH`).
+SLOW_MPH = 10.0
+#: Malformed packets logged one by one before logging only every `LOG_EVERY`-th (so a flood cannot fill a disk).
+LOG_FIRST = 10
+LOG_EVERY = 100
+
+Agent = Callable[[Any, dict[str, Any]], tuple[float, float]]
+
+
+@dataclass
+class BridgeStats:
+    """Counters of a server's life and its own time per served frame [s] (the most recent 100,000)."""
+
+    frames: int = 0
+    malformed: int = 0
+    manual: int = 0
+    errors: int = 0
+    connects: int = 0
+    alarms: int = 0
+    server_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+
+    def summary(self) -> dict[str, Any]:
+        """Counts and server time per frame (mean, median, p95) in milliseconds."""
+        times = sorted(self.server_seconds)
+        out: dict[str, Any] = {"frames": self.frames, "malformed": self.malformed, "manual": self.manual,
+                               "errors": self.errors, "connects": self.connects, "alarms": self.alarms}
+        if times:
+            out.update(server_ms_mean=1e3 * statistics.fmean(times), server_ms_median=1e3 * times[len(times) // 2],
+                       server_ms_p95=1e3 * times[min(len(times) - 1, int(0.95 * len(times)))])
+        return out
+
+
+class Bridge:
+    """Serve one simulator: telemetry in, steering/throttle/brake/confidence/loss out.
+
+    Parameters
+    ----------
+    agent : callable ``agent(frame (160, 320, 3) uint8 RGB, telemetry {'speed': mph, ...}) -> (steering,
+        throttle)``, optionally with ``reset()`` (see `selforacle.sdc.agent.load_agent`).
+    oracle : an `selforacle.oracle.OnlineOracle`, or None to drive without a monitor (confidence always 1).
+    healing : 'none', 'slow' (speed limit `SLOW_MPH`) or 'stop' (full brake), from an alarm until the filtered
+        score is back under the threshold.
+    recorder : a `selforacle.bridge.recorder.BridgeRecorder`, or None.
+    max_laps : sent with every steer for the modified simulator (None: not sent).
+    """
+
+    def __init__(self, agent: Agent, oracle: Any = None, *, healing: str = "none", recorder: Any = None,
+                 max_laps: int | None = None, shape: tuple[int, int, int] = FRAME_SHAPE) -> None:
+        if healing not in HEALING:
+            raise UnknownIdError("healing action", healing, HEALING)
+        if healing != "none" and oracle is None:
+            raise ValueError("self-healing needs an oracle (a monitor)")
+        self.agent = agent
+        self.oracle = oracle
+        self.healing = healing
+        self.recorder = recorder
+        self.max_laps = max_laps
+        self.shape = shape
+        self.stats = BridgeStats()
+        self.healing_on = False
+
+    def reset(self) -> None:
+        """Start a new stream: forget the agent's history, the oracle's window and the healing state."""
+        for part in (self.agent, self.oracle, getattr(self.recorder, "tracker", None)):
+            reset = getattr(part, "reset", None)
+            if callable(reset):
+                reset()
+        self.healing_on = False
+
+    def on_connect(self) -> dict[str, str]:
+        """A simulator connected: reset, and return the first `steer` (all zeros)."""
+        self.stats.connects += 1
+        self.reset()
+        return encode_steer(SAFE_COMMAND, self.max_laps)
+
+    def on_telemetry(self, data: Any) -> tuple[str, dict[str, str]]:
+        """(event, payload) answering one `telemetry` packet: ('manual', {}) without data, else ('steer', ...)."""
+        if is_manual(data):
+            self.stats.manual += 1
+            return "manual", {}
+        start = time.perf_counter()
+        try:
+            telemetry = decode_telemetry(data, self.shape)
+        except PacketError as exc:
+            self._malformed(str(exc))
+            return "steer", encode_steer(SAFE_COMMAND, self.max_laps)
+        try:
+            command = self._drive(telemetry)
+        except Exception as exc:  # a model or disk error must not stop the server
+            self.stats.errors += 1
+            log.exception("cannot serve frame %d: %s", self.stats.frames, exc)
+            command = SAFE_COMMAND
+        self.stats.frames += 1
+        payload = encode_steer(command, self.max_laps)
+        self.stats.server_seconds.append(time.perf_counter() - start)
+        return "steer", payload
+
+    def _malformed(self, reason: str) -> None:
+        self.stats.malformed += 1
+        n = self.stats.malformed
+        if n <= LOG_FIRST or n % LOG_EVERY == 0:
+            log.warning("malformed telemetry #%d answered with steering 0, throttle 0: %s", n, reason)
+
+    def _drive(self, telemetry: Any) -> Command:
+        step = self.oracle.step(telemetry.image) if self.oracle is not None else None
+        if step is not None:
+            if step.alarm:
+                self.healing_on = True
+                self.stats.alarms += 1
+            elif step.score is not None and step.score < step.threshold:
+                self.healing_on = False
+        info = {"speed": telemetry.speed, "steering": telemetry.steering, "throttle": telemetry.throttle,
+                **telemetry.extra}
+        steering, throttle = (float(v) for v in self.agent(telemetry.image, info))
+        if not (math.isfinite(steering) and math.isfinite(throttle)):
+            raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
+        steering, throttle = min(1.0, max(-1.0, steering)), min(1.0, max(-1.0, throttle))
+        if self.healing_on and self.healing == "slow":
+            throttle = min(throttle, 1.0 - steering * steering - (telemetry.speed / SLOW_MPH) ** 2)
+            throttle = max(-1.0, throttle)
+        elif self.healing_on and self.healing == "stop":
+            throttle = -1.0
+        brake = max(0.0, -throttle)
+        confidence = step.confidence if step is not None else 1
+        loss = step.loss if step is not None and step.loss is not None else 0.0
+        if self.recorder is not None:
+            self.recorder.write(telemetry, steering, throttle, brake, confidence, step)
+        return Command(steering, throttle, brake, confidence, loss)
+
+
+def make_app(bridge: Bridge) -> Any:
+    """A python-socketio 4.x server (eventlet mode) speaking the simulator's protocol, as a WSGI app.
+
+    Besides the simulator's events it answers `stats` with `Bridge.stats.summary()` (for benchmarks).
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # eventlet's deprecation notice, printed when socketio imports it
+        import socketio
+
+    sio = socketio.Server(async_mode="eventlet", logger=False, engineio_logger=False, always_connect=True)
+
+    @sio.on("connect")
+    def connect(sid: str, environ: dict[str, Any]) -> None:
+        log.info("simulator connected (%s)", sid)
+        sio.emit("steer", data=bridge.on_connect(), room=sid)
+
+    @sio.on("telemetry")
+    def telemetry(sid: str, data: Any = None) -> None:
+        event, payload = bridge.on_telemetry(data)
+        sio.emit(event, data=payload, room=sid)
+
+    @sio.on("stats")
+    def stats(sid: str, data: Any = None) -> None:
+        sio.emit("stats", data=bridge.stats.summary(), room=sid)
+
+    @sio.on("disconnect")
+    def disconnect(sid: str) -> None:
+        log.info("simulator disconnected (%s)", sid)
+
+    return socketio.WSGIApp(sio)
+
+
+def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
+          on_ready: Callable[[str, int], None] | None = None) -> None:
+    """Listen on host:port (port 0: any free port) and serve until interrupted; `on_ready(host, port)` first."""
+    import eventlet
+    import eventlet.wsgi
+
+    app = make_app(bridge)
+    listener = eventlet.listen((host, port))
+    bound_host, bound_port = listener.getsockname()[:2]
+    if on_ready is not None:
+        on_ready(bound_host, bound_port)
+    try:
+        eventlet.wsgi.server(listener, app, log_output=False, debug=False)
+    finally:
+        listener.close()
+
+
+def build_bridge(agent: str | Agent, monitor: str | Any = None, *, epsilon: float = 0.05, record: str | None = None,
+                 speed_limit: float = 30.0, healing: str = "none", max_laps: int | None = None,
+                 threads: int | None = None) -> Bridge:
+    """A Bridge from specs: `agent` a model name/file (see `load_agent`) or a callable, `monitor` a monitor
+    file or a fitted monitor, `record` a folder for the recording (None: none)."""
+    if healing not in HEALING:
+        raise UnknownIdError("healing action", healing, HEALING)
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    if not callable(agent):
+        from selforacle.sdc.agent import load_agent
+
+        agent = load_agent(agent, speed_limit=speed_limit)
+    oracle = None
+    if monitor is not None:
+        from selforacle.monitors import load_monitor
+        from selforacle.oracle import OnlineOracle
+
+        oracle = OnlineOracle(load_monitor(monitor) if isinstance(monitor, str | os.PathLike) else monitor, epsilon=epsilon)
+    recorder = None
+    if record is not None:
+        from selforacle.bridge.recorder import BridgeRecorder
+
+        recorder = BridgeRecorder(record, monitor=oracle is not None)
+    return Bridge(agent, oracle, healing=healing, recorder=recorder, max_laps=max_laps)
