@@ -127,3 +127,27 @@ def preview(track: str, condition: str, out: str, direction: str, period: float,
 
     path = write_preview(track, condition, out, direction=direction, period_s=period, seed=seed, scale=0.75)
     click.echo(f"preview written to {path}")
+
+
+@sim.command()
+@click.option("--url", default="http://127.0.0.1:4567", show_default=True, help="drive server (selforacle drive)")
+@click.option("--track", required=True, help=TRACK_HELP)
+@click.option("--condition", default="nominal", show_default=True, help=CONDITION_HELP)
+@click.option("--laps", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option("--direction", type=click.Choice(["normal", "reverse"]), default="normal", show_default=True)
+@click.option("--max-seconds", type=click.FloatRange(min=0.0, min_open=True), default=None,
+              help="end after this many simulated seconds even if the laps are not done")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
+@_one_line_errors
+def connect(url: str, track: str, condition: str, laps: int, direction: str, max_seconds: float | None, seed: int,
+            as_json: bool) -> None:
+    """Act as the Udacity simulator: drive LAPS laps with the commands of the drive server at URL."""
+    _check_names(track, condition)
+    from selforacle.bridge.client import drive_simulator
+
+    s = drive_simulator(url, track, condition, laps, direction=direction, seed=seed, max_seconds=max_seconds)
+    click.echo(json.dumps(s.to_dict()) if as_json else
+               f"{s.track}/{s.condition}/{s.direction}: {s.frames} frames, {s.laps} laps, {s.obes} OBEs, "
+               f"{s.crashes} crashes, {s.alarm_frames} alarm frames; round trip "
+               f"{s.rtt_ms.get('median', float('nan')):.1f} ms median")
