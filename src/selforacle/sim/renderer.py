@@ -81,19 +81,18 @@ void main() { o_colour = vec4(mix(u_fogcol, v_lit, exp(-u_fx.x * v_dist)), 1.0);
 """
 #: Fragment program with headlights: a per-fragment spot cone, and per-fragment fog.
 FRAGMENT = """#version 130
-in vec3 v_world; in vec3 v_normal; in vec3 v_albedo; in vec3 v_lit; in float v_fog;
+in vec3 v_world; in vec3 v_normal; in vec3 v_albedo; in vec3 v_lit; in float v_fog; in float v_dist;
 uniform vec3 u_campos; uniform vec3 u_lightpos; uniform vec3 u_fwd; uniform vec3 u_fogcol; uniform vec4 u_fx;
 out vec4 o_colour;
 void main() {
   vec3 colour = v_lit;
   {  // headlights: a spot cone from the car, falling off with distance
-    vec3 l = v_world - u_lightpos; float ld = length(l); l /= ld;
-    float cone = smoothstep(0.86, 0.97, dot(l, u_fwd));
-    float lambert = 0.3 + 0.7 * abs(dot(normalize(v_normal), l));
-    colour += v_albedo * (u_fx.w * cone * lambert * 260.0 / (ld * ld + 40.0)) * vec3(1.0, 0.95, 0.82);
+    vec3 l = v_world - u_lightpos; float ld2 = dot(l, l); float inv = inversesqrt(ld2);
+    float cone = smoothstep(0.86, 0.97, dot(l, u_fwd) * inv);
+    float lambert = 0.3 + 0.7 * abs(dot(v_normal, l)) * inv;
+    colour += v_albedo * (u_fx.w * cone * lambert * 260.0 / (ld2 + 40.0)) * vec3(1.0, 0.95, 0.82);
   }
-  float dist = length(v_world - u_campos);
-  o_colour = vec4(mix(u_fogcol, colour, exp(-u_fx.x * dist * v_fog)), 1.0);
+  o_colour = vec4(mix(u_fogcol, colour, exp(-u_fx.x * v_dist * v_fog)), 1.0);
 }
 """
 
