@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from torch import nn
 
-from selforacle.monitors.reconstructor import AroundMean, Centre, ReconstructorMonitor
+from selforacle.monitors.reconstructor import AroundMean, ReconstructorMonitor
 
 
 def conv_encoder(channels: tuple[int, ...]) -> nn.Sequential:
@@ -38,5 +38,4 @@ class CAE(ReconstructorMonitor):
 
     def build_network(self) -> nn.Module:
         channels = tuple(int(c) for c in self.channels)
-        return nn.Sequential(Centre(self.image_shape), conv_encoder(channels), conv_decoder(channels),
-                             AroundMean(self.image_shape))
+        return nn.Sequential(conv_encoder(channels), conv_decoder(channels), AroundMean(self.image_shape))

@@ -20,7 +20,6 @@ from selforacle.monitors.base import FrameStream
 from selforacle.monitors.cae import conv_decoder, conv_encoder
 from selforacle.monitors.reconstructor import (
     AroundMean,
-    Centre,
     ReconstructorMonitor,
     per_frame_mse,
     to_tensor,
@@ -35,8 +34,7 @@ class SequenceNet(nn.Module):
         self.grid = (channels[-1], height // 2 ** len(channels), width // 2 ** len(channels))
         flat = int(np.prod(self.grid))
         shape = (3, height, width)
-        self.encoder = nn.Sequential(Centre(shape), conv_encoder(channels), nn.Flatten(), nn.Linear(flat, code),
-                                     nn.ReLU())
+        self.encoder = nn.Sequential(conv_encoder(channels), nn.Flatten(), nn.Linear(flat, code), nn.ReLU())
         self.lstm = nn.LSTM(code, hidden, batch_first=True)
         self.expand = nn.Sequential(nn.Linear(hidden, flat), nn.ReLU())
         self.decoder = nn.Sequential(conv_decoder(channels), AroundMean(shape))

@@ -41,17 +41,14 @@ class MeanImage(nn.Module):
         self.mean.copy_(mean)
 
 
-class Centre(MeanImage):
-    """Input layer: subtract the mean training image. Centred inputs make dense reconstructors learn the
-    structure of the road within a few epochs instead of stalling at the mean image (measured: loss 0.005 vs
-    0.040 after 10 epochs on synthetic roads)."""
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return x - self.mean
-
-
 class AroundMean(MeanImage):
-    """Output layer: sigmoid(z + logit(mean image)), so an untrained network already outputs the mean image."""
+    """Output layer: sigmoid(z + logit(mean image)), so an untrained network already outputs the mean image.
+
+    Inputs are deliberately *not* centred on the mean image: that lowers the training loss (on the real lake
+    recording 0.022 vs 0.034) but the near-linear autoencoder then extrapolates to darkened frames, whose
+    squared error shrinks with their brightness, and night is no longer detected (SAE AUC-ROC 0.006 vs 1.000;
+    benchmarks/results-monitors.md).
+    """
 
     def forward(self, z: torch.Tensor) -> torch.Tensor:
         logit = torch.logit(self.mean.clamp(1e-3, 1 - 1e-3))
@@ -59,9 +56,9 @@ class AroundMean(MeanImage):
 
 
 def dense_autoencoder(shape: tuple[int, int, int], hidden: list[int]) -> nn.Sequential:
-    """Centre -> Flatten -> Dense(hidden[0]) ReLU -> ... -> Dense(C*H*W) -> sigmoid around the mean image."""
+    """Flatten -> Dense(hidden[0]) ReLU -> ... -> Dense(C*H*W) -> sigmoid around the mean image."""
     input_dim = int(np.prod(shape))
-    layers: list[nn.Module] = [Centre(shape), nn.Flatten()]
+    layers: list[nn.Module] = [nn.Flatten()]
     width = input_dim
     for h in hidden:
         layers += [nn.Linear(width, h), nn.ReLU()]

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from selforacle.monitors.reconstructor import AroundMean, Centre, ReconstructorMonitor, per_frame_mse
+from selforacle.monitors.reconstructor import AroundMean, ReconstructorMonitor, per_frame_mse
 
 
 class VAENet(nn.Module):
@@ -19,7 +19,7 @@ class VAENet(nn.Module):
     def __init__(self, shape: tuple[int, int, int], hidden: int, latent: int) -> None:
         super().__init__()
         input_dim = shape[0] * shape[1] * shape[2]
-        self.encoder = nn.Sequential(Centre(shape), nn.Flatten(), nn.Linear(input_dim, hidden), nn.ReLU())
+        self.encoder = nn.Sequential(nn.Flatten(), nn.Linear(input_dim, hidden), nn.ReLU())
         self.mu = nn.Linear(hidden, latent)
         self.log_var = nn.Linear(hidden, latent)
         self.decoder = nn.Sequential(nn.Linear(latent, hidden), nn.ReLU(), nn.Linear(hidden, input_dim),
