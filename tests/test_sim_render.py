@@ -150,3 +150,20 @@ def test_gymnasium_env_passes_the_checker():
         assert not terminated and isinstance(reward, float)
     finally:
         env.close()
+
+
+def test_identical_frames_across_processes():
+    """A fresh interpreter renders the same bytes (the scene is rebuilt from fixed seeds, not cached state)."""
+    import hashlib
+    import subprocess
+    import sys
+
+    code = ("import hashlib; from selforacle.sim import Simulator; s = Simulator('jungle', 'daynight+snow', seed=5);"
+            "s.frame = 250; s.advance(0.2, 1.0); print(hashlib.sha256(s.observe()['center'].tobytes()).hexdigest())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    sim = Simulator("jungle", "daynight+snow", seed=5)
+    sim.frame = 250
+    sim.advance(0.2, 1.0)
+    mine = hashlib.sha256(sim.observe()["center"].tobytes()).hexdigest()
+    sim.close()
+    assert out.stdout.strip().splitlines()[-1] == mine
