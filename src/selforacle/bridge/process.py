@@ -20,9 +20,14 @@ _READY = re.compile(r"listening on (http://[\w.\-]+:\d+)")
 
 
 class ServerProcess:
-    """``with ServerProcess(["--agent", "m.pt", ...]) as server: server.url`` (host 127.0.0.1, a free port)."""
+    """``with ServerProcess(["--agent", "m.pt", ...]) as server: server.url`` (host 127.0.0.1, a free port).
 
-    def __init__(self, args: Sequence[str], *, start_timeout: float = 120.0, env: dict[str, str] | None = None) -> None:
+    `command` replaces ``python -m selforacle.bridge`` (any program that prints the same "listening on" line).
+    """
+
+    def __init__(self, args: Sequence[str], *, start_timeout: float = 120.0, env: dict[str, str] | None = None,
+                 command: Sequence[str] | None = None) -> None:
+        self.command = list(command) if command is not None else [sys.executable, "-m", "selforacle.bridge"]
         self.args = list(args)
         if "--port" not in self.args:
             self.args += ["--port", "0"]
@@ -45,7 +50,7 @@ class ServerProcess:
 
     def start(self) -> ServerProcess:
         """Start the child and wait until it listens; BridgeError (with its stderr) if it does not in time."""
-        self._proc = subprocess.Popen([sys.executable, "-m", "selforacle.bridge", *self.args], stdout=subprocess.PIPE,
+        self._proc = subprocess.Popen([*self.command, *self.args], stdout=subprocess.PIPE,
                                       stderr=subprocess.PIPE, text=True, env=self.env)
         for stream, sink, watch in ((self._proc.stdout, self.stdout, True), (self._proc.stderr, self.stderr, False)):
             threading.Thread(target=self._pump, args=(stream, sink, watch), daemon=True).start()
