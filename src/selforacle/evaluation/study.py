@@ -18,6 +18,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
+from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -122,7 +123,8 @@ class Study:
                 func(*job)
                 bar.update(1)
         else:
-            with ProcessPoolExecutor(max_workers=self.cfg.workers) as pool:
+            # spawn, not fork: forking after PyTorch has run OpenMP threads can hang the children
+            with ProcessPoolExecutor(max_workers=self.cfg.workers, mp_context=get_context("spawn")) as pool:
                 for future in as_completed([pool.submit(func, *job) for job in jobs]):
                     future.result()
                     bar.update(1)

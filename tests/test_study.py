@@ -1,0 +1,72 @@
+"""The study end to end on a tiny configuration: synthetic nominal data, the expert as driver, short runs."""
+
+import json
+import sqlite3
+
+import pandas as pd
+import pytest
+
+import selforacle.sdc.grid as grid
+from selforacle.data.synthetic import road_frames, write_recording
+from selforacle.errors import UnknownIdError
+from selforacle.evaluation.study import StudyConfig, parse_list, run_study
+
+
+@pytest.fixture(scope="module")
+def study_out(tmp_path_factory):
+    out = tmp_path_factory.mktemp("study")
+    write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))  # stands for `sim collect` output
+    return out
+
+
+def config(out):
+    return StudyConfig(out=out, models=("dave2",), tracks=("lake",), conditions=("nominal", "fog"),
+                       monitors=("sae", "deeproad"), laps=1, max_seconds=10.0, workers=1,
+                       monitor_epochs={"sae": 1})
+
+
+def test_study_runs_reports_and_resumes(study_out, monkeypatch):
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")  # no trained weights needed
+    notices = []
+    report = run_study(config(study_out), log=notices.append)
+    assert any("DeepRoad skipped" in n for n in notices)  # no weights, no stand-in: a notice, not a failure
+    text = report.read_text()
+    for heading in ("## Table 1", "## RQ2", "nominal FPR", "## Agreement with the paper", "Wall time per step"):
+        assert heading in text
+    assert (report.parent / "timeline-dave2-lake-fog.png").is_file()
+    assert (study_out / "datasheet.md").read_text().count("| dave2 | lake |") == 2
+    scores = pd.read_csv(study_out / "scores" / "sae.csv")
+    assert set(scores.columns) == {"run", "frame", "misbehaviour", "loss"}
+    assert scores["run"].nunique() == 2 and scores["loss"].notna().all()
+    with sqlite3.connect(study_out / "results.sqlite") as db:
+        steps = {k for (k,) in db.execute("SELECT key FROM steps")}
+        assert {"monitor/sae", "frames/dave2-lake-fog", "score/SAE/dave2-lake-nominal"} <= steps
+        assert db.execute("SELECT COUNT(*) FROM prec_recall WHERE monitor='SAE'").fetchone()[0] > 0
+
+    # A rerun recomputes nothing that is stored: training, driving and scoring would fail if called.
+    def refuse(*args, **kwargs):
+        raise AssertionError("recomputed a finished step")
+
+    monkeypatch.setattr("selforacle.monitors.reconstructor.ReconstructorMonitor._fit", refuse)
+    monkeypatch.setattr(grid, "drive", refuse)
+    monkeypatch.setattr("selforacle.evaluation.study.load_frames", refuse)
+    assert run_study(config(study_out), log=notices.append) == report
+    info = json.loads((study_out / "grid" / "recordings" / "dave2-lake-fog" / "run.json").read_text())
+    assert info["frames"] == 120  # 10 s at 12 fps
+
+
+def test_parse_list():
+    assert parse_list("sae, vae", ("sae", "vae"), "monitor kind") == ("sae", "vae")
+    with pytest.raises(UnknownIdError, match="did you mean"):
+        parse_list("sea", ("sae",), "monitor kind")
+
+
+def test_study_cli_refuses_unknown_names(tmp_path):
+    from click.testing import CliRunner
+
+    from selforacle.cli import main
+
+    result = CliRunner().invoke(main, ["study", "--out", str(tmp_path), "--monitors", "sae,nope"])
+    assert result.exit_code == 2 and "unknown monitor kind 'nope'" in result.output
+    result = CliRunner().invoke(main, ["study", "--out", str(tmp_path), "--tracks", "moon"])
+    assert result.exit_code == 2 and "valid: lake, jungle, mountain" in result.output
