@@ -22,9 +22,9 @@ WEIGHTS = ROOT / "src" / "selforacle" / "weights"
 #: TrainingConfig overrides of the default models: bounded epochs so that each trains in minutes on 2 cores
 #: (Chauffeur's samples are windows of 10 frames, each frame a target).
 SETTINGS: dict[str, dict] = {
-    "dave2": {"epochs": 10, "samples_per_epoch": 8000},
-    "epoch": {"epochs": 6, "samples_per_epoch": 3000},
-    "chauffeur": {"epochs": 6, "samples_per_epoch": 600, "batch_size": 16},
+    "dave2": {"epochs": 6, "samples_per_epoch": 4000},
+    "epoch": {"epochs": 4, "samples_per_epoch": 1200},
+    "chauffeur": {"epochs": 4, "samples_per_epoch": 250, "batch_size": 16, "max_val_samples": 300},
 }
 
 
@@ -54,18 +54,27 @@ def main() -> None:
     parser.add_argument("--models", nargs="+", default=list(SETTINGS))
     parser.add_argument("--out", type=Path, default=WEIGHTS)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
 
-    from selforacle.sdc.training import TrainingConfig, train_and_save
+    from selforacle.sdc.preprocessing import DrivingPreprocessing
+    from selforacle.sdc.training import TrainingConfig, load_driving_data, train_model
+    from selforacle.sdc.weights import save_model
 
     dirs = collect(args.data, args.laps)
     args.out.mkdir(parents=True, exist_ok=True)
+    prep = DrivingPreprocessing()
+    loading = time.perf_counter()
+    data = load_driving_data(dirs, prep)  # centre + side cameras, +-0.2, loaded once for all models
+    load_s = round(time.perf_counter() - loading, 1)
+    print(f"loaded {len(data.steering)} samples from {len(dirs)} recordings in {load_s:.0f} s", flush=True)
     for name in args.models:
         settings = dict(SETTINGS[name])
         cfg = TrainingConfig(seed=args.seed, threads=args.threads, **settings)
         started = time.perf_counter()
-        summary = train_and_save(name, dirs, args.out / f"{name}.pt", cfg)
+        model, summary = train_model(name, data, cfg)
+        summary["load_seconds"] = load_s
+        save_model(args.out / f"{name}.pt", name, model, preprocessing=prep, training=summary)
         print(f"{name}: {summary['epochs_run']} epochs, best val MSE {summary['best_val_loss']:.4f}, "
               f"training {summary['seconds']:.0f} s + loading {summary['load_seconds']:.0f} s "
               f"(wall {time.perf_counter() - started:.0f} s, {summary['torch_threads']} threads)", flush=True)

@@ -15,7 +15,13 @@ from selforacle.errors import DataError, UnknownIdError
 from selforacle.sdc.agent import Agent, load_agent, throttle_rule
 from selforacle.sdc.models import MODELS, build_model, count_parameters
 from selforacle.sdc.preprocessing import DrivingPreprocessing
-from selforacle.sdc.training import TrainingConfig, load_driving_data, train_and_save, train_model
+from selforacle.sdc.training import (
+    TrainingConfig,
+    balance_weights,
+    load_driving_data,
+    train_and_save,
+    train_model,
+)
 from selforacle.sdc.weights import default_weights_path, load_model, read_model_file, save_model
 
 
@@ -31,7 +37,7 @@ def stripe_frame(steering: float) -> np.ndarray:
 def stripe_recording(tmp_path_factory: pytest.TempPathFactory):
     root = tmp_path_factory.mktemp("rec") / "stripes"
     with RecordingWriter(root, ("frame",)) as writer:
-        for i in range(160):
+        for i in range(120):
             s = 0.8 * math.sin(i / 8.0)
             writer.write(stripe_frame(s), steering=s, throttle=0.5, brake=0.0, speed=20.0, frame=i)
     return root
@@ -88,27 +94,27 @@ def test_foreign_or_missing_model_files_are_data_errors(tmp_path) -> None:
 
 def test_loading_uses_centre_and_available_side_cameras(stripe_recording) -> None:
     data = load_driving_data([stripe_recording], DrivingPreprocessing(), side_cameras=True)
-    assert data.images.shape == (160, 66, 200, 3)  # the recording has no side images
+    assert data.images.shape == (120, 66, 200, 3)  # the recording has no side images
     assert set(np.unique(data.camera)) == {0}
     half = load_driving_data([stripe_recording], DrivingPreprocessing(), subsample=2)
-    assert len(half.steering) == 80 and np.array_equal(half.position, np.arange(80))
+    assert len(half.steering) == 60 and np.array_equal(half.position, np.arange(60))
 
 
 @pytest.mark.parametrize("name,params", [("dave2", {}), ("chauffeur", {"sequence_length": 3})])
 def test_training_loss_falls(stripe_recording, name: str, params: dict) -> None:
     data = load_driving_data([stripe_recording], DrivingPreprocessing())
-    cfg = TrainingConfig(epochs=5, batch_size=16, learning_rate=1e-3, augment_p=0.0, patience=10, progress=False,
-                         seed=1, threads=2)
+    cfg = TrainingConfig(epochs=4, batch_size=16, learning_rate=1e-3, augment_p=0.0, patience=10, progress=False,
+                         seed=1, threads=1, samples_per_epoch=64)
     model, summary = train_model(name, data, cfg, **params)
     losses = [h["train_loss"] for h in summary["history"]]
-    assert len(losses) == 5
+    assert len(losses) == 4
     assert losses[-1] < 0.6 * losses[0]
     assert summary["val_samples"] > 0 and math.isfinite(summary["best_val_loss"])
 
 
 def test_training_is_seeded(stripe_recording) -> None:
     data = load_driving_data([stripe_recording], DrivingPreprocessing())
-    cfg = TrainingConfig(epochs=1, batch_size=32, progress=False, seed=3, threads=1)
+    cfg = TrainingConfig(epochs=1, batch_size=16, progress=False, seed=3, threads=1, samples_per_epoch=32)
     a, _ = train_model("dave2", data, cfg)
     b, _ = train_model("dave2", data, cfg)
     for x, y in zip(a.state_dict().values(), b.state_dict().values(), strict=True):
@@ -117,7 +123,7 @@ def test_training_is_seeded(stripe_recording) -> None:
 
 def test_trained_file_drives_as_an_agent(stripe_recording, tmp_path) -> None:
     out = tmp_path / "chauffeur.pt"
-    cfg = TrainingConfig(epochs=1, batch_size=8, progress=False, threads=1)
+    cfg = TrainingConfig(epochs=1, batch_size=8, progress=False, threads=1, samples_per_epoch=8)
     summary = train_and_save("chauffeur", [stripe_recording], out, cfg, sequence_length=3)
     assert summary["epochs_run"] == 1
     agent = load_agent(str(out), speed_limit=25.0)
@@ -148,6 +154,12 @@ def test_default_weights_are_shipped_small_and_safe(name: str) -> None:
     agent = load_agent(name)
     steering, throttle = agent(np.zeros((160, 320, 3), dtype=np.uint8), {"speed": 0.0})
     assert -1.0 <= steering <= 1.0 and -1.0 <= throttle <= 1.0
+
+
+def test_balance_weights_favour_rare_steering() -> None:
+    targets = np.array([0.0] * 99 + [0.5])
+    w = balance_weights(targets, 0.05)
+    assert w.mean() == pytest.approx(1.0) and w[-1] == pytest.approx(w[0] * np.sqrt(99))
 
 
 @given(st.floats(-1, 1), st.floats(0, 60), st.floats(1, 60))

@@ -34,11 +34,13 @@ def sdc() -> None:
 @click.option("--correction", type=float, default=0.2, show_default=True, help="Side-camera steering correction.")
 @click.option("--sequence-length", type=click.IntRange(min=1), default=None,
               help="Chauffeur only: frames the LSTM sees (default 10).")
+@click.option("--balance/--no-balance", default=True, show_default=True,
+              help="Oversample rare steering values (weights 1/sqrt(bin count)).")
 @click.option("--patience", type=click.IntRange(min=1), default=3, show_default=True, help="Early-stopping patience.")
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="PyTorch CPU threads.")
 @exits_cleanly
 def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoch, side_cameras, correction,
-          sequence_length, patience, threads) -> None:
+          sequence_length, balance, patience, threads) -> None:
     """Train a driving model on recordings (centre camera, optionally left/right) and write its weights."""
     from selforacle.sdc.training import DEFAULT_EPOCHS, TrainingConfig, train_and_save
 
@@ -50,7 +52,7 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
         raise click.UsageError("--sequence-length applies to chauffeur only")
     cfg = TrainingConfig(epochs=epochs or DEFAULT_EPOCHS[name], seed=seed, patience=patience,
                          side_cameras=side_cameras, steering_correction=correction,
-                         samples_per_epoch=samples_per_epoch, threads=threads)
+                         samples_per_epoch=samples_per_epoch, threads=threads, balance=balance)
     if batch_size:
         cfg.batch_size = batch_size
     params = {"sequence_length": sequence_length} if sequence_length else {}

@@ -38,7 +38,12 @@ DEFAULT_EPOCHS: dict[str, int] = {"dave2": 12, "epoch": 8, "chauffeur": 8}
 
 @dataclass
 class TrainingConfig:
-    """Training hyperparameters; `samples_per_epoch` (None = all) bounds the cost of an epoch on a CPU."""
+    """Training hyperparameters; `samples_per_epoch` (None = all) bounds the cost of an epoch on a CPU.
+
+    `balance` draws each epoch's samples with replacement, weighted 1/sqrt(count) of their steering bin
+    (`balance_bin` wide), so the rare sharp bends are seen more often than the many straight frames; the
+    validation MSE is weighted the same way, so early stopping judges what the sampling optimises.
+    """
 
     epochs: int = 10
     batch_size: int = 64
@@ -50,6 +55,9 @@ class TrainingConfig:
     steering_correction: float = 0.2
     augment_p: float = 0.6
     samples_per_epoch: int | None = None
+    max_val_samples: int | None = 1000
+    balance: bool = True
+    balance_bin: float = 0.05
     subsample: int = 1
     seed: int = 0
     threads: int | None = None
@@ -122,7 +130,19 @@ def _split(data: DrivingData, samples: np.ndarray, cfg: TrainingConfig, rng: np.
     is_val = np.isin(block, val_blocks)
     # validation measures the centre camera only (what the car will drive with)
     val = samples[is_val & (data.camera[last] == 0)]
+    if cfg.max_val_samples and len(val) > cfg.max_val_samples:  # evenly spaced: bounds the cost per epoch
+        val = val[np.linspace(0, len(val) - 1, cfg.max_val_samples).round().astype(np.int64)]
     return samples[~is_val], val
+
+
+def balance_weights(targets: np.ndarray, bin_width: float) -> np.ndarray:
+    """Per-sample weights 1/sqrt(count of the sample's steering bin), normalised to mean 1."""
+    if len(targets) == 0:
+        return np.ones(0)
+    bins = np.floor(targets / bin_width).astype(np.int64)
+    _, inverse, counts = np.unique(bins, return_inverse=True, return_counts=True)
+    weights = 1.0 / np.sqrt(counts[inverse].astype(np.float64))
+    return weights / weights.mean()
 
 
 def _batch(data: DrivingData, rows: np.ndarray, augment_p: float, rng: np.random.Generator
@@ -147,18 +167,20 @@ def _predict(model: nn.Module, x: torch.Tensor, sequence: bool) -> torch.Tensor:
     return model(x) if sequence else model(x[:, 0]).unsqueeze(1)
 
 
-def _evaluate(model: nn.Module, data: DrivingData, rows: np.ndarray, cfg: TrainingConfig, sequence: bool) -> float:
+def _evaluate(model: nn.Module, data: DrivingData, rows: np.ndarray, cfg: TrainingConfig, sequence: bool,
+              weights: np.ndarray) -> float:
+    """Weighted MSE of the last step of each validation sample."""
     if len(rows) == 0:
         return float("nan")
     model.eval()
-    total, count = 0.0, 0
+    total = 0.0
     with torch.inference_mode():
         for start in range(0, len(rows), cfg.batch_size):
             x, y = _batch(data, rows[start:start + cfg.batch_size], 0.0, np.random.default_rng(0))
             pred = _predict(model, x, sequence)
-            total += float(((pred[:, -1] - y[:, -1]) ** 2).sum())
-            count += len(y)
-    return total / count
+            w = torch.from_numpy(weights[start:start + cfg.batch_size]).float()
+            total += float((w * (pred[:, -1] - y[:, -1]) ** 2).sum())
+    return total / float(weights.sum())
 
 
 def train_model(name: str, data: DrivingData, cfg: TrainingConfig, **model_params: Any
@@ -180,10 +202,20 @@ def train_model(name: str, data: DrivingData, cfg: TrainingConfig, **model_param
     history: list[dict[str, float]] = []
     best, best_state, bad_epochs = math.inf, None, 0
     per_epoch = min(cfg.samples_per_epoch or len(train_rows), len(train_rows))
+    steer = np.clip(data.steering, -1.0, 1.0)
+    if cfg.balance:
+        train_p = balance_weights(steer[train_rows[:, -1]], cfg.balance_bin)
+        train_p = train_p / train_p.sum()
+        val_w = balance_weights(steer[val_rows[:, -1]], cfg.balance_bin)
+    else:
+        train_p, val_w = None, np.ones(len(val_rows))
     started = time.perf_counter()
     for epoch in range(1, cfg.epochs + 1):
         model.train()
-        chosen = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
+        if train_p is None:
+            chosen = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
+        else:
+            chosen = train_rows[rng.choice(len(train_rows), size=per_epoch, replace=True, p=train_p)]
         total, seen = 0.0, 0
         batches = range(0, len(chosen), cfg.batch_size)
         bar = tqdm(batches, desc=f"{name} epoch {epoch}/{cfg.epochs}", unit="batch", disable=not cfg.progress,
@@ -197,7 +229,7 @@ def train_model(name: str, data: DrivingData, cfg: TrainingConfig, **model_param
             total += loss.item() * len(y)
             seen += len(y)
             bar.set_postfix(loss=f"{total / seen:.4f}")
-        val = _evaluate(model, data, val_rows, cfg, sequence)
+        val = _evaluate(model, data, val_rows, cfg, sequence, val_w)
         history.append({"epoch": epoch, "train_loss": total / seen, "val_loss": val})
         if cfg.progress:
             tqdm.write(f"{name} epoch {epoch}: train {total / seen:.4f}  val {val:.4f}")
