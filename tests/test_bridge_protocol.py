@@ -202,3 +202,16 @@ def test_recording_has_the_simulator_fields(tmp_path) -> None:
 
 def test_image_encoding_matches_what_the_decoder_expects() -> None:
     assert decode_telemetry({**GOOD, "image": encode_image(FRAME, quality=50)}).image.shape == FRAME_SHAPE
+
+
+def test_deferred_recording_keeps_every_row_in_order(tmp_path) -> None:
+    with BridgeRecorder(tmp_path / "rec") as rec:
+        bridge = Bridge(FakeAgent(), recorder=rec, defer_record=True)
+        bridge.on_telemetry({**GOOD, "tot_obes": "0"})
+        assert bridge.has_pending_record and rec.count == 0  # not written before the reply
+        bridge.on_telemetry({**GOOD, "tot_obes": "1"})  # the pending row is written first
+        assert rec.count == 1
+        bridge.flush_record()
+        assert not bridge.has_pending_record and rec.count == 2
+    log = read_recording(tmp_path / "rec").log
+    assert list(log["frame"]) == [0, 1] and list(log["obe"]) == [0, 1]

@@ -54,6 +54,7 @@ class BridgeStats:
     connects: int = 0
     alarms: int = 0
     server_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+    record_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
     def summary(self) -> dict[str, Any]:
         """Counts and server time per frame (mean, median, p95) in milliseconds."""
@@ -63,6 +64,8 @@ class BridgeStats:
         if times:
             out.update(server_ms_mean=1e3 * statistics.fmean(times), server_ms_median=1e3 * times[len(times) // 2],
                        server_ms_p95=1e3 * times[min(len(times) - 1, int(0.95 * len(times)))])
+        if self.record_seconds:
+            out["record_ms_mean"] = 1e3 * statistics.fmean(self.record_seconds)
         return out
 
 
@@ -78,10 +81,13 @@ class Bridge:
         score is back under the threshold.
     recorder : a `selforacle.bridge.recorder.BridgeRecorder`, or None.
     max_laps : sent with every steer for the modified simulator (None: not sent).
+    defer_record : keep each frame's recording row until `flush_record()` (the server writes it after the
+        reply has gone out, so disk time is not in the round trip); False writes it inside `on_telemetry`.
     """
 
     def __init__(self, agent: Agent, oracle: Any = None, *, healing: str = "none", recorder: Any = None,
-                 max_laps: int | None = None, shape: tuple[int, int, int] = FRAME_SHAPE) -> None:
+                 max_laps: int | None = None, shape: tuple[int, int, int] = FRAME_SHAPE,
+                 defer_record: bool = False) -> None:
         if healing not in HEALING:
             raise UnknownIdError("healing action", healing, HEALING)
         if healing != "none" and oracle is None:
@@ -94,6 +100,8 @@ class Bridge:
         self.shape = shape
         self.stats = BridgeStats()
         self.healing_on = False
+        self.defer_record = defer_record
+        self._pending: tuple[Any, ...] | None = None
 
     def reset(self) -> None:
         """Start a new stream: forget the agent's history, the oracle's window and the healing state."""
@@ -160,12 +168,35 @@ class Bridge:
         confidence = step.confidence if step is not None else 1
         loss = step.loss if step is not None and step.loss is not None else 0.0
         if self.recorder is not None:
-            self.recorder.write(telemetry, steering, throttle, brake, confidence, step)
+            self.flush_record()  # a row still pending from the previous frame goes first
+            self._pending = (telemetry, steering, throttle, brake, confidence, step)
+            if not self.defer_record:
+                self.flush_record()
         return Command(steering, throttle, brake, confidence, loss)
+
+    @property
+    def has_pending_record(self) -> bool:
+        """True while the last served frame's recording row waits for `flush_record()`."""
+        return self._pending is not None
+
+    def flush_record(self) -> None:
+        """Write the recording row of the last served frame, if one is pending (errors are logged, not raised)."""
+        pending, self._pending = self._pending, None
+        if pending is None or self.recorder is None:
+            return
+        start = time.perf_counter()
+        try:
+            self.recorder.write(*pending)
+        except Exception as exc:  # a full disk must not stop the car
+            self.stats.errors += 1
+            log.exception("cannot record frame: %s", exc)
+        self.stats.record_seconds.append(time.perf_counter() - start)
 
 
 def make_app(bridge: Bridge) -> Any:
     """A python-socketio 4.x server (eventlet mode) speaking the simulator's protocol, as a WSGI app.
+
+    Recording rows are written after each reply is sent (`Bridge.defer_record`).
 
     Besides the simulator's events it answers `stats` with `Bridge.stats.summary()` (for benchmarks).
     """
@@ -180,10 +211,15 @@ def make_app(bridge: Bridge) -> Any:
         log.info("simulator connected (%s)", sid)
         sio.emit("steer", data=bridge.on_connect(), room=sid)
 
+    bridge.defer_record = True
+
     @sio.on("telemetry")
     def telemetry(sid: str, data: Any = None) -> None:
         event, payload = bridge.on_telemetry(data)
         sio.emit(event, data=payload, room=sid)
+        if bridge.has_pending_record:
+            sio.sleep(0)  # let the writer green thread send the reply before the disk work
+            bridge.flush_record()
 
     @sio.on("stats")
     def stats(sid: str, data: Any = None) -> None:

@@ -59,6 +59,7 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
         pass
     finally:
         if bridge.recorder is not None:
+            bridge.flush_record()
             bridge.recorder.close()
         s = bridge.stats.summary()
         click.echo(f"served {s['frames']} frames ({s['malformed']} malformed, {s['manual']} manual, "
