@@ -80,6 +80,14 @@ def test_decode_accepts_comma_decimals_from_localised_simulators() -> None:
     assert decode_telemetry({**GOOD, "speed": "12,5"}).speed == 12.5
 
 
+def huge_jpeg_header() -> str:
+    """A small JPEG whose frame header claims 60000x60000 pixels (a decompression bomb)."""
+    raw = bytearray(base64.b64decode(jpeg_b64(np.zeros((8, 8, 3), np.uint8))))
+    sof = raw.index(b"\xff\xc0")
+    raw[sof + 5:sof + 9] = (60000).to_bytes(2, "big") * 2
+    return base64.b64encode(bytes(raw)).decode()
+
+
 MALFORMED = {
     "not base64": {**GOOD, "image": "not base64 at all!!"},
     "png": {**GOOD, "image": jpeg_b64(FRAME, "PNG")},
@@ -93,6 +101,8 @@ MALFORMED = {
     "list image": {**GOOD, "image": [1, 2]},
     "bool speed": {**GOOD, "speed": True},
     "not an object": "telemetry",
+    "huge integer": {**GOOD, "speed": 10**400},
+    "declares 60000x60000": {**GOOD, "image": huge_jpeg_header()},
 }
 
 

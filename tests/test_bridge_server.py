@@ -95,11 +95,11 @@ def test_malformed_packets_get_safe_answers_and_the_next_good_packet_is_served(s
     good = packet(frame)
     bad = [{**good, "image": "%%%not-base64"}, {**good, "image": encode_telemetry(frame[:80, :160], 0, 0, 0)["image"]},
            {**good, "speed": "NaN"}, {**good, "throttle": "1e999"}, {"image": good["image"]},
-           {**good, "steering_angle": "left"}, "a string", [1, 2, 3]]
+           {**good, "steering_angle": "left"}, "a string", [1, 2, 3], (good, good)]  # a tuple: two arguments
     with UdacityClient(server.url) as client:
         client.connect()
         before = client.server_stats()["malformed"]
-        for _ in range(25):  # 200 malformed packets in a row
+        for _ in range(25):  # 225 malformed packets in a row
             for p in bad:
                 event, data = client.request(p)
                 assert event == "steer" and {k: data[k] for k in ZEROS} == ZEROS

@@ -67,7 +67,7 @@ def _number(data: Mapping[str, Any], key: str) -> float:
         raise PacketError(f"field {key!r} must be a number as a string, got {type(value).__name__}")
     try:
         number = float(value.strip().replace(",", ".") if isinstance(value, str) else value)
-    except ValueError:
+    except (ValueError, OverflowError):
         raise PacketError(f"field {key!r} is not a number: {str(value)[:40]!r}") from None
     if not math.isfinite(number):
         raise PacketError(f"field {key!r} is not finite: {str(value)[:40]!r}")
@@ -93,7 +93,7 @@ def decode_image(text: Any, shape: tuple[int, int, int] = FRAME_SHAPE) -> np.nda
             frame = np.asarray(img.convert("RGB"))
     except PacketError:
         raise
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
+    except (UnidentifiedImageError, OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
         raise PacketError(f"field 'image' is not a decodable JPEG: {exc}") from None
     if frame.shape != shape:
         raise PacketError(f"image has shape {frame.shape}, expected {shape}")

@@ -40,6 +40,9 @@ SLOW_MPH = 10.0
 LOG_FIRST = 10
 LOG_EVERY = 100
 
+#: Largest socket.io message accepted over HTTP polling [bytes] (a telemetry packet is ~20-40 kB).
+MAX_MESSAGE_BYTES = 4_000_000
+
 Agent = Callable[[Any, dict[str, Any]], tuple[float, float]]
 
 
@@ -128,6 +131,9 @@ class Bridge:
         except PacketError as exc:
             self._malformed(str(exc))
             return "steer", encode_steer(SAFE_COMMAND, self.max_laps)
+        except Exception as exc:  # a decoder failure nobody foresaw is still a malformed packet
+            self._malformed(f"{type(exc).__name__}: {exc}")
+            return "steer", encode_steer(SAFE_COMMAND, self.max_laps)
         try:
             command = self._drive(telemetry)
         except Exception as exc:  # a model or disk error must not stop the server
@@ -204,7 +210,8 @@ def make_app(bridge: Bridge) -> Any:
         warnings.simplefilter("ignore")  # eventlet's deprecation notice, printed when socketio imports it
         import socketio
 
-    sio = socketio.Server(async_mode="eventlet", logger=False, engineio_logger=False, always_connect=True)
+    sio = socketio.Server(async_mode="eventlet", logger=False, engineio_logger=False, always_connect=True,
+                          max_http_buffer_size=MAX_MESSAGE_BYTES)
 
     @sio.on("connect")
     def connect(sid: str, environ: dict[str, Any]) -> None:
@@ -214,7 +221,8 @@ def make_app(bridge: Bridge) -> Any:
     bridge.defer_record = True
 
     @sio.on("telemetry")
-    def telemetry(sid: str, data: Any = None) -> None:
+    def telemetry(sid: str, *args: Any) -> None:
+        data = args[0] if len(args) == 1 else (None if not args else ("unexpected arguments", len(args)))
         event, payload = bridge.on_telemetry(data)
         sio.emit(event, data=payload, room=sid)
         if bridge.has_pending_record:
@@ -222,7 +230,7 @@ def make_app(bridge: Bridge) -> Any:
             bridge.flush_record()
 
     @sio.on("stats")
-    def stats(sid: str, data: Any = None) -> None:
+    def stats(sid: str, *args: Any) -> None:
         sio.emit("stats", data=bridge.stats.summary(), room=sid)
 
     @sio.on("disconnect")
