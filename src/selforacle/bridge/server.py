@@ -12,6 +12,7 @@ from __future__ import annotations
 import logging
 import math
 import os
+import socket
 import statistics
 import time
 import warnings
@@ -247,7 +248,9 @@ def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
     import eventlet.wsgi
 
     app = make_app(bridge)
-    listener = eventlet.listen((host, port))
+    if host not in ("127.0.0.1", "localhost", "::1"):
+        log.warning("binding %s: the drive server is reachable from other machines", host)
+    listener = eventlet.listen((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
     bound_host, bound_port = listener.getsockname()[:2]
     if on_ready is not None:
         on_ready(bound_host, bound_port)
