@@ -109,7 +109,8 @@ def run_case(args: list[str], packets: list[dict], warmup: int, command: list[st
         stats = client.server_stats()
         rtt = list(client.rtt_seconds)
     n = stats["frames"] - base["frames"]
-    return {"rtt": rtt, "server_ms_mean": stats["server_ms_mean"], "frames": n}
+    return {"rtt": rtt, "server_ms_mean": stats["server_ms_mean"], "cpu_ms_mean": stats["server_cpu_ms_mean"],
+            "frames": n}
 
 
 def malformed_flood(args: list[str], good: dict, n: int) -> dict:
@@ -170,7 +171,8 @@ def main() -> None:
         ]
         for name, case_args, command in cases:
             result = run_case(case_args, packets, args.warmup, command)
-            rows.append(f"| {name} | {result['frames']} | {ms(result['rtt'])} | {result['server_ms_mean']:.1f} |")
+            rows.append(f"| {name} | {result['frames']} | {ms(result['rtt'])} | {result['server_ms_mean']:.1f} | "
+                        f"{result['cpu_ms_mean']:.1f} |")
             print(rows[-1], flush=True)
         flood = malformed_flood(["--agent", dave2, "--monitor", sae, *threads], pool[0], args.malformed)
         print(flood, flush=True)
@@ -180,13 +182,16 @@ def main() -> None:
     body = f"""
 Round trip per frame seen by the client (emit `telemetry` -> `steer` received) over python-socketio 4.6.1 /
 python-engineio 3.13.2 (websocket), server on eventlet in a child process, one packet in flight at a time.
-Server time = decode + model + monitor + reply encoding (the server's own clock, from its `stats` event).
+Server time = decode + model + monitor + reply encoding (the server's own clock, from its `stats` event): wall
+time, and the CPU time of the handler thread for the same work (a figure that other jobs on the cores inflate
+much less). With `--record` the row is written after the reply, outside both times and the round trip's critical
+path (it still competes for the CPU).
 
 **The CPU was shared with other engineers' jobs** (2 cores; load average {load_before:.1f} before, {load_after:.1f}
 after this run), so these figures are upper bounds: on an idle machine they are lower. {notes[0]}
 
-| case | frames | round trip mean (ms) | median | p95 | min | server time mean (ms) |
-|---|---:|---:|---:|---:|---:|---:|
+| case | frames | round trip mean (ms) | median | p95 | min | server wall time mean (ms) | server CPU time mean (ms) |
+|---|---:|---:|---:|---:|---:|---:|---:|
 {chr(10).join(rows)}
 
 Malformed flood: {flood['n']} malformed packets in a row (8 kinds in turn: bad base64, truncated JPEG, NaN speed,

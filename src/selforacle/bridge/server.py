@@ -49,7 +49,11 @@ Agent = Callable[[Any, dict[str, Any]], tuple[float, float]]
 
 @dataclass
 class BridgeStats:
-    """Counters of a server's life and its own time per served frame [s] (the most recent 100,000)."""
+    """Counters of a server's life and its own time per served frame [s] (the most recent 100,000).
+
+    `server_seconds` is wall time (decode + model + monitor + encoding), `cpu_seconds` the handler thread's CPU
+    time for the same work (what it costs without other processes competing for the cores).
+    """
 
     frames: int = 0
     malformed: int = 0
@@ -59,6 +63,7 @@ class BridgeStats:
     alarms: int = 0
     server_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
     record_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
+    cpu_seconds: deque[float] = field(default_factory=lambda: deque(maxlen=100_000))
 
     def summary(self) -> dict[str, Any]:
         """Counts and server time per frame (mean, median, p95) in milliseconds."""
@@ -68,6 +73,8 @@ class BridgeStats:
         if times:
             out.update(server_ms_mean=1e3 * statistics.fmean(times), server_ms_median=1e3 * times[len(times) // 2],
                        server_ms_p95=1e3 * times[min(len(times) - 1, int(0.95 * len(times)))])
+        if self.cpu_seconds:
+            out["server_cpu_ms_mean"] = 1e3 * statistics.fmean(self.cpu_seconds)
         if self.record_seconds:
             out["record_ms_mean"] = 1e3 * statistics.fmean(self.record_seconds)
         return out
@@ -126,7 +133,7 @@ class Bridge:
         if is_manual(data):
             self.stats.manual += 1
             return "manual", {}
-        start = time.perf_counter()
+        start, cpu_start = time.perf_counter(), time.thread_time()
         try:
             telemetry = decode_telemetry(data, self.shape)
         except PacketError as exc:
@@ -144,6 +151,7 @@ class Bridge:
         self.stats.frames += 1
         payload = encode_steer(command, self.max_laps)
         self.stats.server_seconds.append(time.perf_counter() - start)
+        self.stats.cpu_seconds.append(time.thread_time() - cpu_start)
         return "steer", payload
 
     def _malformed(self, reason: str) -> None:
