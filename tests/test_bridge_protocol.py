@@ -181,14 +181,21 @@ def test_healing_holds_from_alarm_until_score_below_theta(healing: str) -> None:
     assert throttles[0] == 1.0 and throttles[3:] == [1.0, 1.0]
     if healing == "stop":
         assert throttles[1:3] == [-1.0, -1.0]
-    else:  # above SLOW_MPH the throttle rule brakes
-        assert all(t < 0 for t in throttles[1:3])
+    else:  # 5 mph above SLOW_MPH: brake 0.5, as the embedded simulator's runner does
+        assert throttles[1:3] == [-0.5, -0.5]
 
 
-def test_slow_speed_matches_the_simulator_runner() -> None:
+def test_slow_healing_matches_the_simulator_runner() -> None:
     from selforacle.sim.runner import SLOW_MPH as RUNNER_SLOW_MPH
+    from selforacle.sim.runner import limit_speed
 
     assert SLOW_MPH == RUNNER_SLOW_MPH
+    bridge = Bridge(FakeAgent(steering=0.0, throttle=1.0), ScriptedOracle([2.0]), healing="slow")
+    for speed in (5.0, 12.0, 40.0):
+        payload = bridge.on_telemetry({**GOOD, "speed": str(speed)})[1]
+        want_throttle, want_brake = limit_speed(1.0, speed, SLOW_MPH)
+        assert float(payload["brake"]) == pytest.approx(want_brake)
+        assert float(payload["throttle"]) == pytest.approx(want_throttle if want_brake == 0 else -want_brake)
 
 
 def test_misbehaviour_tracker_counters_and_crash_flag() -> None:

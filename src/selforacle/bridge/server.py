@@ -174,9 +174,8 @@ class Bridge:
         if not (math.isfinite(steering) and math.isfinite(throttle)):
             raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
         steering, throttle = min(1.0, max(-1.0, steering)), min(1.0, max(-1.0, throttle))
-        if self.healing_on and self.healing == "slow":
-            throttle = min(throttle, 1.0 - steering * steering - (telemetry.speed / SLOW_MPH) ** 2)
-            throttle = max(-1.0, throttle)
+        if self.healing_on and self.healing == "slow" and telemetry.speed > SLOW_MPH:
+            throttle = -min(1.0, 0.1 * (telemetry.speed - SLOW_MPH))  # as `sim run`'s limit_speed
         elif self.healing_on and self.healing == "stop":
             throttle = -1.0
         brake = max(0.0, -throttle)
