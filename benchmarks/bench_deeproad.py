@@ -1,6 +1,8 @@
 """DeepRoad cost: training and scoring frames/s, peak RSS of training, against SAE/VAE and the naive memory need.
 
 Run: .venv/bin/python -m benchmarks.bench_deeproad [--train-224 150,300] [--train-120 3000] [--score-frames 200]
+Memory-only run at 3,000 frames, 224x224 (VGG19 replaced by a stub; minutes instead of an hour):
+     .venv/bin/python -m benchmarks.bench_deeproad --child memory 224 3000
 
 Every measurement runs in its own child process, so each peak RSS (`resource.getrusage(RUSAGE_SELF).ru_maxrss`)
 is that measurement's alone. Training frames are synthetic (`road_frames`), generated in chunks and prepared as
@@ -59,6 +61,44 @@ def child_train(size: str, n: int) -> dict:
             "explained": m.training_["explained_variance_ratio"]}
 
 
+class StubFeatures(torch.nn.Module):
+    """Stands in for VGG19 in the memory-only run: random features of the right length, at no compute cost."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.dim = dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        gen = torch.Generator().manual_seed(int(x[:, 0, 0, 0].sum()))
+        return torch.rand(len(x), self.dim, generator=gen)
+
+
+def child_memory(size: str, n: int) -> dict:
+    """Peak RSS of the whole fit at n pca_frames with VGG19 replaced by a stub (the VGG19 cost is measured apart).
+
+    Everything else runs as in a real fit: the prepared frames, the streaming PCA on full-length feature vectors,
+    the projection pass, the calibration scoring and the index.
+    """
+    import selforacle.monitors.deeproad as deeproad
+
+    torch.set_num_threads(2)
+    m = make("deeproad", standin="random-vgg19", input_size=size, pca_frames=n, calibration_split=0.2)
+    real_build = deeproad.DeepRoad._build_extractor
+
+    def build(self):
+        source = real_build(self)
+        self.extractor_ = StubFeatures(feature_dim(self.height, self.width))
+        return source
+
+    deeproad.DeepRoad._build_extractor = build
+    frames = np.random.default_rng(0).integers(0, 256, (int(round(n / 0.8)), m.height, m.width, 3), dtype=np.uint8)
+    before = rss_mb()
+    t = time.perf_counter()
+    m.fit(frames)
+    return {"size": size, "n": n, "frames": len(frames), "seconds": time.perf_counter() - t,
+            "rss_before_fit_mb": before, "peak_rss_mb": rss_mb(), "frames_mb": frames.nbytes / 2**20}
+
+
 def child_score(kind: str, size: str | None, n: int) -> dict:
     torch.set_num_threads(2)
     if kind == "deeproad":
@@ -96,8 +136,12 @@ def main() -> None:
     args = parser.parse_args()
     if args.child:
         what, *rest = args.child
-        result = child_train(rest[0], int(rest[1])) if what == "train" else child_score(
-            rest[0], None if rest[1] == "-" else rest[1], int(rest[2]))
+        if what == "memory":
+            result = child_memory(rest[0], int(rest[1]))
+        elif what == "train":
+            result = child_train(rest[0], int(rest[1]))
+        else:
+            result = child_score(rest[0], None if rest[1] == "-" else rest[1], int(rest[2]))
         print(json.dumps(result))
         return
     command = "python -m benchmarks.bench_deeproad " + " ".join(sys.argv[1:])
