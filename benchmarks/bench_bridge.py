@@ -1,13 +1,13 @@
 """Bridge benchmark: round trip per frame seen by a socket.io 4.x client, the server's own time, malformed floods.
 
-    python benchmarks/bench_bridge.py [--frames 300] [--malformed 1000] [--out benchmarks/results-bridge.md]
+    python benchmarks/bench_bridge.py [--frames 300] [--repeats 3] [--malformed 1000] [--threads 1]
 
 Each case starts a drive server in a child process (127.0.0.1, a free port), connects one `UdacityClient`
 (websocket, like the simulator), sends pre-encoded telemetry packets (160x320 JPEG frames rendered by the
 embedded simulator) one at a time and waits for each reply. Round trip = emit -> reply received; server time =
 decode + driving model + monitor + reply encoding, from the server's `stats` event. Cases: a trivial server
 (decode only, constant agent), DAVE-2, DAVE-2 + SAE, DAVE-2 + SAE + recording; then 1,000 malformed packets in a
-row followed by a good one. DAVE-2 uses the default weights when they exist (else a 1-epoch model: the latency
+row followed by a good one. The cases run `--repeats` times, interleaved. DAVE-2 uses the default weights when they exist (else a 1-epoch model: the latency
 does not depend on the weights); the SAE is trained for 1 epoch (the full architecture, 38400-64-38400).
 """
 
@@ -145,6 +145,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--malformed", type=int, default=1000)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
     from selforacle.bridge.client import sim_telemetry
 
@@ -156,7 +157,7 @@ def main() -> None:
     pool = [sim_telemetry(f, tel) for f in frames]
     total = args.warmup + args.frames
     packets = [pool[i % len(pool)] for i in range(total)]
-    rows, notes = [], []
+    rows, notes, repeat_rows = [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp)
         dave2, sae, how = models(root)
@@ -169,11 +170,21 @@ def main() -> None:
             ("DAVE-2 + SAE + --record", ["--agent", dave2, "--monitor", sae, "--record", str(root / "rec"),
                                          *threads], None),
         ]
-        for name, case_args, command in cases:
-            result = run_case(case_args, packets, args.warmup, command)
-            rows.append(f"| {name} | {result['frames']} | {ms(result['rtt'])} | {result['server_ms_mean']:.1f} | "
-                        f"{result['cpu_ms_mean']:.1f} |")
-            print(rows[-1], flush=True)
+        results: dict[str, list[dict]] = {name: [] for name, _, _ in cases}
+        for r in range(args.repeats):  # cases interleaved, so a burst of other jobs hits them alike
+            for name, case_args, command in cases:
+                result = run_case(case_args, packets, args.warmup, command)
+                result["load"] = os.getloadavg()[0]
+                results[name].append(result)
+                repeat_rows.append(f"| {r + 1} | {name} | {result['load']:.1f} | "
+                                   f"{1e3 * statistics.fmean(result['rtt']):.1f} | "
+                                   f"{1e3 * statistics.median(result['rtt']):.1f} | {result['cpu_ms_mean']:.1f} |")
+                print(repeat_rows[-1], flush=True)
+        for name, runs in results.items():
+            rtt = [x for run in runs for x in run["rtt"]]
+            rows.append(f"| {name} | {len(rtt)} | {ms(rtt)} | "
+                        f"{statistics.fmean(run['server_ms_mean'] for run in runs):.1f} | "
+                        f"{statistics.fmean(run['cpu_ms_mean'] for run in runs):.1f} |")
         flood = malformed_flood(["--agent", dave2, "--monitor", sae, *threads], pool[0], args.malformed)
         print(flood, flush=True)
     load_after = os.getloadavg()[0]
@@ -190,9 +201,17 @@ path (it still competes for the CPU).
 **The CPU was shared with other engineers' jobs** (2 cores; load average {load_before:.1f} before, {load_after:.1f}
 after this run), so these figures are upper bounds: on an idle machine they are lower. {notes[0]}
 
+All repeats together ({args.repeats} x {args.frames} frames per case):
+
 | case | frames | round trip mean (ms) | median | p95 | min | server wall time mean (ms) | server CPU time mean (ms) |
 |---|---:|---:|---:|---:|---:|---:|---:|
 {chr(10).join(rows)}
+
+Each repeat (load average = 1-minute load when the case ended):
+
+| repeat | case | load | round trip mean (ms) | median (ms) | server CPU time mean (ms) |
+|---|---|---:|---:|---:|---:|
+{chr(10).join(repeat_rows)}
 
 Malformed flood: {flood['n']} malformed packets in a row (8 kinds in turn: bad base64, truncated JPEG, NaN speed,
 infinite throttle, missing fields, text steering, not an object, non-string image): {flood['safe']} answered with
