@@ -147,6 +147,17 @@ def test_embedded_simulator_drives_through_the_server_and_the_recording_evaluate
         assert metrics["normal_windows"] + metrics["anomalous_windows"] > 0
 
 
+def test_default_dave2_weights_serve_when_they_exist() -> None:
+    from selforacle.sdc.weights import default_weights_path
+
+    if not default_weights_path("dave2").is_file():
+        pytest.skip("no default DAVE-2 weights (benchmarks/train_default_models.py writes them)")
+    with ServerProcess(["--agent", "dave2", "--quiet"]) as srv, UdacityClient(srv.url) as client:
+        client.connect()
+        event, data = client.request(packet(road_frames(1, seed=8)[0]))
+    assert event == "steer" and data["confidence"] == "1" and -1 <= float(data["steering_angle"]) <= 1
+
+
 def test_unreachable_server_is_one_line_exit_2() -> None:
     res = CliRunner().invoke(main, ["sim", "connect", "--url", "http://127.0.0.1:9", "--track", "lake",
                                     "--max-seconds", "1"])

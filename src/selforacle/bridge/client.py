@@ -8,6 +8,7 @@ client of a drive server: render a frame, send it with the modified simulator's 
 
 from __future__ import annotations
 
+import math
 import queue
 import time
 import warnings
@@ -177,14 +178,14 @@ def drive_simulator(url: str, track: str, condition: str = "nominal", laps: int 
         frames, tel = sim.observe(), sim.telemetry
         with UdacityClient(url) as client:
             client.connect(connect_timeout)
-            for _ in range(int(limit_s * sim.fps) + 1):
+            for _ in range(max(1, math.ceil(limit_s * sim.fps - 1e-9))):
                 event, data = client.request(sim_telemetry(frames["center"], tel), reply_timeout)
                 if event == "manual":
                     manual += 1
                 alarms += int(str((data or {}).get("confidence", "1")).strip() == "-1")
                 steering, throttle, brake = parse_steer(data) if event == "steer" else (0.0, 0.0, 0.0)
                 frames, tel = sim.step(steering, throttle, brake)
-                if sim.progress / sim.track.length >= laps or sim.frame * sim.dt >= limit_s:
+                if sim.progress / sim.track.length >= laps:
                     break
             rtt = rtt_summary(client.rtt_seconds)
     finally:
