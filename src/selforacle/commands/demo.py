@@ -9,15 +9,28 @@ from selforacle.commands import exits_cleanly
 
 @click.command()
 @click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False),
-              help="Folder for the demo's outputs.")
+              help="Folder for the demo's outputs (rerun to resume).")
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option("--monitor-only", is_flag=True,
+              help="Only the monitor demo on synthetic frames (under a minute): an SAE watching night fall.")
 @exits_cleanly
-def demo(out: str) -> None:
-    """Train a monitor on synthetic nominal frames and watch it raise an alarm as night falls."""
-    from selforacle.demo import run_monitor_demo
+def demo(out: str, workers: int, monitor_only: bool) -> None:
+    """Run the quick study end to end (simulator, driving models, monitors, evaluation) and print the report."""
+    if monitor_only:
+        from selforacle.demo import run_monitor_demo
 
-    result = run_monitor_demo(out)
-    click.echo(f"threshold theta = {result['theta']:.5f}; condition starts at frame {result['condition_starts']}, "
-               f"first alarm at frame {result['first_alarm_frame']}, {result['alarm_episodes']} alarm episode(s); "
-               f"alarms on {result['nominal_alarm_rate']:.1%} of nominal frames")
-    click.echo(f"monitor: {result['monitor']}")
-    click.echo(f"plot: {result['plot']}")
+        result = run_monitor_demo(out)
+        click.echo(f"threshold theta = {result['theta']:.5f}; night starts falling at frame "
+                   f"{result['condition_starts']}, first alarm at frame {result['first_alarm_frame']}, "
+                   f"{result['alarm_episodes']} alarm episode(s); alarms on {result['nominal_alarm_rate']:.1%} of "
+                   "nominal frames")
+        click.echo(f"monitor: {result['monitor']}")
+        click.echo(f"plot: {result['plot']}")
+        return
+    from pathlib import Path
+
+    from selforacle.evaluation.study import StudyConfig, run_study
+
+    report = run_study(StudyConfig.quick_config(Path(out), workers=workers),
+                       log=lambda text: click.echo(text, err=True))
+    click.echo(f"report: {report}")

@@ -49,6 +49,7 @@ class StudyConfig:
     vgg_weights: str | None = None
     deeproad_standin: str | None = None
     monitor_epochs: dict[str, int] = field(default_factory=dict)
+    side_cameras: bool = True
     window: int = 30
     reaction: int = 50
     healing: int = 60
@@ -59,6 +60,7 @@ class StudyConfig:
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
         """One track, one short lap per run, few monitor epochs: minutes on two cores."""
         base = {"tracks": ("lake",), "laps": 1, "collect_laps": 1, "max_seconds": 45.0, "quick": True,
+                "side_cameras": False,
                 "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
         return cls(out=Path(out), **{**base, **overrides})
 
@@ -175,7 +177,7 @@ class Study:
             path = self.out / "monitors" / f"{kind}.pt"
             if not (path.is_file() and self.store.is_done(f"monitor/{kind}")):
                 model = make(kind, **params)
-                data = load_training_frames(model, self.collect_dirs, side_cameras=kind != "lstm")
+                data = load_training_frames(model, self.collect_dirs, side_cameras=self.cfg.side_cameras and kind != "lstm")
                 self.log(f"training {kind} on {len(data.frames)} centre frames"
                          f" (+{0 if data.side is None else len(data.side)} side-camera)")
                 model.fit(data.frames, data.groups, extra_training=data.side, progress=True)
