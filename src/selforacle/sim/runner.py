@@ -124,7 +124,8 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     """Autonomous mode: drive `laps` laps of `track` under `condition`, recording every frame to `out_dir`.
 
     `agent` is a callable or a spec ('expert', 'constant:S', a driving-model name or file); `oracle` an
-    `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` records nothing. Returns a RunSummary.
+    `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` or `render=False` records nothing (the
+    oracle, if any, needs rendering). Returns a RunSummary.
     """
     if healing not in HEALING:
         raise UnknownIdError("healing action", healing, HEALING)
