@@ -131,6 +131,8 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
         raise UnknownIdError("healing action", healing, HEALING)
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps}")
+    if oracle is not None and not render:
+        raise ValueError("an oracle scores rendered frames: use render=True")
     cams = tuple(dict.fromkeys(("center", *cameras))) if render else ()
     for cam in cams:
         if cam not in CAMERAS:
