@@ -158,6 +158,18 @@ def test_default_dave2_weights_serve_when_they_exist() -> None:
     assert event == "steer" and data["confidence"] == "1" and -1 <= float(data["steering_angle"]) <= 1
 
 
+def test_port_in_use_and_existing_recording_are_refused(server, models, tmp_path) -> None:
+    from selforacle.bridge.client import BridgeError
+
+    port = server.url.rsplit(":", 1)[1]
+    with pytest.raises(BridgeError, match="cannot listen on 127.0.0.1:"):
+        ServerProcess(["--agent", str(models[0]), "--port", port], start_timeout=60).start()
+    write_recording(tmp_path / "old", road_frames(2, seed=9))
+    with pytest.raises(BridgeError, match="already holds a recording"):  # refused before it listens
+        ServerProcess(["--agent", str(models[0]), "--record", str(tmp_path / "old")], start_timeout=60).start()
+    assert len(read_recording(tmp_path / "old")) == 2
+
+
 def test_unreachable_server_is_one_line_exit_2() -> None:
     res = CliRunner().invoke(main, ["sim", "connect", "--url", "http://127.0.0.1:9", "--track", "lake",
                                     "--max-seconds", "1"])

@@ -15,12 +15,9 @@ import warnings
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from selforacle.bridge.protocol import encode_telemetry
-from selforacle.errors import SelfOracleError
+from selforacle.bridge.protocol import BridgeError, encode_telemetry
 
-
-class BridgeError(SelfOracleError):
-    """The drive server could not be reached, or stopped answering."""
+__all__ = ["BridgeError", "ConnectSummary", "UdacityClient", "drive_simulator", "parse_steer", "sim_telemetry"]
 
 
 def _socketio() -> Any:

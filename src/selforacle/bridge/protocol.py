@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from PIL import Image, UnidentifiedImageError
 
-from selforacle.errors import DataError
+from selforacle.errors import DataError, SelfOracleError
 
 #: Frame shape the simulator's centre camera sends (height, width, channels).
 FRAME_SHAPE: tuple[int, int, int] = (160, 320, 3)
@@ -37,6 +37,10 @@ OPTIONAL_NUMBERS: dict[str, str] = {
 OPTIONAL_TEXT: tuple[str, ...] = ("track", "condition", "direction")
 #: Largest text field accepted [characters].
 MAX_TEXT_CHARS = 64
+
+
+class BridgeError(SelfOracleError):
+    """The drive server cannot listen, or cannot be reached, or stopped answering."""
 
 
 class PacketError(DataError):

@@ -19,18 +19,20 @@ import warnings
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 from selforacle.bridge.protocol import (
     FRAME_SHAPE,
     SAFE_COMMAND,
+    BridgeError,
     Command,
     PacketError,
     decode_telemetry,
     encode_steer,
     is_manual,
 )
-from selforacle.errors import UnknownIdError
+from selforacle.errors import DataError, UnknownIdError
 
 log = logging.getLogger("selforacle.bridge")
 
@@ -257,7 +259,10 @@ def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
     app = make_app(bridge)
     if host not in ("127.0.0.1", "localhost", "::1"):
         log.warning("binding %s: the drive server is reachable from other machines", host)
-    listener = eventlet.listen((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
+    try:
+        listener = eventlet.listen((host, port), family=socket.AF_INET6 if ":" in host else socket.AF_INET)
+    except OSError as exc:
+        raise BridgeError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
     bound_host, bound_port = listener.getsockname()[:2]
     if on_ready is not None:
         on_ready(bound_host, bound_port)
@@ -291,6 +296,14 @@ def build_bridge(agent: str | Agent, monitor: str | Any = None, *, epsilon: floa
     recorder = None
     if record is not None:
         from selforacle.bridge.recorder import BridgeRecorder
+        from selforacle.data.recordings import LOG_NAME
+
+        log_path = Path(record) / LOG_NAME
+        if log_path.is_file():
+            with open(log_path, encoding="utf-8", errors="replace") as fh:
+                rows = sum(1 for _, line in zip(range(2), fh, strict=False) if line.strip())
+            if rows > 1:  # a header alone (a server that never served) may be overwritten
+                raise DataError(f"{log_path} already holds a recording: record into a new folder")
 
         recorder = BridgeRecorder(record, monitor=oracle is not None)
     return Bridge(agent, oracle, healing=healing, recorder=recorder, max_laps=max_laps)

@@ -48,7 +48,10 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
     bridge = build_bridge(agent, monitor_file, epsilon=epsilon, record=record, speed_limit=speed_limit,
                           healing=healing, max_laps=max_laps, threads=threads)
 
+    listening = []
+
     def ready(bound_host: str, bound_port: int) -> None:
+        listening.append(bound_port)
         click.echo(f"listening on http://{bound_host}:{bound_port}", nl=True)
         sys.stdout.flush()
 
@@ -62,7 +65,8 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
             bridge.flush_record()
             bridge.recorder.close()
         s = bridge.stats.summary()
-        click.echo(f"served {s['frames']} frames ({s['malformed']} malformed, {s['manual']} manual, "
-                   f"{s['errors']} errors, {s['alarms']} alarm frames)"
-                   + (f"; server time {s['server_ms_mean']:.2f} ms/frame" if "server_ms_mean" in s else "")
-                   + (f"; recording in {record}" if record else ""))
+        if listening:
+            click.echo(f"served {s['frames']} frames ({s['malformed']} malformed, {s['manual']} manual, "
+                       f"{s['errors']} errors, {s['alarms']} alarm frames)"
+                       + (f"; server time {s['server_ms_mean']:.2f} ms/frame" if "server_ms_mean" in s else "")
+                       + (f"; recording in {record}" if record else ""))
