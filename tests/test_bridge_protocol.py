@@ -232,3 +232,11 @@ def test_deferred_recording_keeps_every_row_in_order(tmp_path) -> None:
         assert not bridge.has_pending_record and rec.count == 2
     log = read_recording(tmp_path / "rec").log
     assert list(log["frame"]) == [0, 1] and list(log["obe"]) == [0, 1]
+
+
+def test_client_parses_foreign_steer_payloads_safely() -> None:
+    from selforacle.bridge.client import parse_steer
+
+    assert parse_steer({"steering_angle": "0.5", "throttle": "0.2", "brake": "0"}) == (0.5, 0.2, 0.0)
+    assert parse_steer({"steering_angle": "nan", "throttle": "inf", "brake": "x"}) == (0.0, 0.0, 0.0)
+    assert parse_steer(["not", "a", "dict"]) == parse_steer(None) == (0.0, 0.0, 0.0)

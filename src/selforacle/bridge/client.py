@@ -115,13 +115,15 @@ def sim_telemetry(frame: Any, tel: dict[str, Any]) -> dict[str, str]:
 
 
 def parse_steer(data: Any) -> tuple[float, float, float]:
-    """(steering, throttle, brake) from a `steer` payload; anything unparsable counts as 0."""
+    """(steering, throttle, brake) from a `steer` payload; anything unparsable or non-finite counts as 0."""
+    fields = data if isinstance(data, dict) else {}
     out = []
     for key in ("steering_angle", "throttle", "brake"):
         try:
-            out.append(float((data or {}).get(key, 0.0)))
-        except (TypeError, ValueError, AttributeError):
-            out.append(0.0)
+            value = float(fields.get(key, 0.0))
+        except (TypeError, ValueError, OverflowError):
+            value = 0.0
+        out.append(value if math.isfinite(value) else 0.0)
     return out[0], out[1], out[2]
 
 
@@ -179,7 +181,7 @@ def drive_simulator(url: str, track: str, condition: str = "nominal", laps: int 
                 event, data = client.request(sim_telemetry(frames["center"], tel), reply_timeout)
                 if event == "manual":
                     manual += 1
-                alarms += int(str((data or {}).get("confidence", "1")).strip() == "-1")
+                alarms += int(isinstance(data, dict) and str(data.get("confidence", "1")).strip() == "-1")
                 steering, throttle, brake = parse_steer(data) if event == "steer" else (0.0, 0.0, 0.0)
                 frames, tel = sim.step(steering, throttle, brake)
                 if sim.progress / sim.track.length >= laps:
