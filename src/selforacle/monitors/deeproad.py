@@ -37,9 +37,10 @@ STANDINS: dict[str, str] = {
     "random-vgg19": "random VGG19",  # seeded Kaiming-normal VGG19 (torchvision's init): random conv features
 }
 #: Settings the study uses for DeepRoad (see docs/deeproad.md and benchmarks/results-deeproad.md).
-STUDY_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 4, "pca_frames": 1000}
+#: Stride 8 = about 4 scored frames per 30-frame window, 1.5 per second at 12 fps.
+STUDY_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 8, "pca_frames": 1000}
 #: The quick study's (`selforacle study --quick`, minutes in all): fewer PCA frames, a longer stride.
-QUICK_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 8, "pca_frames": 300}
+QUICK_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 10, "pca_frames": 300}
 #: The SelfOracle paper's re-implementation, for a full-cost run.
 PAPER_PARAMS: dict[str, Any] = {"input_size": "224", "score_stride": 1, "pca_frames": 3000}
 N_COMPONENTS = 3
