@@ -3,6 +3,7 @@
 Run: .venv/bin/python -m benchmarks.bench_deeproad [--train-224 150,300] [--train-120 3000] [--score-frames 200]
 Memory-only run at 3,000 frames, 224x224 (VGG19 replaced by a stub; minutes instead of an hour):
      .venv/bin/python -m benchmarks.bench_deeproad --child memory 224 3000
+VGG19 activations alone: .venv/bin/python -m benchmarks.bench_deeproad --child vgg-memory 224 8
 
 Every measurement runs in its own child process, so each peak RSS (`resource.getrusage(RUSAGE_SELF).ru_maxrss`)
 is that measurement's alone. Training frames are synthetic (`road_frames`), generated in chunks and prepared as
@@ -99,6 +100,22 @@ def child_memory(size: str, n: int) -> dict:
             "rss_before_fit_mb": before, "peak_rss_mb": rss_mb(), "frames_mb": frames.nbytes / 2**20}
 
 
+def child_vgg_memory(size: str, batch: int) -> dict:
+    """Peak RSS added by one VGG19 forward pass of `batch` frames (its activations)."""
+    torch.set_num_threads(2)
+    from selforacle.monitors.deeproad import parse_input_size
+    from selforacle.monitors.vgg import VGG19Features
+
+    h, w = parse_input_size(size)
+    net = VGG19Features().init_random(0).eval()
+    x = torch.randint(0, 256, (batch, h, w, 3), dtype=torch.uint8)
+    before = rss_mb()
+    net(x)
+    net(x)
+    return {"size": size, "batch": batch, "rss_before_mb": before, "peak_rss_mb": rss_mb(),
+            "added_mb": rss_mb() - before}
+
+
 def child_score(kind: str, size: str | None, n: int) -> dict:
     torch.set_num_threads(2)
     if kind == "deeproad":
@@ -136,7 +153,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.child:
         what, *rest = args.child
-        if what == "memory":
+        if what == "vgg-memory":
+            result = child_vgg_memory(rest[0], int(rest[1]))
+        elif what == "memory":
             result = child_memory(rest[0], int(rest[1]))
         elif what == "train":
             result = child_train(rest[0], int(rest[1]))
@@ -171,8 +190,8 @@ def report(scores: list[dict], trains: list[dict], n_score: int, partial: bool =
         size = s["size"] or "80x160 crop"
         lines.append(f"| {name} | {size} | {s['score_fps']:.1f} | {1e3 / s['score_fps']:.1f} | "
                      f"{sae['score_fps'] / s['score_fps']:.0f} | {vae['score_fps'] / s['score_fps']:.0f} |")
-    lines += ["", f"SAE trains at {sae['train_fps']:.0f} training frames/s over {sae['epochs']} epochs "
-                  f"(1,000 frames, 800 trained on), VAE at {vae['train_fps']:.0f}.", "",
+    lines += ["", f"Training on 1,000 frames (800 trained on, {sae['epochs']} epochs): SAE {800 / sae['train_fps']:.0f} s, "
+                  f"VAE {800 / vae['train_fps']:.0f} s of wall time.", "",
               "## Training (2 threads; pca_frames sampled frames + 25% calibration frames)", "",
               "VGG19 forwards = 2 x pca_frames (PCA pass, then the 3-D reference points) + calibration frames.", "",
               "| input | pca_frames | k | seconds | VGG forwards/s | prepared frames MB | RSS before fit MB | "
