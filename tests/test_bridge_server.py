@@ -24,9 +24,6 @@ from selforacle.cli import main  # noqa: E402
 from selforacle.data.recordings import read_recording  # noqa: E402
 from selforacle.data.synthetic import road_frames, write_recording  # noqa: E402
 
-# python-engineio 3.x's client write thread may hit a closed socket while disconnecting (BrokenPipeError in that
-# thread, after every reply was received): a known race of the old client, harmless here.
-pytestmark = pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")
 ZEROS = {"steering_angle": "0.000000", "throttle": "0.000000"}
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import queue
+import threading
 import time
 import warnings
 from dataclasses import asdict, dataclass, field
@@ -93,9 +94,29 @@ class UdacityClient:
             raise BridgeError(f"no stats from {self.url} within {timeout:g} s") from None
 
     def close(self) -> None:
-        """Disconnect (safe to call twice)."""
-        if self._sio.connected:
+        """Disconnect (safe to call twice).
+
+        python-engineio 3.x closes the websocket while its write thread may still be sending the goodbye
+        packets, which then dies with BrokenPipeError after every reply was received: that one harmless error
+        of that one thread is silenced while it ends (at most 2 s); any other thread error is reported as usual.
+        """
+        if not self._sio.connected:
+            return
+        writer = getattr(self._sio.eio, "write_loop_task", None)
+        previous = threading.excepthook
+
+        def hook(args: Any) -> None:
+            if args.thread is writer and issubclass(args.exc_type, BrokenPipeError | ConnectionResetError):
+                return
+            previous(args)
+
+        threading.excepthook = hook
+        try:
             self._sio.disconnect()
+            if isinstance(writer, threading.Thread):
+                writer.join(2.0)
+        finally:
+            threading.excepthook = previous
 
     def __enter__(self) -> UdacityClient:
         return self
