@@ -173,6 +173,7 @@ def main() -> None:
         results: dict[str, list[dict]] = {name: [] for name, _, _ in cases}
         for r in range(args.repeats):  # cases interleaved, so a burst of other jobs hits them alike
             for name, case_args, command in cases:
+                case_args = [f"{a}-{r}" if a == str(root / "rec") else a for a in case_args]  # a new folder each
                 result = run_case(case_args, packets, args.warmup, command)
                 result["load"] = os.getloadavg()[0]
                 results[name].append(result)
