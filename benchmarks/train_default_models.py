@@ -3,11 +3,13 @@
     .venv/bin/python benchmarks/train_default_models.py [--data DIR] [--laps 1] [--models dave2 epoch chauffeur]
 
 1. Nominal training data: every track in both directions, `--laps` laps each, three cameras, recorded by the
-   simulator's expert driver into DIR/<track>-<direction>/ (default runs/sdc-training, git-ignored) (skipped when that recording is already there). It
-   is what `selforacle sim collect --track T --laps N --direction D` does (`selforacle.sim.runner.collect`),
-   one recording per track and direction, seed 10 * track index + direction index.
-2. Each model is trained on all six recordings with the settings below and written to the package's weights
-   folder; the training time is printed and stored in each file's metadata (`selforacle sdc info FILE`).
+   simulator's expert driver into DIR/<track>-<direction>/ (default runs/sdc-training, git-ignored; a recording
+   already there is reused). It is what `selforacle sim collect --track T --laps N --direction D` does
+   (`selforacle.sim.runner.collect`), one recording per track and direction, seed 10 * track + direction index.
+2. The six recordings are loaded once (centre + side cameras), each model is trained on them with `SETTINGS`
+   and written to the package's weights folder; the training time is printed and stored in each file's
+   metadata (`selforacle sdc info NAME`). Models can be trained in separate processes (`--models epoch`):
+   training is seeded, so the result does not depend on how the work is split.
 """
 
 from __future__ import annotations
@@ -22,10 +24,14 @@ WEIGHTS = ROOT / "src" / "selforacle" / "weights"
 #: TrainingConfig overrides of the default models: bounded epochs so that each trains in minutes on 2 cores
 #: (Chauffeur's samples are windows of 10 frames, each frame a target).
 SETTINGS: dict[str, dict] = {
-    "dave2": {"epochs": 6, "samples_per_epoch": 4000},
-    "epoch": {"epochs": 4, "samples_per_epoch": 1200},
-    "chauffeur": {"epochs": 4, "samples_per_epoch": 250, "batch_size": 16, "max_val_samples": 300},
+    "dave2": {"epochs": 6, "samples_per_epoch": 4000, "patience": 6},
+    "epoch": {"epochs": 4, "samples_per_epoch": 1200, "patience": 6},
+    "chauffeur": {"epochs": 4, "samples_per_epoch": 250, "batch_size": 16, "max_val_samples": 300, "patience": 6},
 }
+#: Side-camera steering correction of the default models. The simulator's side cameras sit 1 m off-centre and
+#: its expert (pure pursuit, ~12 m look-ahead) answers a 1 m offset with about 0.08 steering; the original
+#: 0.2 over-corrects here (with 0.2, DAVE-2 and Epoch hit the rail of the mountain hairpin; with 0.1 they did not).
+CORRECTION = 0.1
 
 
 def collect(data: Path, laps: int) -> list[Path]:
@@ -65,12 +71,12 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     prep = DrivingPreprocessing()
     loading = time.perf_counter()
-    data = load_driving_data(dirs, prep)  # centre + side cameras, +-0.2, loaded once for all models
+    data = load_driving_data(dirs, prep, steering_correction=CORRECTION)  # centre + side cameras, once
     load_s = round(time.perf_counter() - loading, 1)
     print(f"loaded {len(data.steering)} samples from {len(dirs)} recordings in {load_s:.0f} s", flush=True)
     for name in args.models:
         settings = dict(SETTINGS[name])
-        cfg = TrainingConfig(seed=args.seed, threads=args.threads, **settings)
+        cfg = TrainingConfig(seed=args.seed, threads=args.threads, steering_correction=CORRECTION, **settings)
         started = time.perf_counter()
         model, summary = train_model(name, data, cfg)
         summary["load_seconds"] = load_s
