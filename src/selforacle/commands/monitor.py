@@ -44,9 +44,15 @@ def monitor() -> None:
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="DeepRoad only: torchvision VGG19 ImageNet state dict.")
 @click.option("--deeproad-standin", default=None, help="DeepRoad only: a documented stand-in feature extractor.")
+@click.option("--deeproad-input", default=None,
+              help="DeepRoad only: VGG19 input, '224' (the paper's re-implementation, default) or '120x90'.")
+@click.option("--score-stride", type=click.IntRange(min=1), default=None,
+              help="DeepRoad only: score every N-th frame (the others are left unscored).")
+@click.option("--pca-frames", type=click.IntRange(min=10), default=None,
+              help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
 @exits_cleanly
 def train(kind, data, out, epochs, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
-          vgg_weights, deeproad_standin) -> None:
+          vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
     """Train a monitor on nominal recordings and fit its gamma threshold."""
     from selforacle.monitors import make
     from selforacle.monitors.pipeline import load_training_frames
@@ -56,10 +62,13 @@ def train(kind, data, out, epochs, batch_size, seed, calibration_split, filter_k
         params["epochs"] = epochs
     if batch_size is not None:
         params["batch_size"] = batch_size
+    deeproad = {"vgg_weights": vgg_weights, "standin": deeproad_standin, "input_size": deeproad_input,
+                "score_stride": score_stride, "pca_frames": pca_frames}
     if kind == "deeproad":
-        params.update(vgg_weights=vgg_weights, standin=deeproad_standin)
-    elif vgg_weights or deeproad_standin:
-        raise DataError("--vgg-weights and --deeproad-standin apply to --kind deeproad only")
+        params.update({k: v for k, v in deeproad.items() if v is not None or k in ("vgg_weights", "standin")})
+    elif any(v is not None for v in deeproad.values()):
+        raise DataError("--vgg-weights, --deeproad-standin, --deeproad-input, --score-stride and --pca-frames "
+                        "apply to --kind deeproad only")
     model = make(kind, **params)
     loaded = load_training_frames(model, _existing_dirs(data), side_cameras=side_cameras, skip_bad=skip_bad)
     for folder, report in loaded.reports.items():

@@ -3,31 +3,13 @@
 from __future__ import annotations
 
 import json
-import sys
-from collections.abc import Callable
-from functools import wraps
-from typing import Any
 
 import click
 
-from selforacle.errors import SelfOracleError
+from selforacle.commands import exits_cleanly
 
 TRACK_HELP = "lake, jungle or mountain"
 CONDITION_HELP = "nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, daynight+fog"
-
-
-def _one_line_errors(fn: Callable[..., Any]) -> Callable[..., Any]:
-    """Turn SelfOracleError (unknown track/condition, bad agent, missing file) into one line and exit 2."""
-
-    @wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return fn(*args, **kwargs)
-        except SelfOracleError as exc:
-            click.echo(f"Error: {exc}", err=True)
-            sys.exit(2)
-
-    return wrapper
 
 
 def _check_names(track: str, condition: str | None = None) -> None:
@@ -51,7 +33,7 @@ def sim() -> None:
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="recording folder to write")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--quiet", is_flag=True, help="no progress bar")
-@_one_line_errors
+@exits_cleanly
 def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: bool) -> None:
     """Training mode: the expert drives LAPS nominal laps; all three cameras are recorded."""
     _check_names(track)
@@ -83,7 +65,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--cameras", default="center", show_default=True, help="comma-separated: center,left,right")
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
 @click.option("--quiet", is_flag=True, help="no progress bar")
-@_one_line_errors
+@exits_cleanly
 def run(track: str, condition: str, laps: int, agent: str, out: str, direction: str, speed_limit: float,
         monitor: str | None, epsilon: float, healing: str, max_seconds: float | None, seed: int, cameras: str,
         as_json: bool, quiet: bool) -> None:
@@ -119,7 +101,7 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
 @click.option("--period", type=click.FloatRange(min=1.0), default=60.0, show_default=True,
               help="intensity cycle length [s]")
 @click.option("--seed", type=int, default=0, show_default=True)
-@_one_line_errors
+@exits_cleanly
 def preview(track: str, condition: str, out: str, direction: str, period: float, seed: int) -> None:
     """Write a contact sheet of 8 frames across one intensity cycle."""
     _check_names(track, condition)
@@ -139,7 +121,7 @@ def preview(track: str, condition: str, out: str, direction: str, period: float,
               help="end after this many simulated seconds even if the laps are not done")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="print the summary as JSON")
-@_one_line_errors
+@exits_cleanly
 def connect(url: str, track: str, condition: str, laps: int, direction: str, max_seconds: float | None, seed: int,
             as_json: bool) -> None:
     """Act as the Udacity simulator: drive LAPS laps with the commands of the drive server at URL."""
