@@ -163,11 +163,11 @@ def test_epsilon_and_monitor_with_a_real_monitor(scores_csv, tmp_path):
     assert run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(bad), "--json", str(out)).exit_code == 2
 
 
-def test_root_help_lists_evaluate_and_study_placeholder_exits_2():
+def test_root_help_lists_the_commands():
     res = CliRunner().invoke(main, ["--help"])
-    assert res.exit_code == 0 and "evaluate" in res.output
-    res = CliRunner().invoke(main, ["study", "--out", "x"])
-    assert res.exit_code == 2 and "not implemented yet" in res.output
+    assert res.exit_code == 0
+    for name in ("evaluate", "study", "demo", "monitor", "threshold", "sim", "sdc", "drive"):
+        assert name in res.output
 
 
 def test_monitor_score_output_feeds_evaluate(tmp_path):
