@@ -19,10 +19,10 @@ def study_out(tmp_path_factory):
     return out
 
 
-def config(out):
-    return StudyConfig(out=out, models=("dave2",), tracks=("lake",), conditions=("nominal", "fog"),
-                       monitors=("sae", "deeproad"), laps=1, max_seconds=10.0, workers=1,
-                       monitor_epochs={"sae": 1})
+def config(out, **overrides):
+    base = {"models": ("dave2",), "tracks": ("lake",), "conditions": ("nominal", "fog"), "monitors": ("sae", "deeproad"),
+            "laps": 1, "max_seconds": 10.0, "workers": 1, "monitor_epochs": {"sae": 1}}
+    return StudyConfig(out=out, **{**base, **overrides})
 
 
 def test_study_runs_reports_and_resumes(study_out, monkeypatch):
@@ -53,6 +53,18 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
     assert run_study(config(study_out), log=notices.append) == report
     info = json.loads((study_out / "grid" / "recordings" / "dave2-lake-fog" / "run.json").read_text())
     assert info["frames"] == 120  # 10 s at 12 fps
+
+
+def test_deeproad_stand_in_runs_in_the_study_labelled(study_out, monkeypatch):
+    """With a stand-in, DeepRoad is trained, scores every run (strided) and is never reported as DeepRoad."""
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
+    cfg = config(study_out, deeproad_standin="random-vgg19", quick=True)
+    report = run_study(cfg, log=lambda text: None).read_text()
+    label = "DeepRoad stand-in (random VGG19, not ImageNet VGG19)"
+    assert f"| {label} |" in report and "This row used a stand-in" in report
+    assert "| DeepRoad |" not in report
+    scores = pd.read_csv(study_out / "scores" / "deeproad.csv")
+    assert scores["loss"].notna().any() and scores["loss"].isna().any()  # strided: some frames unscored
 
 
 def test_parse_list():
