@@ -264,6 +264,14 @@ def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
     except OSError as exc:
         raise BridgeError(f"cannot listen on {host}:{port}: {exc.strerror or exc}") from None
     bound_host, bound_port = listener.getsockname()[:2]
+
+    def heartbeat() -> None:
+        # Python runs signal handlers only when the main thread wakes; an idle hub would sleep in epoll for
+        # ever when another OS thread (PyTorch's) received SIGTERM. Waking it twice a second bounds that.
+        while True:
+            eventlet.sleep(0.5)
+
+    eventlet.spawn_n(heartbeat)
     if on_ready is not None:
         on_ready(bound_host, bound_port)
     try:

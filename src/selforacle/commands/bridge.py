@@ -12,8 +12,25 @@ import click
 from selforacle.commands import exits_cleanly
 
 
-def _stop(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt
+def _stop_on_sigterm() -> None:
+    """SIGTERM stops the server like Ctrl-C, whichever green thread the signal interrupts.
+
+    Raised in a connection's green thread, a KeyboardInterrupt would end only that thread and the server would
+    go on serving; so outside the main green thread it is thrown into the main one, through the hub. (The hub
+    wakes at least twice a second, see `serve`, so the handler runs even when another OS thread took the signal.)
+    """
+    import greenlet
+
+    main = greenlet.getcurrent()
+
+    def handler(signum: int, frame: Any) -> None:
+        if greenlet.getcurrent() is main:
+            raise KeyboardInterrupt
+        from eventlet import hubs
+
+        hubs.get_hub().schedule_call_global(0, main.throw, KeyboardInterrupt)
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 @click.command()
@@ -55,7 +72,7 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
         click.echo(f"listening on http://{bound_host}:{bound_port}", nl=True)
         sys.stdout.flush()
 
-    signal.signal(signal.SIGTERM, _stop)
+    _stop_on_sigterm()
     try:
         serve(bridge, host, port, on_ready=ready)
     except KeyboardInterrupt:
