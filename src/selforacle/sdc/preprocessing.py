@@ -12,32 +12,19 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from selforacle.errors import DataError
+from selforacle.data.preprocessing import Preprocessing
 
 
 @dataclass(frozen=True)
-class DrivingPreprocessing:
-    """Crop `crop_top` rows of sky and `crop_bottom` rows of hood, resize to (height, width)."""
+class DrivingPreprocessing(Preprocessing):
+    """The monitors' crop and resize (`selforacle.data.preprocessing.Preprocessing`) to 66x200, then YUV."""
 
-    crop_top: int = 60
-    crop_bottom: int = 25
     height: int = 66
     width: int = 200
 
-    @property
-    def shape(self) -> tuple[int, int, int]:
-        return (self.height, self.width, 3)
-
     def crop_rgb(self, image: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame (H, W, 3) -> cropped, resized RGB uint8 (height, width, 3)."""
-        if image.ndim != 3 or image.shape[2] != 3:
-            raise DataError(f"expected an RGB frame of shape (H, W, 3), got {image.shape}")
-        rows = image.shape[0] - self.crop_top - self.crop_bottom
-        if rows <= 0:
-            raise DataError(f"frame of height {image.shape[0]} is too small to crop {self.crop_top}+{self.crop_bottom} rows")
-        cropped = image[self.crop_top: image.shape[0] - self.crop_bottom]
-        return cv2.resize(np.ascontiguousarray(cropped, dtype=np.uint8), (self.width, self.height),
-                          interpolation=cv2.INTER_AREA)
+        return Preprocessing.__call__(self, image)
 
     def __call__(self, image: np.ndarray) -> np.ndarray:
         """One RGB uint8 frame -> the model's YUV uint8 input (height, width, 3)."""
