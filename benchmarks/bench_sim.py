@@ -67,8 +67,9 @@ def main() -> None:
         "",
         f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPU cores, Mesa llvmpipe "
         f"through Panda3D p3headlessgl (no GPU). Load average {load_before:.1f} before and {load_after:.1f} "
-        "after: the cores were shared with other engineers' jobs, so wall-clock figures are lower than on an idle "
-        "machine; `cpu fps` divides by this process's CPU time (all its threads).",
+        "after" + (": the cores were shared with other jobs, so wall-clock figures are lower than on an idle machine"
+                   if max(load_before, load_after) > 2.5 else " (no other job was running)")
+        + "; `cpu fps` divides by this process's CPU time (all its threads).",
         "",
         "| track | condition | cameras | wall fps (median) | wall fps (best) | cpu fps |",
         "|---|---|---|---:|---:|---:|",
