@@ -191,6 +191,8 @@ def main() -> None:
     load_after = os.getloadavg()[0]
     notes.append(f"DAVE-2: {how}. SAE: 1 epoch on synthetic frames (same architecture as a trained one). Server "
                  f"`--threads {args.threads}`; {args.warmup} warm-up frames per case not counted.")
+    load_note = ("**The CPU was shared with other jobs**, so these figures are upper bounds"
+                 if max(load_before, load_after) > 2.5 else "No other job was running")
     body = f"""
 Round trip per frame seen by the client (emit `telemetry` -> `steer` received) over python-socketio 4.6.1 /
 python-engineio 3.13.2 (websocket), server on eventlet in a child process, one packet in flight at a time.
@@ -199,8 +201,7 @@ time, and the CPU time of the handler thread for the same work (a figure that ot
 much less). With `--record` the row is written after the reply, outside both times and the round trip's critical
 path (it still competes for the CPU).
 
-**The CPU was shared with other engineers' jobs** (2 cores; load average {load_before:.1f} before, {load_after:.1f}
-after this run), so these figures are upper bounds: on an idle machine they are lower. {notes[0]}
+{load_note} (2 cores; load average {load_before:.1f} before, {load_after:.1f} after this run). {notes[0]}
 
 All repeats together ({args.repeats} x {args.frames} frames per case):
 
