@@ -8,6 +8,7 @@ filter, one raw 160x320 frame at a time, through OnlineOracle.step) uses one thr
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -62,7 +63,7 @@ def main() -> None:
             "| kind | training frames/s (2 threads) | batched scoring frames/s (2 threads) | online latency median ms "
             "(1 thread) | online p95 ms |\n|---|---|---|---|---|\n" + "\n".join(rows) +
             "\n\nOnline latency = `OnlineOracle.step(raw_frame)`: crop + resize + model + filter + state, one frame."
-            " Other engineers' jobs shared the 2 cores during some runs: treat figures as lower bounds on speed.")
+            f" 1-minute load average at the end: {os.getloadavg()[0]:.1f} (about 1 = this benchmark alone).")
     print(write_results("monitors", "Monitor speed", "python -m benchmarks.bench_monitors "
                         f"--frames {args.frames} --epochs {args.epochs}", body))
 
