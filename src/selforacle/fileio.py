@@ -37,3 +37,24 @@ def atomic_write_json(path: str | os.PathLike, data: Any) -> None:
 
 def atomic_write_csv(path: str | os.PathLike, frame: pd.DataFrame) -> None:
     atomic_write_text(path, frame.to_csv(index=False))
+
+
+def load_tagged(path: str | os.PathLike, fmt: str, what: str) -> dict[str, Any]:
+    """Load a `torch.save`d dict whose "format" is `fmt`, safely: weights_only=True, so the file cannot run code.
+
+    DataError (naming `what`, e.g. "monitor") for a missing, unreadable, unsafe or foreign file.
+    """
+    import torch
+
+    from selforacle.errors import DataError
+
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"{what} file not found: {path}")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a corrupt or unsafe file
+        raise DataError(f"{path} is not a loadable {what} file: {exc}".splitlines()[0]) from exc
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise DataError(f"{path} is not a SelfOracle {what} file (expected format {fmt!r})")
+    return payload

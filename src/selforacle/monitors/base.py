@@ -22,6 +22,7 @@ import torch
 
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
+from selforacle.fileio import load_tagged
 from selforacle.threshold import DEFAULT_EPSILONS, GammaFit, check_epsilon, fit_gamma
 
 FORMAT = "selforacle-monitor"
@@ -287,15 +288,7 @@ class Monitor(ABC):
 
 def read_monitor_file(path: str | os.PathLike) -> dict[str, Any]:
     """Load a monitor file safely (no code runs: weights_only=True) and check its format and version."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"monitor file not found: {path}")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise DataError(f"{path} is not a loadable monitor file: {exc}".splitlines()[0]) from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise DataError(f"{path} is not a SelfOracle monitor file")
+    payload = load_tagged(path, FORMAT, "monitor")
     if int(payload.get("format_version", 0)) > FORMAT_VERSION:
         raise DataError(f"{path} has format version {payload['format_version']}; this SelfOracle reads up to "
                         f"{FORMAT_VERSION}: upgrade selforacle")

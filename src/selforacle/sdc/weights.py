@@ -18,7 +18,7 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
-from selforacle.fileio import atomic_write_bytes
+from selforacle.fileio import atomic_write_bytes, load_tagged
 from selforacle.sdc.models import MODELS, build_model
 from selforacle.sdc.preprocessing import DrivingPreprocessing
 
@@ -42,15 +42,7 @@ def save_model(path: str | os.PathLike, name: str, model: nn.Module, *, preproce
 
 def read_model_file(path: str | os.PathLike) -> dict[str, Any]:
     """Read a model file's dict safely (weights_only=True); DataError for a missing or foreign file."""
-    path = Path(path)
-    if not path.is_file():
-        raise DataError(f"driving-model file not found: {path}")
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for a corrupt or unsafe file
-        raise DataError(f"cannot read driving-model file {path}: {exc}") from exc
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise DataError(f"{path} is not a SelfOracle driving-model file (expected format {FORMAT!r})")
+    payload = load_tagged(path, FORMAT, "driving-model")
     if payload.get("model") not in MODELS:
         raise DataError(f"{path}: unknown model {payload.get('model')!r}; known: {', '.join(MODELS)}")
     return payload
