@@ -21,6 +21,10 @@ if TYPE_CHECKING:
     from selforacle.monitors.base import Monitor
 
 State = Literal["normal", "warning", "alarm"]
+#: Self-healing actions on an alarm (the simulator and the Udacity bridge apply them until the score falls back).
+HEALING: tuple[str, ...] = ("none", "slow", "stop")
+#: Speed limit while the 'slow' action is active [mph].
+SLOW_MPH = 10.0
 
 
 def causal_mean(errors: np.ndarray, k: int) -> np.ndarray:

@@ -33,12 +33,10 @@ from selforacle.bridge.protocol import (
     is_manual,
 )
 from selforacle.errors import DataError, UnknownIdError
+from selforacle.oracle import HEALING, SLOW_MPH
 
 log = logging.getLogger("selforacle.bridge")
 
-HEALING: tuple[str, ...] = ("none", "slow", "stop")
-#: Speed limit while the 'slow' healing action is active [mph] (as `selforacle.sim.runner.SLOW_MPH`).
-SLOW_MPH = 10.0
 #: Malformed packets logged one by one before logging only every `LOG_EVERY`-th (so a flood cannot fill a disk).
 LOG_FIRST = 10
 LOG_EVERY = 100

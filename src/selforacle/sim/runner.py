@@ -15,14 +15,11 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from selforacle.errors import UnknownIdError
+from selforacle.oracle import HEALING, SLOW_MPH
 from selforacle.sim.agents import Agent, make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
 from selforacle.sim.tracks import lap_seconds
-
-HEALING: tuple[str, ...] = ("none", "slow", "stop")
-#: Speed limit while the 'slow' healing action is active [mph].
-SLOW_MPH = 10.0
 
 
 @dataclass
