@@ -13,7 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from selforacle.evaluation.metrics import evaluate_grid, evaluate_scores, frame_alarm_rate
+from selforacle.evaluation.labelling import label_scores
+from selforacle.evaluation.metrics import annotate, evaluate_grid, frame_alarm_rate, metrics_at
+from selforacle.evaluation.scores_io import check_scores
 from selforacle.fileio import atomic_write_csv, atomic_write_text
 
 if TYPE_CHECKING:
@@ -62,6 +64,10 @@ class Evaluation:
         return {"window": self.cfg.window, "reaction": self.cfg.reaction, "healing": self.cfg.healing,
                 "filter_k": int(self.monitors[kind].filter_k_)}
 
+    def _windows(self, scores: pd.DataFrame, params: dict[str, int]) -> pd.DataFrame | None:
+        """The labelled, scored windows of a scores table (labelling does not depend on theta: done once)."""
+        return label_scores(check_scores(scores), **params) if len(scores) else None
+
     def table_rows(self) -> list[dict[str, Any]]:
         """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too."""
         rows = []
@@ -72,12 +78,13 @@ class Evaluation:
                 name, params = self.names[kind], self.params(kind)
                 unexpected = self.subset(kind, model=scope, nominal=False)
                 nominal = self.subset(kind, model=scope, nominal=True)
+                unexpected_windows = self._windows(unexpected, params)
+                nominal_windows = self._windows(nominal, params)
                 row: dict[str, Any] = {"scope": label, "monitor": name}
                 for eps in EPSILONS:
                     theta = monitor.threshold(eps)
-                    m, windows = (evaluate_scores(unexpected, theta, **params) if len(unexpected)
-                                  else ({}, pd.DataFrame()))
-                    n, _ = evaluate_scores(nominal, theta, **params) if len(nominal) else ({}, None)
+                    m = metrics_at(unexpected_windows, theta) if unexpected_windows is not None else {}
+                    n = metrics_at(nominal_windows, theta) if nominal_windows is not None else {}
                     if m:
                         self.store.put_metrics(name, f"{label}/unexpected", m, theta=theta, epsilon=eps, **params)
                     if n:
@@ -88,7 +95,9 @@ class Evaluation:
                     row[f"nominal_fpr@{eps}"] = n.get("fpr")
                     row[f"frame_alarm_rate@{eps}"] = (frame_alarm_rate(nominal, theta, filter_k=params["filter_k"])
                                                       if len(nominal) else None)
-                    if scope is None and eps == EPSILONS[0] and len(windows):
+                    if scope is None and eps == EPSILONS[0] and unexpected_windows is not None \
+                            and len(unexpected_windows):
+                        windows = annotate(unexpected_windows, theta)
                         self._store_windows(name, unexpected, windows, params)
                         self.windows[name] = windows
                 rows.append(row)
@@ -166,12 +175,14 @@ def datasheet_markdown(grid: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _timeline_runs(grid: pd.DataFrame, limit: int = 4) -> list[str]:
-    """Runs to draw: the non-nominal runs with the most misbehaviours, one per condition, plus one nominal run."""
+def _timeline_runs(grid: pd.DataFrame, limit: int = 4) -> list[tuple[str, str, str, str]]:
+    """Runs to draw, as (model, track, condition, direction): the non-nominal runs with the most misbehaviours,
+    one per condition, plus one nominal run."""
     unexpected = grid[grid["condition"] != "nominal"].sort_values("misbehaviours", ascending=False)
     picked = unexpected.drop_duplicates("condition").head(limit - 1)
     nominal = grid[grid["condition"] == "nominal"].head(1)
-    return [f"{r.model}-{r.track}-{r.condition}" for r in pd.concat([picked, nominal]).itertuples(index=False)]
+    chosen = pd.concat([picked, nominal])
+    return list(chosen[["model", "track", "condition", "direction"]].itertuples(index=False, name=None))
 
 
 def write_report(study: Study, monitors: dict[str, Any], grid: pd.DataFrame) -> Path:
@@ -198,10 +209,11 @@ def write_report(study: Study, monitors: dict[str, Any], grid: pd.DataFrame) -> 
     if ev.windows:
         figures["curves"] = plots.curves_plot(ev.windows, report_dir / "curves.png")
     timelines = []
-    for run in _timeline_runs(grid):
-        sid = ev.store.setting_id(*run.split("-", 2), "normal") if run.count("-") >= 2 else None
+    for model, track, condition, direction in _timeline_runs(grid):
+        sid = ev.store.setting_id(model, track, condition, direction)
         if sid is None:
             continue
+        run = f"{model}-{track}-{condition}"
         truth = ev.store.frames(sid)
         series = {}
         for kind, m in monitors.items():

@@ -132,6 +132,19 @@ def _opt_int(value: Any) -> int | None:
     return None if value is None or (isinstance(value, float) and math.isnan(value)) else int(value)
 
 
+def _in_settings(column: str, setting_ids: Sequence[int] | None) -> tuple[str, list[int]]:
+    """SQL condition (and its parameters) restricting `column` to some setting ids; none when None."""
+    if setting_ids is None:
+        return "", []
+    ids = [int(i) for i in setting_ids]
+    return (f" AND {column} IN ({','.join('?' * len(ids))})" if ids else " AND 0"), ids
+
+
+def _run_labels(df: pd.DataFrame) -> list[str]:
+    """The run label of each row of a query result with model, track, condition, run columns."""
+    return [run_label(*r) for r in df[["model", "track", "condition", "run"]].itertuples(index=False)]
+
+
 def run_label(model: str, track: str, condition: str, run: str) -> str:
     """The `run` column of score and window tables read from the store: model/track/condition/run."""
     return f"{model}/{track}/{condition}/{run}"
@@ -323,13 +336,9 @@ class ResultsStore:
             "FROM distances d JOIN frames f ON f.setting_id = d.setting_id AND f.frame = d.frame "
             "JOIN settings s ON s.id = d.setting_id WHERE d.monitor = ?"
         )
-        params: list[Any] = [monitor]
-        if setting_ids is not None:
-            ids = [int(i) for i in setting_ids]
-            sql += f" AND d.setting_id IN ({','.join('?' * len(ids))})" if ids else " AND 0"
-            params += ids
-        df = self._query(sql + " ORDER BY d.setting_id, d.frame", params)
-        labels = [run_label(*r) for r in df[["model", "track", "condition", "run"]].itertuples(index=False)]
+        where, params = _in_settings("d.setting_id", setting_ids)
+        df = self._query(sql + where + " ORDER BY d.setting_id, d.frame", [monitor, *params])
+        labels = _run_labels(df)
         return pd.DataFrame({
             "run": pd.Series(labels, dtype=object),
             "frame": df["frame"].astype(np.int64),
@@ -372,13 +381,10 @@ class ResultsStore:
             "w.last_frame, w.score, w.setting_id FROM windows w JOIN settings s ON s.id = w.setting_id "
             "WHERE w.monitor=? AND w.window=? AND w.reaction=? AND w.healing=? AND w.filter_k=?"
         )
-        params: list[Any] = [monitor, int(window), int(reaction), int(healing), int(filter_k)]
-        if setting_ids is not None:
-            ids = [int(i) for i in setting_ids]
-            sql += f" AND w.setting_id IN ({','.join('?' * len(ids))})" if ids else " AND 0"
-            params += ids
-        df = self._query(sql + " ORDER BY w.setting_id, w.first_pos", params)
-        labels = [run_label(*r) for r in df[["model", "track", "condition", "run"]].itertuples(index=False)]
+        where, params = _in_settings("w.setting_id", setting_ids)
+        df = self._query(sql + where + " ORDER BY w.setting_id, w.first_pos",
+                         [monitor, int(window), int(reaction), int(healing), int(filter_k), *params])
+        labels = _run_labels(df)
         out = df.drop(columns=["model", "track", "condition", "run"])
         out.insert(0, "run", pd.Series(labels, dtype=object))
         return out.astype({"score": np.float64})

@@ -30,7 +30,6 @@ from selforacle.data.recordings import load_frames, read_recording
 from selforacle.evaluation.store import ResultsStore
 
 MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
-EPSILONS = (0.05, 0.01)
 
 
 @dataclass
@@ -230,10 +229,12 @@ class Study:
         for run, sid in tqdm(todo, desc="scoring", unit="run"):
             rec = read_recording(self.out / "grid" / "recordings" / run)
             frames = rec.log["frame"].to_numpy()
-            by_prep: dict[Any, list[str]] = {}
+            by_prep: dict[tuple, list[str]] = {}
             for kind, m in monitors.items():
                 if not self.store.is_done(f"score/{names[kind]}/{run}"):
-                    by_prep.setdefault(repr(getattr(m, "preprocess_key", m.preprocessing)), []).append(kind)
+                    # monitors with the same preprocessing share one decode of the run
+                    key = (type(m).preprocess, m.preprocessing, getattr(m, "input_size", None))
+                    by_prep.setdefault(key, []).append(kind)
             for kinds in by_prep.values():
                 prepared, kept, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
                 for kind in kinds:
