@@ -48,6 +48,8 @@ class StudyConfig:
     vgg_weights: str | None = None
     deeproad_standin: str | None = None
     monitor_epochs: dict[str, int] = field(default_factory=dict)
+    #: Training samples drawn per epoch by each autoencoder (None: all); bounds training time on the full data.
+    samples_per_epoch: int | None = 6000
     side_cameras: bool = True
     window: int = 30
     reaction: int = 50
@@ -59,6 +61,7 @@ class StudyConfig:
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
         """One track, one short lap per run, few monitor epochs: minutes on two cores."""
         base = {"tracks": ("lake",), "laps": 1, "collect_laps": 1, "max_seconds": 45.0, "quick": True,
+                "samples_per_epoch": None,
                 "side_cameras": False,
                 "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
         return cls(out=Path(out), **{**base, **overrides})
@@ -160,8 +163,10 @@ class Study:
                     self.log("notice: DeepRoad skipped: no --vgg-weights and no --deeproad-standin given")
                     continue
                 params.update(extra)
-            elif kind in self.cfg.monitor_epochs:
-                params["epochs"] = self.cfg.monitor_epochs[kind]
+            else:
+                if kind in self.cfg.monitor_epochs:
+                    params["epochs"] = self.cfg.monitor_epochs[kind]
+                params["samples_per_epoch"] = self.cfg.samples_per_epoch
             specs[kind] = params
         return specs
 

@@ -101,6 +101,7 @@ class Monitor(ABC):
         self,
         *,
         epochs: int = 10,
+        samples_per_epoch: int | None = None,
         batch_size: int = 64,
         learning_rate: float = 1e-3,
         seed: int = 0,
@@ -113,6 +114,7 @@ class Monitor(ABC):
         width: int = 160,
     ) -> None:
         self.epochs = epochs
+        self.samples_per_epoch = samples_per_epoch
         self.batch_size = batch_size
         self.learning_rate = learning_rate
         self.seed = seed
@@ -178,6 +180,8 @@ class Monitor(ABC):
         for name in ("epochs", "batch_size"):
             if int(getattr(self, name)) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.samples_per_epoch is not None and int(self.samples_per_epoch) < 1:
+            raise DataError(f"samples_per_epoch must be >= 1 or None, got {self.samples_per_epoch}")
         if self.filter_k is not None and int(self.filter_k) < 1:
             raise DataError(f"filter_k must be >= 1, got {self.filter_k}")
 

@@ -37,8 +37,9 @@ STANDINS: dict[str, str] = {
     "random-vgg19": "random VGG19",  # seeded Kaiming-normal VGG19 (torchvision's init): random conv features
 }
 #: Settings the study uses for DeepRoad (see docs/deeproad.md and benchmarks/results-deeproad.md).
-#: Stride 8 = about 4 scored frames per 30-frame window, 1.5 per second at 12 fps.
-STUDY_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 8, "pca_frames": 1000}
+#: Stride 24 = at least one scored frame in every 30-frame window, one every 2 s at 12 fps; DeepRoad at 120x90
+#: costs ~50x SAE per scored frame, so stride 24 keeps it near 2x SAE per recorded frame (under a third of the study).
+STUDY_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 24, "pca_frames": 1000}
 #: The quick study's (`selforacle study --quick`, minutes in all): fewer PCA frames, a longer stride.
 QUICK_PARAMS: dict[str, Any] = {"input_size": "120x90", "score_stride": 10, "pca_frames": 300}
 #: The SelfOracle paper's re-implementation, for a full-cost run.

@@ -19,6 +19,7 @@ from selforacle.data.augmentation import Augmenter
 from selforacle.monitors.base import FrameStream
 from selforacle.monitors.cae import conv_decoder, conv_encoder
 from selforacle.monitors.reconstructor import (
+    SCORE_BATCH,
     AroundMean,
     ReconstructorMonitor,
     per_frame_mse,
@@ -111,6 +112,22 @@ class LSTM(ReconstructorMonitor):
 
     def target(self, x: torch.Tensor) -> torch.Tensor:
         return x[:, -1]
+
+    @torch.inference_mode()
+    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """Batch scoring that encodes every frame once (not k times, as one window per item would)."""
+        net: SequenceNet = self.net_  # type: ignore[assignment]
+        k = self.context_frames
+        items = self.training_items(groups)
+        out = np.full(len(frames), np.nan)
+        for start in range(0, len(items), SCORE_BATCH):
+            idx = items[start:start + SCORE_BATCH]
+            first = int(idx[0]) - k
+            codes = net.encode(to_tensor(frames[first:int(idx[-1])]))  # frames first .. last item - 1
+            window = (idx[:, None] - first) + np.arange(-k, 0)[None, :]
+            predicted = net.predict(codes[torch.from_numpy(window)])
+            out[idx] = per_frame_mse(predicted, to_tensor(frames[idx])).double().numpy()
+        return out
 
     def stream(self) -> FrameStream:
         self._check_fitted()

@@ -128,12 +128,14 @@ class ReconstructorMonitor(Monitor):
             raise ValueError("no training items (sequences too short for the context length?)")
         rng = np.random.default_rng(self.seed)
         augmenter = Augmenter(p=0.6, seed=self.seed) if self.augment else None
-        n_batches = int(np.ceil(len(items) / self.batch_size))
+        # samples_per_epoch bounds the cost of an epoch on large data: each epoch draws that many items afresh
+        per_epoch = len(items) if self.samples_per_epoch is None else min(len(items), int(self.samples_per_epoch))
+        n_batches = int(np.ceil(per_epoch / self.batch_size))
         losses: list[float] = []
         bar = tqdm(total=self.epochs * n_batches, desc=f"train {self.kind}", unit="batch", disable=not progress)
         self.net_.train()
         for epoch in range(self.epochs):
-            order = rng.permutation(items)
+            order = rng.permutation(items)[:per_epoch]
             total = 0.0
             for b in range(n_batches):
                 idx = order[b * self.batch_size:(b + 1) * self.batch_size]
@@ -143,11 +145,11 @@ class ReconstructorMonitor(Monitor):
                 optimiser.step()
                 total += float(loss.detach()) * len(idx)
                 bar.update(1)
-            losses.append(total / len(items))
+            losses.append(total / per_epoch)
             bar.set_postfix(epoch=epoch + 1, loss=f"{losses[-1]:.5f}")
         bar.close()
         self.net_.eval()
-        return {"epochs": self.epochs, "loss_per_epoch": losses, "augmented": bool(self.augment)}
+        return {"epochs": self.epochs, "samples_per_epoch": per_epoch, "loss_per_epoch": losses, "augmented": bool(self.augment)}
 
     @torch.inference_mode()
     def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
