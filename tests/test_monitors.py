@@ -106,3 +106,32 @@ def test_monitor_separates_corrupted_frames(kind):
     oracle = OnlineOracle(m, epsilon=0.05, healing_frames=5)
     states = [oracle.step(f).state for f in CORRUPTIONS["noise"](test[:10])]
     assert states.count("alarm") >= 5
+
+
+def test_lstm_batch_scoring_matches_one_window_per_frame(prepared):
+    """The LSTM's encode-once scoring equals scoring each k+1-frame window on its own, across runs and batches."""
+    from selforacle.monitors.reconstructor import SCORE_BATCH, ReconstructorMonitor
+
+    frames, _ = prepared
+    m = make("lstm", epochs=1, batch_size=32).fit(frames)
+    many = np.concatenate([frames, frames[::-1], frames])  # 450 frames: more than one scoring batch
+    groups = np.repeat([0, 1, 2], [150, 3, 297])  # run 1 is shorter than the context: nothing scored there
+    assert len(many) - 3 * m.context_frames > SCORE_BATCH
+    fast = m._score(many, groups)
+    slow = ReconstructorMonitor._score(m, many, groups)
+    np.testing.assert_allclose(fast, slow, rtol=1e-4, atol=1e-7, equal_nan=True)
+    assert np.isnan(fast[150:153]).all() and np.isfinite(fast[153 + m.context_frames:]).all()
+
+
+def test_samples_per_epoch_bounds_each_epoch(prepared, monkeypatch):
+    frames, _ = prepared
+    m = make("sae", epochs=3, batch_size=10, samples_per_epoch=25)
+    batches = []
+    original = type(m).training_loss
+    monkeypatch.setattr(type(m), "training_loss", lambda self, x: batches.append(len(x)) or original(self, x))
+    m.fit(frames)
+    assert batches == [10, 10, 5] * 3  # 25 samples per epoch, not the 120 training frames
+    assert m.training_["samples_per_epoch"] == 25 and len(m.training_["loss_per_epoch"]) == 3
+    assert m.get_params()["samples_per_epoch"] == 25
+    with pytest.raises(DataError, match="samples_per_epoch"):
+        make("sae", samples_per_epoch=0).fit(frames)

@@ -2,6 +2,7 @@
 
 import json
 import sqlite3
+import sys
 
 import pandas as pd
 import pytest
@@ -82,3 +83,26 @@ def test_study_cli_refuses_unknown_names(tmp_path):
     assert result.exit_code == 2 and "unknown monitor kind 'nope'" in result.output
     result = CliRunner().invoke(main, ["study", "--out", str(tmp_path), "--tracks", "moon"])
     assert result.exit_code == 2 and "valid: lake, jungle, mountain" in result.output
+
+
+
+def test_study_simulations_on_ray_match_local_processes(tmp_path, monkeypatch):
+    """The same grid through the Ray executor (a stand-in Ray running the tasks in this process) gives the
+    same recordings and the same table as local workers."""
+    from fake_ray import FakeRay
+    from selforacle.evaluation.study import Study
+
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
+    fake = FakeRay()
+    monkeypatch.setitem(sys.modules, "ray", fake)
+    tables, logs = [], []
+    for executor in ("local", "ray"):
+        out = tmp_path / executor
+        cfg = config(out, conditions=("fog",), max_seconds=4.0, executor=executor,
+                     address="auto" if executor == "ray" else None)
+        tables.append(Study(cfg, log=lambda text: None).simulate())
+        logs.append(pd.read_csv(out / "grid" / "recordings" / "dave2-lake-fog" / "driving_log.csv"))
+    assert fake.address == "auto"
+    pd.testing.assert_frame_equal(tables[0], tables[1])
+    numeric = logs[0].select_dtypes("number").columns
+    pd.testing.assert_frame_equal(logs[0][numeric], logs[1][numeric])

@@ -97,20 +97,26 @@ def _fmt(value: float | None) -> str:
 @click.option("--laps", type=click.IntRange(min=1), default=None, help="Laps per simulation (default 2; --quick: 1).")
 @click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
               help="Local worker processes for the simulations.")
+@click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
+              help="Run collection and simulation jobs on local worker processes or a Ray cluster.")
+@click.option("--address", default=None,
+              help="Ray cluster address for --executor ray ('auto', 'ray://HOST:10001'; default: a local Ray).")
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
 @click.option("--seed", type=int, default=0, show_default=True)
 @exits_cleanly
-def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, quick,
-          seed) -> None:
+def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
+          address, quick, seed) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
     from selforacle.sdc.models import MODELS
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
+    if address and executor != "ray":
+        raise click.UsageError("--address needs --executor ray")
     options = {"models": parse_list(models, tuple(MODELS), "driving model"),
                "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
-               "workers": workers, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
+               "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")
     if conditions:

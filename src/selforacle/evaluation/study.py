@@ -16,9 +16,7 @@ import os
 import shutil
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +43,9 @@ class StudyConfig:
     collect_laps: int = 2
     max_seconds: float | None = None
     workers: int = 2
+    #: Where collection and simulation jobs run: 'local' worker processes or 'ray' (see executors.py).
+    executor: str = "local"
+    address: str | None = None
     vgg_weights: str | None = None
     deeproad_standin: str | None = None
     monitor_epochs: dict[str, int] = field(default_factory=dict)
@@ -119,20 +120,10 @@ class Study:
         return result
 
     def _pool(self, jobs: list[tuple], func, desc: str) -> None:
-        if not jobs:
-            return
-        bar = tqdm(total=len(jobs), desc=desc, unit="job")
-        if self.cfg.workers <= 1:
-            for job in jobs:
-                func(*job)
-                bar.update(1)
-        else:
-            # spawn, not fork: forking after PyTorch has run OpenMP threads can hang the children
-            with ProcessPoolExecutor(max_workers=self.cfg.workers, mp_context=get_context("spawn")) as pool:
-                for future in as_completed([pool.submit(func, *job) for job in jobs]):
-                    future.result()
-                    bar.update(1)
-        bar.close()
+        from selforacle.evaluation.executors import make_executor
+
+        if jobs:
+            make_executor(self.cfg.executor, workers=self.cfg.workers, address=self.cfg.address).run(func, jobs, desc)
 
     @property
     def collect_dirs(self) -> list[Path]:
