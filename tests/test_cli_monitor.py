@@ -76,3 +76,12 @@ def test_bad_train_input_exits_2(tmp_path, nominal_recording):
     assert not (tmp_path / "x.pt").exists()
     r = runner.invoke(main, ["monitor", "info", str(tmp_path / "none.pt")])
     assert r.exit_code == 2
+
+
+def test_train_samples_per_epoch_is_stored(nominal_recording, tmp_path):
+    out = tmp_path / "sae.pt"
+    result = CliRunner().invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(nominal_recording),
+                                       "--out", str(out), "--epochs", "1", "--samples-per-epoch", "16"])
+    assert result.exit_code == 0, result.output
+    info = json.loads(CliRunner().invoke(main, ["monitor", "info", str(out), "--json"]).output)
+    assert info["params"]["samples_per_epoch"] == 16 and info["training"]["samples_per_epoch"] == 16

@@ -32,6 +32,8 @@ def monitor() -> None:
 @click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
+@click.option("--samples-per-epoch", type=click.IntRange(min=1), default=None,
+              help="Training items drawn per epoch (default: all), to bound training time on large data.")
 @click.option("--batch-size", type=click.IntRange(min=1), default=None)
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--calibration-split", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.2, show_default=True,
@@ -51,7 +53,7 @@ def monitor() -> None:
 @click.option("--pca-frames", type=click.IntRange(min=10), default=None,
               help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
 @exits_cleanly
-def train(kind, data, out, epochs, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
+def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
           vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
     """Train a monitor on nominal recordings and fit its gamma threshold."""
     from selforacle.monitors import make
@@ -62,6 +64,8 @@ def train(kind, data, out, epochs, batch_size, seed, calibration_split, filter_k
         params["epochs"] = epochs
     if batch_size is not None:
         params["batch_size"] = batch_size
+    if samples_per_epoch is not None:
+        params["samples_per_epoch"] = samples_per_epoch
     deeproad = {"vgg_weights": vgg_weights, "standin": deeproad_standin, "input_size": deeproad_input,
                 "score_stride": score_stride, "pca_frames": pca_frames}
     if kind == "deeproad":
