@@ -25,8 +25,8 @@ WEIGHTS = ROOT / "src" / "selforacle" / "weights"
 #: (Chauffeur's samples are windows of 10 frames, each frame a target).
 SETTINGS: dict[str, dict] = {
     "dave2": {"epochs": 6, "samples_per_epoch": 4000, "patience": 6},
-    "epoch": {"epochs": 6, "samples_per_epoch": 3000, "patience": 6},
-    "chauffeur": {"epochs": 6, "samples_per_epoch": 600, "batch_size": 16, "max_val_samples": 300, "patience": 6},
+    "epoch": {"epochs": 10, "samples_per_epoch": 4000, "patience": 10},
+    "chauffeur": {"epochs": 10, "samples_per_epoch": 800, "batch_size": 16, "max_val_samples": 300, "patience": 10},
 }
 #: Side-camera steering correction of the default models. The simulator's side cameras sit 1 m off-centre and
 #: its expert (pure pursuit, ~12 m look-ahead) answers a 1 m offset with about 0.08 steering; the original

@@ -32,7 +32,8 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
     report = run_study(config(study_out), log=notices.append)
     assert any("DeepRoad skipped" in n for n in notices)  # no weights, no stand-in: a notice, not a failure
     text = report.read_text()
-    for heading in ("## Table 1", "## RQ2", "nominal FPR", "## Agreement with the paper", "Wall time per step"):
+    for heading in ("## Table 1", "## RQ2", "nominal FPR", "## Agreement with the paper", "Wall time per step",
+                    "## Cost per monitor"):
         assert heading in text
     assert (report.parent / "timeline-dave2-lake-fog.png").is_file()
     assert (study_out / "datasheet.md").read_text().count("| dave2 | lake |") == 2
@@ -41,7 +42,8 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
     assert scores["run"].nunique() == 2 and scores["loss"].notna().all()
     with sqlite3.connect(study_out / "results.sqlite") as db:
         steps = {k for (k,) in db.execute("SELECT key FROM steps")}
-        assert {"monitor/sae", "frames/dave2-lake-fog", "score/SAE/dave2-lake-nominal"} <= steps
+        assert {"monitor/sae", "frames/dave2-lake-fog", "score/SAE/dave2-lake-nominal", "cost/train/SAE",
+                "cost/score/SAE", "cost/decode/SAE"} <= steps
         assert db.execute("SELECT COUNT(*) FROM prec_recall WHERE monitor='SAE'").fetchone()[0] > 0
 
     # A rerun recomputes nothing that is stored: training, driving and scoring would fail if called.

@@ -295,6 +295,28 @@ def comparison_markdown(rows: list[dict[str, Any]], rq2: pd.DataFrame) -> list[s
     return lines
 
 
+def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
+    """Training and scoring seconds per monitor (the study's `cost/...` steps) and their share of the study."""
+    cost: dict[str, dict[str, float]] = {}
+    for key, info in zip(steps.get("key", ()), steps.get("info", ()), strict=True):
+        if key.startswith("cost/"):
+            _, what, name = key.split("/", 2)
+            cost.setdefault(name, {})[what] = float(info.get("seconds", 0.0))
+    if not cost:
+        return []
+    lines = ["## Cost per monitor", "",
+             "Seconds of wall time on this machine, summed over sessions: training (fit and calibration), decoding "
+             "the recordings for scoring (split between the monitors sharing a decode) and scoring; share of the "
+             "whole study's time.", "",
+             "| monitor | training s | decode s | scoring s | total s | share of study |", "|---|---|---|---|---|---|"]
+    for name, c in cost.items():
+        total = c.get("train", 0.0) + c.get("decode", 0.0) + c.get("score", 0.0)
+        share = f"{total / total_s:.1%}" if total_s else "n/a"
+        lines.append(f"| {name} | {c.get('train', 0.0):.0f} | {c.get('decode', 0.0):.0f} | {c.get('score', 0.0):.0f} "
+                     f"| {total:.0f} | {share} |")
+    return lines + [""]
+
+
 def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figures, timelines) -> str:
     from selforacle.sdc.grid import markdown_table
 
@@ -311,6 +333,7 @@ def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figure
              "Wall time per step (summed over sessions): "
              + ", ".join(f"{k} {v:.0f} s" for k, v in times.items() if v is not None)
              + f"; total {sum(v for v in times.values() if v):.0f} s.", ""]
+    lines += cost_lines(steps, sum(v for v in times.values() if v))
     lines += ["## Monitors", "", "| monitor | kind | filter k | theta 0.05 | theta 0.01 | gamma fit |", "|---|---|---|---|---|---|"]
     for kind, m in ev.monitors.items():
         lines.append(f"| {ev.names[kind]} | {kind} | {m.filter_k_} | {m.threshold(0.05):.5g} | {m.threshold(0.01):.5g} | "

@@ -119,6 +119,11 @@ class Study:
         self.timings[name] = elapsed
         return result
 
+    def _add_cost(self, key: str, seconds: float) -> None:
+        """Accumulate the seconds spent on one monitor's training or scoring (call inside a transaction)."""
+        previous = (self.store.step_info(key) or {}).get("seconds", 0.0)
+        self.store.mark_done(key, seconds=previous + seconds)
+
     def _pool(self, jobs: list[tuple], func, desc: str) -> None:
         from selforacle.evaluation.executors import make_executor
 
@@ -175,9 +180,12 @@ class Study:
                 data = load_training_frames(model, self.collect_dirs, side_cameras=self.cfg.side_cameras and kind != "lstm")
                 self.log(f"training {kind} on {len(data.frames)} centre frames"
                          f" (+{0 if data.side is None else len(data.side)} side-camera)")
+                started = time.perf_counter()
                 model.fit(data.frames, data.groups, extra_training=data.side, progress=True)
+                fit_s = time.perf_counter() - started
                 model.save(path)
                 with self.store.transaction():
+                    self._add_cost(f"cost/train/{display_name_of(model)}", fit_s)
                     self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(),
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
@@ -232,11 +240,17 @@ class Study:
                     key = (type(m).preprocess, m.preprocessing, getattr(m, "input_size", None))
                     by_prep.setdefault(key, []).append(kind)
             for kinds in by_prep.values():
+                started = time.perf_counter()
                 prepared, kept, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
+                decode_s = time.perf_counter() - started
                 for kind in kinds:
                     loss = np.full(len(rec), np.nan)
+                    started = time.perf_counter()
                     loss[kept] = monitors[kind].score(prepared)
+                    score_s = time.perf_counter() - started
                     with self.store.transaction():
+                        self._add_cost(f"cost/score/{names[kind]}", score_s)
+                        self._add_cost(f"cost/decode/{names[kind]}", decode_s / len(kinds))  # a shared decode, split
                         self.store.put_distances(sid, names[kind], frames, loss)
                         self.store.mark_done(f"score/{names[kind]}/{run}")
                 del prepared
