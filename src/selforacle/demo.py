@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from selforacle.data.synthetic import darken, road_frames
+from selforacle.fileio import replacing
 from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
 
@@ -62,10 +63,9 @@ def run_monitor_demo(out_dir: str | Path, *, train_frames: int = 400, stream_fra
     ax2.set_xlabel("frame")
     fig.tight_layout()
     plot = out / "monitor-demo.png"
-    tmp = out / ".monitor-demo.png.tmp.png"
-    fig.savefig(tmp, dpi=100)
+    with replacing(plot, ".png") as tmp:
+        fig.savefig(tmp, dpi=100)
     plt.close(fig)
-    tmp.replace(plot)
     return {"monitor": monitor_path, "plot": plot, "theta": oracle.theta, "first_alarm_frame": first_alarm,
             "condition_starts": int(stream_frames / 3), "alarm_episodes": oracle.episodes,
             "nominal_alarm_rate": float(np.mean([s.alarm for s in steps[: stream_frames // 3]]))}

@@ -4,10 +4,31 @@ from __future__ import annotations
 
 import json
 import os
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
+
+@contextmanager
+def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+    """Yield a temporary path beside `path`; when the block ends without error, rename it over `path`.
+
+    The name is unique per writer (process id and a random part), so processes writing the same file at once
+    never rename each other's half-written file; on an error the temporary file is removed. `suffix` keeps an
+    extension that a writer looks at (e.g. ".png" for matplotlib).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{suffix}")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = True) -> None:
@@ -15,15 +36,11 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = 
 
     `durable` also fsyncs before the rename (survives a power cut, costs a few ms); frames of a recording skip it.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "wb") as fh:
+    with replacing(path) as tmp, open(tmp, "wb") as fh:
         fh.write(data)
         if durable:
             fh.flush()
             os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:

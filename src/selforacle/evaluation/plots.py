@@ -12,15 +12,15 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 
 from selforacle.evaluation.metrics import curves  # noqa: E402
+from selforacle.fileio import replacing  # noqa: E402
 from selforacle.oracle import causal_mean  # noqa: E402
 
 
 def save(fig, path: Path) -> str:
     """Save a figure atomically and close it; returns the file name (for links from the report)."""
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90, bbox_inches="tight")
+    with replacing(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=90, bbox_inches="tight")
     plt.close(fig)
-    tmp.replace(path)
     return path.name
 
 

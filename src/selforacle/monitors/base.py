@@ -14,7 +14,6 @@ import inspect
 import math
 import os
 from abc import ABC, abstractmethod
-from pathlib import Path
 from typing import Any, ClassVar
 
 import numpy as np
@@ -22,7 +21,7 @@ import torch
 
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
-from selforacle.fileio import load_tagged
+from selforacle.fileio import load_tagged, replacing
 from selforacle.threshold import DEFAULT_EPSILONS, GammaFit, check_epsilon, fit_gamma
 
 FORMAT = "selforacle-monitor"
@@ -262,11 +261,8 @@ class Monitor(ABC):
             "training": self.training_,
             "state": self._state_dict(),
         }
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        torch.save(payload, tmp)
-        os.replace(tmp, path)
+        with replacing(path) as tmp:
+            torch.save(payload, tmp)
 
     @classmethod
     def from_payload(cls, payload: dict[str, Any]) -> Monitor:
