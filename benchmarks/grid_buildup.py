@@ -68,6 +68,11 @@ def main() -> None:
              f"intensity {args.before:g} s before the onset lower than at the onset in "
              f"{(df['intensity_before'] < df['intensity_onset']).mean():.0%}; largest frame-to-frame intensity "
              f"step before any onset {df['max_step'].max():.4f}")
+    first = df.sort_values("onset_s").groupby("run").head(1)
+    total += (f"\n\nFirst episode of each of the {len(first)} runs with one: onset after a median "
+              f"{first['onset_s'].median():.0f} s (min {first['onset_s'].min():.0f} s) of the condition ramping up "
+              f"from 0, at a median intensity {first['intensity_onset'].median():.2f} "
+              f"(min {first['intensity_onset'].min():.2f})")
     text = "\n".join(lines) + "\n\n" + total + "\n"
     print(text)
     if args.out:
