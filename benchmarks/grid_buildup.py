@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.labelling import episodes
+from selforacle.evaluation.study import frame_rate
 
 
 def episode_rows(recordings: Path, before_s: float) -> pd.DataFrame:
@@ -27,8 +28,7 @@ def episode_rows(recordings: Path, before_s: float) -> pd.DataFrame:
         condition = str(log["condition"].iloc[0])
         if condition == "nominal":
             continue
-        fps = 1.0 / float(np.median(np.diff(log["time_s"].to_numpy()))) if len(log) > 1 else 12.0
-        lag = int(round(before_s * fps))
+        lag = int(round(before_s * frame_rate(log)))
         intensity = log["intensity"].to_numpy(dtype=float)
         for start in episodes(log["misbehaviour"].to_numpy(dtype=int))[0]:
             prior = intensity[max(0, start - lag):start + 1]

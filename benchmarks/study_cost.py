@@ -18,6 +18,7 @@ from pathlib import Path
 
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.evaluation.store import ResultsStore
+from selforacle.evaluation.study import preprocessing_groups
 from selforacle.monitors import load_monitor
 from selforacle.monitors.deeproad import display_name_of
 
@@ -35,10 +36,7 @@ def main() -> None:
     for folder in sample:
         rec = read_recording(folder)
         frames += len(rec)
-        groups: dict[tuple, list[str]] = {}
-        for kind, m in monitors.items():
-            groups.setdefault((type(m).preprocess, m.preprocessing, getattr(m, "input_size", None)), []).append(kind)
-        for kinds in groups.values():
+        for kinds in preprocessing_groups(monitors):
             started = time.perf_counter()
             prepared, _, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
             decode = (time.perf_counter() - started) / len(kinds)

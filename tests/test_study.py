@@ -85,7 +85,10 @@ def test_study_cli_refuses_unknown_names(tmp_path):
     assert result.exit_code == 2 and "unknown monitor kind 'nope'" in result.output
     result = CliRunner().invoke(main, ["study", "--out", str(tmp_path), "--tracks", "moon"])
     assert result.exit_code == 2 and "valid: lake, jungle, mountain" in result.output
-
+    out = tmp_path / "study"
+    result = CliRunner().invoke(main, ["study", "--out", str(out), "--address", "auto"])
+    assert result.exit_code == 2 and "--address is for --executor ray" in result.output
+    assert not out.exists()  # refused before anything was written
 
 
 def test_study_simulations_on_ray_match_local_processes(tmp_path, monkeypatch):

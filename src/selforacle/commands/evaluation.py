@@ -112,8 +112,6 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
-    if address and executor != "ray":
-        raise click.UsageError("--address needs --executor ray")
     options = {"models": parse_list(models, tuple(MODELS), "driving model"),
                "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}

@@ -23,15 +23,11 @@ EXECUTORS = ("local", "ray")
 class Executor(Protocol):
     """Runs func(*job) for every job, with a progress bar; raises the first job failure."""
 
-    name: str
-
     def run(self, func: Callable[..., Any], jobs: Sequence[tuple], desc: str) -> list[Any]: ...
 
 
 class LocalExecutor:
     """Jobs in `workers` spawned processes on this machine (in this process when workers is 1)."""
-
-    name = "local"
 
     def __init__(self, workers: int = 2) -> None:
         if workers < 1:
@@ -58,8 +54,6 @@ class LocalExecutor:
 
 class RayExecutor:
     """Jobs as Ray tasks (one CPU each) on the cluster at `address` ('auto', 'ray://host:10001', or None: local)."""
-
-    name = "ray"
 
     def __init__(self, address: str | None = None, *, ray_module: Any = None) -> None:
         self.address = address

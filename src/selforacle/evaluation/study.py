@@ -25,6 +25,7 @@ import pandas as pd
 from tqdm.auto import tqdm
 
 from selforacle.data.recordings import load_frames, read_recording
+from selforacle.evaluation.executors import make_executor
 from selforacle.evaluation.store import ResultsStore
 
 MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
@@ -103,6 +104,8 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log=print) -> None:
         self.cfg = config
+        # built (and its arguments checked) once, before anything is written
+        self.executor = make_executor(config.executor, workers=config.workers, address=config.address)
         self.out = Path(config.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.store = ResultsStore(self.out / "results.sqlite")
@@ -114,21 +117,18 @@ class Study:
         started = time.perf_counter()
         result = func(*args)
         elapsed = time.perf_counter() - started
-        previous = (self.store.step_info(f"time/{name}") or {}).get("seconds", 0.0)
-        self.store.mark_done(f"time/{name}", seconds=previous + elapsed)
+        self._add_seconds(f"time/{name}", elapsed)
         self.timings[name] = elapsed
         return result
 
-    def _add_cost(self, key: str, seconds: float) -> None:
-        """Accumulate the seconds spent on one monitor's training or scoring (call inside a transaction)."""
+    def _add_seconds(self, key: str, seconds: float) -> None:
+        """Accumulate seconds in the `key` step over sessions (a step's time, a monitor's training or scoring)."""
         previous = (self.store.step_info(key) or {}).get("seconds", 0.0)
         self.store.mark_done(key, seconds=previous + seconds)
 
     def _pool(self, jobs: list[tuple], func, desc: str) -> None:
-        from selforacle.evaluation.executors import make_executor
-
         if jobs:
-            make_executor(self.cfg.executor, workers=self.cfg.workers, address=self.cfg.address).run(func, jobs, desc)
+            self.executor.run(func, jobs, desc)
 
     @property
     def collect_dirs(self) -> list[Path]:
@@ -185,7 +185,7 @@ class Study:
                 fit_s = time.perf_counter() - started
                 model.save(path)
                 with self.store.transaction():
-                    self._add_cost(f"cost/train/{display_name_of(model)}", fit_s)
+                    self._add_seconds(f"cost/train/{display_name_of(model)}", fit_s)
                     self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(),
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
@@ -212,7 +212,7 @@ class Study:
                 ids[run.name] = self.store.setting_id(run.model, run.track, run.condition, run.direction)
                 continue
             log = read_recording(self.out / "grid" / "recordings" / run.name).log
-            fps = _frame_rate(log)
+            fps = frame_rate(log)
             with self.store.transaction():
                 sid = self.store.put_setting(run.model, run.track, run.condition, run.direction, fps=fps,
                                              recording=f"grid/recordings/{run.name}", frames=len(log))
@@ -233,13 +233,8 @@ class Study:
         for run, sid in tqdm(todo, desc="scoring", unit="run"):
             rec = read_recording(self.out / "grid" / "recordings" / run)
             frames = rec.log["frame"].to_numpy()
-            by_prep: dict[tuple, list[str]] = {}
-            for kind, m in monitors.items():
-                if not self.store.is_done(f"score/{names[kind]}/{run}"):
-                    # monitors with the same preprocessing share one decode of the run
-                    key = (type(m).preprocess, m.preprocessing, getattr(m, "input_size", None))
-                    by_prep.setdefault(key, []).append(kind)
-            for kinds in by_prep.values():
+            pending = {k: m for k, m in monitors.items() if not self.store.is_done(f"score/{names[k]}/{run}")}
+            for kinds in preprocessing_groups(pending):
                 started = time.perf_counter()
                 prepared, kept, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
                 decode_s = time.perf_counter() - started
@@ -249,8 +244,8 @@ class Study:
                     loss[kept] = monitors[kind].score(prepared)
                     score_s = time.perf_counter() - started
                     with self.store.transaction():
-                        self._add_cost(f"cost/score/{names[kind]}", score_s)
-                        self._add_cost(f"cost/decode/{names[kind]}", decode_s / len(kinds))  # a shared decode, split
+                        self._add_seconds(f"cost/score/{names[kind]}", score_s)
+                        self._add_seconds(f"cost/decode/{names[kind]}", decode_s / len(kinds))  # a shared decode, split
                         self.store.put_distances(sid, names[kind], frames, loss)
                         self.store.mark_done(f"score/{names[kind]}/{run}")
                 del prepared
@@ -276,7 +271,15 @@ class Study:
         return data
 
 
-def _frame_rate(log: pd.DataFrame) -> float:
+def preprocessing_groups(monitors: dict[str, Any]) -> list[list[str]]:
+    """Monitor kinds grouped by identical preprocessing, so each group shares one decode of a recording."""
+    groups: dict[tuple, list[str]] = {}
+    for kind, m in monitors.items():
+        groups.setdefault((type(m).preprocess, m.preprocessing, getattr(m, "input_size", None)), []).append(kind)
+    return list(groups.values())
+
+
+def frame_rate(log: pd.DataFrame) -> float:
     """Frames per second of a recording, from its time_s column (12 when it has none)."""
     if "time_s" not in log or len(log) < 2:
         return 12.0
