@@ -18,8 +18,8 @@ from sklearn.metrics import roc_auc_score
 from benchmarks.common import write_results
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.data.synthetic import darken, fog, snow
+from selforacle.filters import causal_mean
 from selforacle.monitors import make
-from selforacle.oracle import causal_mean
 
 CONDITIONS = {"night": lambda f: darken(f, 0.3), "fog": lambda f: fog(f, 0.5), "snow": lambda f: snow(f, 0.05)}
 

@@ -5,7 +5,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from selforacle.oracle import CausalMean, OnlineOracle, causal_mean
+from selforacle.filters import CausalMean, causal_mean
+from selforacle.oracle import OnlineOracle
 
 errors = st.lists(st.one_of(st.floats(0.0, 10.0), st.just(math.nan)), min_size=0, max_size=80)
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from selforacle.oracle import causal_mean
+from selforacle.filters import causal_mean
 
 #: Window kinds as they appear in window tables.
 ANOMALOUS = "anomalous"

@@ -28,7 +28,7 @@ from selforacle.evaluation.labelling import (
     windows_frame,
 )
 from selforacle.evaluation.scores_io import check_scores, split_runs
-from selforacle.oracle import causal_mean
+from selforacle.filters import causal_mean
 
 #: The keys of a metrics dict / the JSON of `selforacle evaluate`, in order.
 METRIC_KEYS: tuple[str, ...] = (

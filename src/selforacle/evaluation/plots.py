@@ -13,7 +13,7 @@ import pandas as pd  # noqa: E402
 
 from selforacle.evaluation.metrics import curves  # noqa: E402
 from selforacle.fileio import replacing  # noqa: E402
-from selforacle.oracle import causal_mean  # noqa: E402
+from selforacle.filters import causal_mean  # noqa: E402
 
 
 def save(fig, path: Path) -> str:

@@ -15,8 +15,8 @@ import pandas as pd
 
 from selforacle.data.recordings import LoadReport, load_frames, read_recording
 from selforacle.errors import DataError
+from selforacle.filters import causal_mean
 from selforacle.monitors.base import Monitor
-from selforacle.oracle import causal_mean
 
 #: Columns of a SCORES.csv, in order (plus `misbehaviour` when the recording has it).
 SCORE_COLUMNS = ("run", "frame", "image", "loss", "score", "alarm")

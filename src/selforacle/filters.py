@@ -1,0 +1,55 @@
+"""The time-aware filter: the causal mean of the last k errors, batch (`causal_mean`) and streaming (`CausalMean`).
+
+The paper smooths the reconstruction error with an AR model, alpha_0 = 0 and alpha_i = 1/k, which predicts x_t
+from x_{t-1} .. x_{t-k}. Here the filtered score is the causal mean of the last k errors *including* the current
+one: the same smoothing, but it reacts one frame sooner. At the start of a stream (fewer than k errors so far) it
+is the mean of the errors seen so far. Unscored frames (NaN: an LSTM's first frames, a strided DeepRoad) are left
+out of the mean; where a window holds no scored frame the score is undefined (NaN).
+
+A low-level module: the monitors, the evaluation and the oracle all use it, and it imports nothing of theirs.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+
+def causal_mean(errors: np.ndarray, k: int) -> np.ndarray:
+    """s[t] = mean of the finite values among errors[max(0, t-k+1)] .. errors[t]; NaN where there are none.
+
+    Each window is summed on its own (no running sums), so a tiny error after a large one is not lost to
+    cancellation; NaN marks a frame that was not scored.
+    """
+    if k < 1:
+        raise ValueError(f"filter k must be >= 1, got {k}")
+    e = np.asarray(errors, dtype=np.float64)
+    if e.size == 0:
+        return e.copy()
+    padded = np.concatenate([np.full(k - 1, np.nan), np.where(np.isfinite(e), e, np.nan)])
+    windows = np.lib.stride_tricks.sliding_window_view(padded, k)
+    count = np.isfinite(windows).sum(axis=1)
+    total = np.nansum(windows, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / np.maximum(count, 1), np.nan)
+
+
+class CausalMean:
+    """Streaming twin of `causal_mean`: push one error at a time, get the filtered score."""
+
+    def __init__(self, k: int) -> None:
+        if k < 1:
+            raise ValueError(f"filter k must be >= 1, got {k}")
+        self.k = k
+        self._window: deque[float] = deque(maxlen=k)
+
+    def push(self, error: float | None) -> float:
+        """Add the newest error (None or NaN: not scored) and return the current score (NaN if undefined)."""
+        self._window.append(math.nan if error is None else float(error))
+        finite = [v for v in self._window if math.isfinite(v)]
+        return sum(finite) / len(finite) if finite else math.nan
+
+    def reset(self) -> None:
+        self._window.clear()
