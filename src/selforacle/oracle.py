@@ -1,6 +1,6 @@
 """The online oracle that the simulator and the Udacity bridge call on every frame.
 
-The filter it applies (`causal_mean`, `CausalMean`) lives in `selforacle.filters` and is re-exported here.
+The filter it applies (`CausalMean`; batch: `causal_mean`) lives in `selforacle.filters`.
 """
 
 from __future__ import annotations
