@@ -149,6 +149,16 @@ def test_stride_scores_every_nth_frame_and_filter_covers_gaps(raw, tmp_path):
     assert loaded.stream().push(raw[0]) == pytest.approx(s[0], rel=1e-4)  # online: every pushed frame scored
 
 
+def test_score_selected_on_the_masked_frames_equals_strided_score(raw):
+    m = make("deeproad", standin="random-vgg19", score_stride=4, **SMALL)
+    prepared = np.stack([m.preprocess(f) for f in raw[:30]])
+    m.fit(prepared)
+    groups = np.zeros(30, dtype=np.int64)
+    mask = m.score_mask(groups)
+    assert np.flatnonzero(mask).tolist() == list(range(0, 30, 4))
+    np.testing.assert_allclose(m.score_selected(prepared[mask]), m.score(prepared, groups)[mask], rtol=1e-6)
+
+
 def test_streaming_pca_matches_sklearn_incremental_pca():
     rng = np.random.default_rng(0)
     latent = rng.normal(size=(90, 4)) * np.array([8.0, 5.0, 3.0, 0.5])

@@ -2,7 +2,13 @@ import numpy as np
 import pytest
 
 from selforacle.data.preprocessing import Preprocessing
-from selforacle.data.recordings import RecordingWriter, load_frames, read_log, read_recording
+from selforacle.data.recordings import (
+    RecordingWriter,
+    load_frames,
+    load_frames_shared,
+    read_log,
+    read_recording,
+)
 from selforacle.data.synthetic import road_frames
 from selforacle.errors import DataError
 
@@ -93,3 +99,23 @@ def test_writer_rows_survive_an_interrupted_run(tmp_path):
     with pytest.raises(KeyError):
         w.write(road_frames(1)[0], bogus=1)
     w.close()
+
+
+def test_shared_decode_prepares_each_consumer_like_load_frames(tmp_path):
+    make_raw_recording(tmp_path, n=9)
+    rec = read_recording(tmp_path)
+    small, large = Preprocessing(10, 5, 20, 40), Preprocessing(0, 0, 30, 30)
+    every_third = np.arange(9) % 3 == 0
+    out = load_frames_shared(rec, {"small": (small, None), "large": (large, every_third)})
+    expected_small, _, _ = load_frames(rec, transform=small)
+    expected_large, _, _ = load_frames(rec, transform=large, rows=[0, 3, 6])
+    np.testing.assert_array_equal(out["small"][0], expected_small)
+    np.testing.assert_array_equal(out["small"][1], np.arange(9))
+    np.testing.assert_array_equal(out["large"][0], expected_large)
+    np.testing.assert_array_equal(out["large"][1], [0, 3, 6])
+
+
+def test_shared_decode_names_a_corrupt_row(tmp_path):
+    make_raw_recording(tmp_path, n=4, corrupt=2)
+    with pytest.raises(DataError, match="row 3"):
+        load_frames_shared(read_recording(tmp_path), {"all": (Preprocessing(0, 0, 8, 8), None)})

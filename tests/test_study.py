@@ -52,7 +52,7 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
 
     monkeypatch.setattr("selforacle.monitors.reconstructor.ReconstructorMonitor._fit", refuse)
     monkeypatch.setattr(grid, "drive", refuse)
-    monkeypatch.setattr("selforacle.evaluation.study.load_frames", refuse)
+    monkeypatch.setattr("selforacle.evaluation.study.load_frames_shared", refuse)
     assert run_study(config(study_out), log=notices.append) == report
     info = json.loads((study_out / "grid" / "recordings" / "dave2-lake-fog" / "run.json").read_text())
     assert info["frames"] == 120  # 10 s at 12 fps
@@ -111,3 +111,31 @@ def test_study_simulations_on_ray_match_local_processes(tmp_path, monkeypatch):
     pd.testing.assert_frame_equal(tables[0], tables[1])
     numeric = logs[0].select_dtypes("number").columns
     pd.testing.assert_frame_equal(logs[0][numeric], logs[1][numeric])
+
+
+def test_score_run_shares_one_decode_and_matches_each_monitor(tmp_path):
+    import numpy as np
+
+    from selforacle.data.recordings import load_frames, read_recording
+    from selforacle.evaluation.store import ResultsStore
+    from selforacle.evaluation.study import score_run
+    from selforacle.monitors import make
+
+    frames = road_frames(40, seed=5)
+    write_recording(tmp_path / "rec", frames)
+    sae = make("sae", epochs=1, seed=0)
+    sae.fit(np.stack([sae.preprocess(f) for f in frames[:30]]))
+    deeproad = make("deeproad", standin="random-vgg19", input_size="64x48", pca_frames=24, pca_batch=12,
+                    batch_size=8, score_stride=5)
+    deeproad.fit(np.stack([deeproad.preprocess(f) for f in frames[:30]]))
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        sid = store.put_setting("m", "t", "c", "normal")
+        store.put_frames(sid, np.arange(40), np.zeros(40, dtype=int))
+        score_run(store, tmp_path / "rec", sid, {"SAE": sae, "DR": deeproad})
+        rec = read_recording(tmp_path / "rec")
+        for name, monitor in (("SAE", sae), ("DR", deeproad)):
+            expected = monitor.score(load_frames(rec, transform=monitor.preprocess)[0])
+            stored = store.scores(name)["loss"].to_numpy()
+            np.testing.assert_allclose(stored, expected, rtol=1e-5, equal_nan=True)
+            assert store.is_done(f"score/{name}/rec") and store.step_info(f"cost/score/{name}")["seconds"] > 0
+        assert np.isfinite(store.scores("DR")["loss"].to_numpy()).sum() == 8  # every 5th frame of 40

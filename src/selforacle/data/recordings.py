@@ -10,7 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import os
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -205,6 +205,49 @@ def load_frames(
     if not out:
         raise DataError(f"no loadable {camera} frames in {recording.root}")
     return np.stack(out), np.asarray(kept, dtype=np.int64), report
+
+
+def load_frames_shared(
+    recording: Recording,
+    needs: Mapping[str, tuple[Callable[[np.ndarray], np.ndarray], np.ndarray | None]],
+    *,
+    camera: str = "center",
+    workers: int | None = None,
+) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Decode each needed image of one camera once and prepare it for every consumer that needs its row.
+
+    `needs` maps a name to (transform, rows): `rows` a boolean mask over the log's rows, None for all. Returns
+    name -> (frames, rows), the prepared frames of that consumer's rows in order. Several monitors with different
+    preprocessing (or a strided one that scores every N-th frame) thus share one JPEG decode per frame. A missing
+    or corrupt image raises DataError naming the file and row.
+    """
+    n = len(recording)
+    masks = {name: (np.ones(n, dtype=bool) if rows is None else np.asarray(rows, dtype=bool))
+             for name, (_, rows) in needs.items()}
+    for name, mask in masks.items():
+        if mask.shape != (n,):
+            raise ValueError(f"rows of {name!r}: a mask of {n} rows expected, got shape {mask.shape}")
+    union = np.flatnonzero(np.logical_or.reduce(list(masks.values()))) if masks else np.zeros(0, dtype=np.int64)
+    paths = recording.paths(camera)
+
+    def work(i: int) -> dict[str, np.ndarray]:
+        path = paths[i]
+        if path is None:
+            raise DataError(f"{recording.root / LOG_NAME}, row {i + 1}, {camera} image: image not found")
+        try:
+            image = decode_image(path)
+        except Exception as exc:  # PIL raises many types for corrupt files
+            raise DataError(f"{recording.root / LOG_NAME}, row {i + 1}, {camera} image: cannot decode {path}: "
+                            f"{exc}") from None
+        return {name: transform(image) for name, (transform, _) in needs.items() if masks[name][i]}
+
+    out: dict[str, list[np.ndarray]] = {name: [] for name in needs}
+    with ThreadPoolExecutor(max_workers=workers or min(8, (os.cpu_count() or 2) * 2)) as pool:
+        for prepared in pool.map(work, union):
+            for name, frame in prepared.items():
+                out[name].append(frame)
+    return {name: (np.stack(frames) if frames else np.zeros((0,), dtype=np.uint8), np.flatnonzero(masks[name]))
+            for name, frames in out.items()}
 
 
 def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:

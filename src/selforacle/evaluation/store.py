@@ -428,6 +428,13 @@ class ResultsStore:
                 (key, time.time(), _dumps(info)),
             )
 
+    def add_seconds(self, key: str, seconds: float) -> None:
+        """Accumulate `seconds` in the info of step `key` (a step's time, a monitor's training or scoring cost),
+        atomically, so several worker processes can add to the same key."""
+        with self.transaction():
+            previous = (self.step_info(key) or {}).get("seconds", 0.0)
+            self.mark_done(key, seconds=previous + seconds)
+
     def is_done(self, key: str) -> bool:
         """Whether a step finished (and its results were committed with it)."""
         return self._db.execute("SELECT 1 FROM steps WHERE key=?", (key,)).fetchone() is not None

@@ -22,9 +22,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from tqdm.auto import tqdm
 
-from selforacle.data.recordings import load_frames, read_recording
+from selforacle.data.recordings import load_frames_shared, read_recording
 from selforacle.evaluation.executors import make_executor
 from selforacle.evaluation.store import ResultsStore
 
@@ -99,6 +98,69 @@ def _collect(out_dir: str, track: str, laps: int, seed: int) -> str:
     return track
 
 
+#: Monitors loaded by this worker process, by file (path -> (mtime, monitor)): a worker scores many runs.
+_LOADED: dict[str, tuple[float, Any]] = {}
+
+
+def _cached_monitor(path: str) -> Any:
+    from selforacle.monitors import load_monitor
+
+    mtime = os.path.getmtime(path)
+    cached = _LOADED.get(path)
+    if cached is None or cached[0] != mtime:
+        cached = _LOADED[path] = (mtime, load_monitor(path))
+    return cached[1]
+
+
+def _score_run(out_dir: str, run: str, setting_id: int, monitor_files: list[tuple[str, str]]) -> str:
+    """Worker: score one grid recording with the named monitor files and store the losses."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    with ResultsStore(out / "results.sqlite") as store:
+        score_run(store, out / "grid" / "recordings" / run, setting_id,
+                  {name: _cached_monitor(path) for name, path in monitor_files})
+    return run
+
+
+def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: dict[str, Any]) -> None:
+    """Score one recording with every monitor not yet done for it and store each one's losses with its cost.
+
+    Each frame is decoded once; monitors with the same preprocessing and the same scored frames share one
+    prepared copy, and a strided monitor (DeepRoad) has only the frames it scores prepared.
+    """
+    run = recording.name
+    pending = {name: m for name, m in monitors.items() if not store.is_done(f"score/{name}/{run}")}
+    if not pending:
+        return
+    rec = read_recording(recording)
+    groups = np.zeros(len(rec), dtype=np.int64)
+    masks = {name: m.score_mask(groups) for name, m in pending.items()}
+    shared: dict[tuple, list[str]] = {}
+    for name, m in pending.items():
+        key = (preprocessing_key(m), masks[name].tobytes())
+        shared.setdefault(key, []).append(name)
+    needs = {str(i): (pending[names[0]].preprocess, masks[names[0]]) for i, names in enumerate(shared.values())}
+    started = time.perf_counter()
+    prepared = load_frames_shared(rec, needs)
+    decode_share = (time.perf_counter() - started) / len(pending)
+    frames = rec.log["frame"].to_numpy()
+    for i, names in enumerate(shared.values()):
+        batch, rows = prepared[str(i)]
+        for name in names:
+            loss = np.full(len(rec), np.nan)
+            started = time.perf_counter()
+            if len(rows):
+                loss[rows] = pending[name].score_selected(batch)
+            score_s = time.perf_counter() - started
+            with store.transaction():
+                store.add_seconds(f"cost/score/{name}", score_s)
+                store.add_seconds(f"cost/decode/{name}", decode_share)
+                store.put_distances(setting_id, name, frames, loss)
+                store.mark_done(f"score/{name}/{run}")
+
+
 class Study:
     """Runs the steps of a `StudyConfig`, skipping those the store says are done."""
 
@@ -117,14 +179,9 @@ class Study:
         started = time.perf_counter()
         result = func(*args)
         elapsed = time.perf_counter() - started
-        self._add_seconds(f"time/{name}", elapsed)
+        self.store.add_seconds(f"time/{name}", elapsed)
         self.timings[name] = elapsed
         return result
-
-    def _add_seconds(self, key: str, seconds: float) -> None:
-        """Accumulate seconds in the `key` step over sessions (a step's time, a monitor's training or scoring)."""
-        previous = (self.store.step_info(key) or {}).get("seconds", 0.0)
-        self.store.mark_done(key, seconds=previous + seconds)
 
     def _pool(self, jobs: list[tuple], func, desc: str) -> None:
         if jobs:
@@ -185,7 +242,7 @@ class Study:
                 fit_s = time.perf_counter() - started
                 model.save(path)
                 with self.store.transaction():
-                    self._add_seconds(f"cost/train/{display_name_of(model)}", fit_s)
+                    self.store.add_seconds(f"cost/train/{display_name_of(model)}", fit_s)
                     self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(),
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
@@ -224,31 +281,17 @@ class Study:
         return ids
 
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
-        """Every monitor's error on every frame of every run; frames decoded once per preprocessing."""
+        """Every monitor's error on every frame of every run, runs in parallel on the executor's workers; each
+        recording is decoded once for all its monitors (see `score_run`)."""
         from selforacle.monitors.deeproad import display_name_of
 
-        names = {kind: display_name_of(m) for kind, m in monitors.items()}
-        todo = [(run, sid) for run, sid in ids.items()
-                if any(not self.store.is_done(f"score/{names[k]}/{run}") for k in monitors)]
-        for run, sid in tqdm(todo, desc="scoring", unit="run"):
-            rec = read_recording(self.out / "grid" / "recordings" / run)
-            frames = rec.log["frame"].to_numpy()
-            pending = {k: m for k, m in monitors.items() if not self.store.is_done(f"score/{names[k]}/{run}")}
-            for kinds in preprocessing_groups(pending):
-                started = time.perf_counter()
-                prepared, kept, _ = load_frames(rec, transform=monitors[kinds[0]].preprocess)
-                decode_s = time.perf_counter() - started
-                for kind in kinds:
-                    loss = np.full(len(rec), np.nan)
-                    started = time.perf_counter()
-                    loss[kept] = monitors[kind].score(prepared)
-                    score_s = time.perf_counter() - started
-                    with self.store.transaction():
-                        self._add_seconds(f"cost/score/{names[kind]}", score_s)
-                        self._add_seconds(f"cost/decode/{names[kind]}", decode_s / len(kinds))  # a shared decode, split
-                        self.store.put_distances(sid, names[kind], frames, loss)
-                        self.store.mark_done(f"score/{names[kind]}/{run}")
-                del prepared
+        files = {display_name_of(m): str(self.out / "monitors" / f"{kind}.pt") for kind, m in monitors.items()}
+        jobs = []
+        for run, sid in ids.items():
+            pending = [(name, path) for name, path in files.items() if not self.store.is_done(f"score/{name}/{run}")]
+            if pending:
+                jobs.append((str(self.out), run, sid, pending))
+        self._pool(jobs, _score_run, "scoring")
 
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""
@@ -271,11 +314,16 @@ class Study:
         return data
 
 
+def preprocessing_key(monitor: Any) -> tuple:
+    """Equal for monitors whose `preprocess` gives the same prepared frame."""
+    return (type(monitor).preprocess, monitor.preprocessing, getattr(monitor, "input_size", None))
+
+
 def preprocessing_groups(monitors: dict[str, Any]) -> list[list[str]]:
     """Monitor kinds grouped by identical preprocessing, so each group shares one decode of a recording."""
     groups: dict[tuple, list[str]] = {}
     for kind, m in monitors.items():
-        groups.setdefault((type(m).preprocess, m.preprocessing, getattr(m, "input_size", None)), []).append(kind)
+        groups.setdefault(preprocessing_key(m), []).append(kind)
     return list(groups.values())
 
 

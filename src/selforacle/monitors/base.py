@@ -234,6 +234,18 @@ class Monitor(ABC):
         groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
         return self._score(frames, groups)
 
+    def score_mask(self, groups: np.ndarray) -> np.ndarray:
+        """True for the frames that `score` gives a value (all by default; a strided monitor scores fewer).
+
+        With `score_selected`, a caller can prepare only these frames: `score_selected(frames[mask])` equals
+        `score(frames, groups)[mask]`.
+        """
+        return np.ones(len(groups), dtype=bool)
+
+    def score_selected(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """Scores of the prepared frames that `score_mask` selected (every frame given is scored)."""
+        return self.score(frames, groups)
+
     def threshold(self, epsilon: float) -> float:
         """theta at false-alarm rate epsilon (from the stored table, else computed from the gamma fit)."""
         if not hasattr(self, "gamma_"):

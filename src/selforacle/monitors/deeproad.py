@@ -328,7 +328,7 @@ class DeepRoad(Monitor):
             self.filter_k_ = max(stride, min(self.filter_k_ * stride, max(MAX_FILTER_K, stride)))
         return self
 
-    def scored_mask(self, groups: np.ndarray) -> np.ndarray:
+    def score_mask(self, groups: np.ndarray) -> np.ndarray:
         """True for the frames `score` scores: every score_stride-th frame of each run, from its first."""
         groups = np.asarray(groups)
         mask = np.zeros(len(groups), dtype=bool)
@@ -336,13 +336,22 @@ class DeepRoad(Monitor):
             mask[np.flatnonzero(groups == g)[:: int(self.score_stride)]] = True
         return mask
 
+    def _distances(self, frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        dist, _ = self.index_.kneighbors(self._project(frames, idx), n_neighbors=self.k_)
+        return dist.mean(axis=1)
+
     def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
         out = np.full(len(frames), np.nan)
-        scored = np.flatnonzero(self.scored_mask(groups))
+        scored = np.flatnonzero(self.score_mask(groups))
         if len(scored):
-            dist, _ = self.index_.kneighbors(self._project(frames, scored), n_neighbors=self.k_)
-            out[scored] = dist.mean(axis=1)
+            out[scored] = self._distances(frames, scored)
         return out
+
+    def score_selected(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """Distances of frames already selected by `score_mask` (each one scored, no stride applied again)."""
+        self._check_fitted()
+        frames = np.asarray(frames)
+        return self._distances(frames, np.arange(len(frames))) if len(frames) else np.zeros(0)
 
     # -- persistence -------------------------------------------------------------------------------------
     def _state_dict(self) -> dict[str, Any]:
