@@ -20,7 +20,7 @@ from selforacle.data.recordings import load_frames, read_recording
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study import preprocessing_groups
 from selforacle.monitors import load_monitor
-from selforacle.monitors.deeproad import display_name_of
+from selforacle.monitors.registry import display_name_of
 
 
 def main() -> None:

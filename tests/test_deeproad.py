@@ -183,9 +183,11 @@ def test_input_size_parsing(w, h, square):
 
 
 def test_bad_params():
-    with pytest.raises(DataError, match="input_size"):
-        make("deeproad", input_size="big")
     frames = np.zeros((10, 48, 64, 3), dtype=np.uint8)
+    unchecked = make("deeproad", standin="random-vgg19", input_size="big")  # constructors only store (sklearn)
+    assert unchecked.input_size == "big"
+    with pytest.raises(DataError, match="input_size"):
+        unchecked.fit(frames)
     for bad in ({"score_stride": 0}, {"pca_frames": 2}, {"k_neighbours": 0}, {"pca_batch": 4}):
         with pytest.raises(DataError):
             make("deeproad", standin="random-vgg19", **{**SMALL, **bad}).fit(frames)
@@ -201,7 +203,7 @@ def test_score_is_mean_distance_to_k_nearest_training_points(fitted):
 
 
 def test_display_name_of_any_monitor(fitted):
-    from selforacle.monitors.deeproad import display_name_of
+    from selforacle.monitors.registry import display_name_of
 
     assert display_name_of(make("sae")) == "SAE"
     assert display_name_of(fitted[0]) == fitted[0].display_name != "DeepRoad"

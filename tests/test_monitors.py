@@ -135,3 +135,30 @@ def test_samples_per_epoch_bounds_each_epoch(prepared, monkeypatch):
     assert m.get_params()["samples_per_epoch"] == 25
     with pytest.raises(DataError, match="samples_per_epoch"):
         make("sae", samples_per_epoch=0).fit(frames)
+
+
+def test_files_record_provenance_and_info_shows_it(tmp_path):
+    import torch as _torch
+
+    from selforacle import __version__
+    from selforacle.data.synthetic import road_frames
+    from selforacle.monitors import load_monitor as _load
+    from selforacle.monitors import make as _make
+
+    m = _make("sae", epochs=1, seed=7)
+    frames = road_frames(20, seed=1)
+    before = _torch.random.get_rng_state().clone()
+    m.fit(np.stack([m.preprocess(f) for f in frames]))
+    assert _torch.equal(before, _torch.random.get_rng_state())  # the fit seeds its own RNG, not the caller's
+    m.save(tmp_path / "m.pt")
+    made = _load(tmp_path / "m.pt").info()["provenance"]
+    assert made["selforacle_version"] == __version__ and made["seed"] == 7
+
+
+def test_registry_is_the_only_list_of_study_kinds():
+    from selforacle.evaluation.study import StudyConfig
+    from selforacle.monitors.registry import display_name_of, study_kinds
+
+    assert study_kinds() == ("sae", "dae", "cae", "vae", "lstm", "deeproad")
+    assert StudyConfig(out="x").monitors_or_default() == study_kinds()
+    assert display_name_of(make("vae")) == "VAE"

@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.monitors.registry import study_kinds
 
 #: Columns of the `--windows` CSV, in order.
 WINDOW_CSV_COLUMNS: tuple[str, ...] = (
@@ -90,7 +91,8 @@ def _fmt(value: float | None) -> str:
 @click.option("--models", default="dave2,epoch,chauffeur", show_default=True, help="Driving models.")
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
 @click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
-@click.option("--monitors", default="sae,dae,cae,vae,lstm,deeproad", show_default=True, help="Monitor kinds.")
+@click.option("--monitors", default=None,
+              help=f"Monitor kinds, comma-separated (default: {','.join(study_kinds())}).")
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="torchvision VGG19 ImageNet state dict for DeepRoad.")
 @click.option("--deeproad-standin", default=None, help="Run DeepRoad with a documented stand-in (labelled as such).")
@@ -107,13 +109,14 @@ def _fmt(value: float | None) -> str:
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
           address, quick, seed) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
-    from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
+    from selforacle.evaluation.study import StudyConfig, parse_list, run_study
+    from selforacle.monitors.registry import kinds
     from selforacle.sdc.models import MODELS
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
     options = {"models": parse_list(models, tuple(MODELS), "driving model"),
-               "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
+               "monitors": parse_list(monitors, kinds(), "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")

@@ -10,6 +10,7 @@ import click
 
 from selforacle.commands import exits_cleanly
 from selforacle.errors import DataError
+from selforacle.monitors.registry import kinds
 
 EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
 
@@ -28,7 +29,7 @@ def monitor() -> None:
 
 
 @monitor.command()
-@click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm (deeproad when installed).")
+@click.option("--kind", required=True, help=f"Monitor kind: one of {', '.join(kinds())}.")
 @click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
@@ -133,6 +134,8 @@ def info(monitor_file, as_json) -> None:
     for eps, theta in details["thresholds"].items():
         click.echo(f"  epsilon={eps:g}: theta={theta:.6g}")
     click.echo(f"filter k: {details['filter_k']}")
+    made = details.get("provenance", {})
+    click.echo("made with: " + ", ".join(f"{k} {v}" for k, v in made.items()))
 
 
 @click.command()

@@ -38,7 +38,7 @@ class Evaluation:
     """Metrics of every monitor over the study's runs, per driving model and in total."""
 
     def __init__(self, study: Study, monitors: dict[str, Any]) -> None:
-        from selforacle.monitors.deeproad import display_name_of
+        from selforacle.monitors.registry import display_name_of
 
         self.study = study
         self.cfg = study.cfg

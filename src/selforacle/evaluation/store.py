@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import DataError
+from selforacle.provenance import UNKNOWN, stamp
 
 SCHEMA_VERSION = 1
 #: Metric columns of `prec_recall`, in the order of `selforacle.evaluation.metrics.METRIC_KEYS`.
@@ -177,6 +178,8 @@ class ResultsStore:
                 row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
                 if row is None:
                     self._db.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+                    self._db.execute("INSERT OR IGNORE INTO meta VALUES ('created_with', ?)",
+                                     (json.dumps(stamp()),))
                 elif int(row[0]) > SCHEMA_VERSION:
                     raise DataError(f"{self.path}: results store schema version {row[0]}; this SelfOracle reads "
                                     f"up to {SCHEMA_VERSION}: upgrade selforacle")
@@ -272,6 +275,11 @@ class ResultsStore:
                 "ON CONFLICT (name) DO UPDATE SET kind=excluded.kind, info=excluded.info",
                 (name, kind, _dumps(info)),
             )
+
+    def provenance(self) -> dict[str, Any]:
+        """What created this store (selforacle version, time); `UNKNOWN` for a store made before it was kept."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'created_with'").fetchone()
+        return json.loads(row[0]) if row else dict(UNKNOWN)
 
     def monitors(self) -> pd.DataFrame:
         """All monitor records: name, kind, info (a dict)."""

@@ -27,8 +27,6 @@ from selforacle.data.recordings import load_frames_shared, read_recording
 from selforacle.evaluation.executors import make_executor
 from selforacle.evaluation.store import ResultsStore
 
-MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
-
 
 @dataclass
 class StudyConfig:
@@ -38,7 +36,8 @@ class StudyConfig:
     models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
     tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
-    monitors: tuple[str, ...] = MONITOR_KINDS
+    #: None: the registry's study kinds (`monitors.study_kinds()`).
+    monitors: tuple[str, ...] | None = None
     laps: int = 2
     collect_laps: int = 2
     max_seconds: float | None = None
@@ -66,6 +65,11 @@ class StudyConfig:
                 "side_cameras": False,
                 "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
         return cls(out=Path(out), **{**base, **overrides})
+
+    def monitors_or_default(self) -> tuple[str, ...]:
+        from selforacle.monitors.registry import study_kinds
+
+        return tuple(self.monitors or study_kinds())
 
     def conditions_or_all(self) -> tuple[str, ...]:
         from selforacle.sim.conditions import CONDITIONS
@@ -206,7 +210,7 @@ class Study:
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
         specs: dict[str, dict[str, Any]] = {}
-        for kind in self.cfg.monitors:
+        for kind in self.cfg.monitors_or_default():
             params: dict[str, Any] = {"seed": self.cfg.seed}
             if kind == "deeproad":
                 from selforacle.monitors.deeproad import study_params
@@ -226,8 +230,8 @@ class Study:
     def train_monitors(self) -> dict[str, Any]:
         """Train (or reuse) every monitor on the collected nominal data, centre and side cameras."""
         from selforacle.monitors import load_monitor, make
-        from selforacle.monitors.deeproad import display_name_of
         from selforacle.monitors.pipeline import load_training_frames
+        from selforacle.monitors.registry import display_name_of
 
         monitors = {}
         for kind, params in self.monitor_specs().items():
@@ -243,7 +247,7 @@ class Study:
                 model.save(path)
                 with self.store.transaction():
                     self.store.add_seconds(f"cost/train/{display_name_of(model)}", fit_s)
-                    self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(),
+                    self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(), provenance=model.provenance_,
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
             monitors[kind] = load_monitor(path)
@@ -283,7 +287,7 @@ class Study:
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
         """Every monitor's error on every frame of every run, runs in parallel on the executor's workers; each
         recording is decoded once for all its monitors (see `score_run`)."""
-        from selforacle.monitors.deeproad import display_name_of
+        from selforacle.monitors.registry import display_name_of
 
         files = {display_name_of(m): str(self.out / "monitors" / f"{kind}.pt") for kind, m in monitors.items()}
         jobs = []
@@ -311,6 +315,7 @@ class Study:
         data = asdict(self.cfg)
         data["out"] = str(self.cfg.out)
         data["conditions"] = list(self.cfg.conditions_or_all())
+        data["monitors"] = list(self.cfg.monitors_or_default())
         return data
 
 

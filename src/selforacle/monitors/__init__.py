@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from selforacle.monitors.registry import kinds, make, register, spec
+from selforacle.monitors.registry import display_name_of, kinds, make, register, spec, study_kinds
 
 
 def load_monitor(path: str | os.PathLike):
@@ -15,4 +15,4 @@ def load_monitor(path: str | os.PathLike):
     return spec(payload["kind"]).load().from_payload(payload)
 
 
-__all__ = ["kinds", "load_monitor", "make", "register", "spec"]
+__all__ = ["display_name_of", "kinds", "load_monitor", "make", "register", "spec", "study_kinds"]

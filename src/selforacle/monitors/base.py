@@ -22,6 +22,7 @@ import torch
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
 from selforacle.fileio import load_tagged, replacing
+from selforacle.provenance import of_payload, stamp
 from selforacle.threshold import DEFAULT_EPSILONS, GammaFit, check_epsilon, fit_gamma
 
 FORMAT = "selforacle-monitor"
@@ -204,21 +205,22 @@ class Monitor(ABC):
         train_idx = np.flatnonzero(~cal)
         if len(train_idx) < 2:
             raise DataError(f"too few training frames ({len(train_idx)}) after the calibration split")
-        torch.manual_seed(self.seed)
-        np.random.seed(self.seed)
         train_frames, train_groups = frames[train_idx], groups[train_idx]
         n_extra = 0
         if extra_training is not None and len(extra_training):
             n_extra = len(extra_training)
             train_frames = np.concatenate([train_frames, extra_training])
             train_groups = np.concatenate([train_groups, np.full(n_extra, int(groups.max()) + 1)])
-        summary = self._fit(train_frames, train_groups, progress)
+        with torch.random.fork_rng(devices=[]):  # seeded for this fit only: the caller's torch RNG is left as it was
+            torch.manual_seed(self.seed)
+            summary = self._fit(train_frames, train_groups, progress)
         cal_idx = np.flatnonzero(cal) if cal.any() else train_idx
         errors = self._score(frames[cal_idx], groups[cal_idx])
         finite = errors[np.isfinite(errors)]
         self.gamma_ = fit_gamma(finite)
         self.thresholds_ = self.gamma_.thresholds(epsilons)
         self.filter_k_ = int(self.filter_k) if self.filter_k else choose_filter_k(errors, groups[cal_idx])
+        self.provenance_ = stamp(self.seed)
         self.training_ = {
             "frames": int(len(frames)), "runs": int(len(np.unique(groups))), "training_frames": int(len(train_idx)),
             "calibration_frames": int(cal.sum()), "extra_training_frames": n_extra,
@@ -271,6 +273,7 @@ class Monitor(ABC):
             "thresholds": [[float(e), float(t)] for e, t in self.thresholds_.items()],
             "filter_k": int(self.filter_k_),
             "training": self.training_,
+            "provenance": getattr(self, "provenance_", None) or stamp(self.seed),
             "state": self._state_dict(),
         }
         with replacing(path) as tmp:
@@ -285,6 +288,7 @@ class Monitor(ABC):
         monitor.thresholds_ = {float(e): float(t) for e, t in payload["thresholds"]}
         monitor.filter_k_ = int(payload["filter_k"])
         monitor.training_ = dict(payload["training"])
+        monitor.provenance_ = of_payload(payload)
         return monitor
 
     def info(self) -> dict[str, Any]:
@@ -295,6 +299,7 @@ class Monitor(ABC):
             "preprocessing": self.preprocessing.to_dict(), "training": self.training_,
             "gamma": self.gamma_.to_dict(), "gamma_fit": self.gamma_.describe(),
             "thresholds": self.thresholds_, "filter_k": self.filter_k_,
+            "provenance": getattr(self, "provenance_", None) or stamp(self.seed),
         }
 
 

@@ -28,6 +28,7 @@ import torch
 from sklearn.neighbors import NearestNeighbors
 from tqdm.auto import tqdm
 
+from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, UnknownIdError
 from selforacle.monitors.base import MAX_FILTER_K, Monitor
 from selforacle.monitors.vgg import VGG19Features, feature_dim, load_vgg19_weights, weights_fingerprint
@@ -138,11 +139,6 @@ def study_params(vgg_weights: str | None = None, standin: str | None = None, *, 
     return {**preset, "vgg_weights": vgg_weights, "standin": None if vgg_weights else standin, **overrides}
 
 
-def display_name_of(monitor: Any) -> str:
-    """Table/report name of any monitor: DeepRoad's labelled display_name, else the kind in capitals (SAE ...)."""
-    return getattr(monitor, "display_name", None) or str(monitor.kind).upper()
-
-
 def parse_input_size(value: str | int) -> tuple[int, int]:
     """'224' -> (224, 224); '120x90' (width x height, as in the DeepRoad paper) -> (90, 120) as (height, width)."""
     text = str(value).strip().lower()
@@ -178,18 +174,21 @@ class DeepRoad(Monitor):
     def __init__(self, *, vgg_weights: str | None = None, standin: str | None = None, input_size: str | None = "224",
                  pca_frames: int = 3000, k_neighbours: int | None = None, score_stride: int = 1,
                  pca_batch: int = 50, crop_top: int = 0, crop_bottom: int = 0, batch_size: int = 8,
-                 **kwargs: Any) -> None:
-        kwargs.pop("augment", None)
-        super().__init__(crop_top=crop_top, crop_bottom=crop_bottom, batch_size=batch_size, augment=False, **kwargs)
-        self.vgg_weights = None if vgg_weights is None else str(vgg_weights)
+                 augment: bool = False, **kwargs: Any) -> None:
+        super().__init__(crop_top=crop_top, crop_bottom=crop_bottom, batch_size=batch_size, augment=augment, **kwargs)
+        self.vgg_weights = vgg_weights
         self.standin = standin
         self.input_size = input_size
-        if input_size is not None:
-            self.height, self.width = parse_input_size(input_size)
         self.pca_frames = pca_frames
         self.k_neighbours = k_neighbours
         self.score_stride = score_stride
         self.pca_batch = pca_batch
+
+    @property
+    def preprocessing(self) -> Preprocessing:
+        """The base's crop, resized to `input_size` when one is given (else to `height` x `width`)."""
+        height, width = (self.height, self.width) if self.input_size is None else parse_input_size(self.input_size)
+        return Preprocessing(self.crop_top, self.crop_bottom, height, width)
 
     # -- labelling --------------------------------------------------------------------------------------
     @property
@@ -227,6 +226,8 @@ class DeepRoad(Monitor):
         for name, low in (("pca_frames", N_COMPONENTS + 1), ("score_stride", 1), ("pca_batch", 2 * N_COMPONENTS)):
             if int(getattr(self, name)) < low:
                 raise DataError(f"{name} must be >= {low}, got {getattr(self, name)}")
+        if self.input_size is not None:
+            parse_input_size(self.input_size)
         if self.k_neighbours is not None and int(self.k_neighbours) < 1:
             raise DataError(f"k_neighbours must be >= 1, got {self.k_neighbours}")
         self.check_source()
@@ -251,9 +252,9 @@ class DeepRoad(Monitor):
         """Build self.extractor_ from the weights file or the stand-in; return provenance for the summary."""
         net = VGG19Features()
         if self.vgg_weights is not None:
-            weights = load_vgg19_weights(self.vgg_weights)
+            weights = load_vgg19_weights(str(self.vgg_weights))
             net.features.load_state_dict(weights)
-            source = {"features": "VGG19 ImageNet (user-supplied weights)", "vgg_weights": self.vgg_weights}
+            source = {"features": "VGG19 ImageNet (user-supplied weights)", "vgg_weights": str(self.vgg_weights)}
         else:
             net.init_random(self.seed)
             source = {"features": f"STAND-IN: {STANDINS[self.standin]} (seed {self.seed}); not DeepRoad"}
@@ -264,7 +265,7 @@ class DeepRoad(Monitor):
     def _features(self, frames: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """VGG19 content + style vectors of prepared frames, batch by batch (float32, written into `out`)."""
         if out is None:
-            out = np.empty((len(frames), feature_dim(self.height, self.width)), dtype=np.float32)
+            out = np.empty((len(frames), feature_dim(*self.preprocessing.shape[:2])), dtype=np.float32)
         step = max(1, int(self.batch_size))
         for start in range(0, len(frames), step):
             batch = torch.from_numpy(np.ascontiguousarray(frames[start:start + step]))
@@ -290,7 +291,7 @@ class DeepRoad(Monitor):
             raise DataError(f"DeepRoad needs at least {N_COMPONENTS + 1} training frames for its PCA, got {n}")
         idx = np.sort(rng.choice(len(frames), size=n, replace=False))
         chunks = np.array_split(idx, math.ceil(n / int(self.pca_batch)))  # each >= 3 frames (n_components)
-        dim = feature_dim(self.height, self.width)
+        dim = feature_dim(*self.preprocessing.shape[:2])
         buffer = np.empty((max(len(c) for c in chunks), dim), dtype=np.float32)
         pca = StreamingPCA(N_COMPONENTS)
         bar = tqdm(total=2 * n, desc="train deeproad", unit="frame", disable=not progress)
@@ -311,7 +312,7 @@ class DeepRoad(Monitor):
         self.k_ = min(k, n)
         self._build_index()
         return {
-            **source, "display_name": self.display_name, "input_size": f"{self.width}x{self.height}",
+            **source, "display_name": self.display_name, "input_size": f"{self.preprocessing.width}x{self.preprocessing.height}",
             "feature_dim": dim, "pca_frames": n, "k_neighbours": self.k_, "score_stride": int(self.score_stride),
             "explained_variance_ratio": self.explained_variance_ratio_,
             "pca_seconds": t1 - t0, "projection_seconds": time.perf_counter() - t1,

@@ -17,6 +17,8 @@ class MonitorSpec:
     entry_point: str
     kwargs: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    #: Whether `selforacle study` trains and evaluates this kind by default.
+    in_study: bool = False
 
     def load(self) -> type:
         module, _, name = self.entry_point.partition(":")
@@ -26,9 +28,9 @@ class MonitorSpec:
 REGISTRY: dict[str, MonitorSpec] = {}
 
 
-def register(id: str, entry_point: str, *, description: str = "", **kwargs: Any) -> None:
+def register(id: str, entry_point: str, *, description: str = "", in_study: bool = False, **kwargs: Any) -> None:
     """Register a monitor kind; registering the same id twice with another entry point is an error."""
-    spec = MonitorSpec(id, entry_point, kwargs, description)
+    spec = MonitorSpec(id, entry_point, kwargs, description, in_study)
     existing = REGISTRY.get(id)
     if existing is not None and existing != spec:
         raise SelfOracleError(f"monitor kind {id!r} is already registered as {existing.entry_point}")
@@ -36,7 +38,19 @@ def register(id: str, entry_point: str, *, description: str = "", **kwargs: Any)
 
 
 def kinds() -> tuple[str, ...]:
+    """Every registered monitor id (the CLI's and the study's choices)."""
     return tuple(REGISTRY)
+
+
+def study_kinds() -> tuple[str, ...]:
+    """The ids `selforacle study` runs by default."""
+    return tuple(k for k, s in REGISTRY.items() if s.in_study)
+
+
+def display_name_of(monitor: Any) -> str:
+    """Table/report name of any monitor: its own `display_name` (DeepRoad's labelled stand-in), else the kind in
+    capitals (SAE ...)."""
+    return getattr(monitor, "display_name", None) or str(monitor.kind).upper()
 
 
 def spec(id: str) -> MonitorSpec:
@@ -52,9 +66,9 @@ def make(id: str, **overrides: Any):
     return s.load()(**{**s.kwargs, **overrides})
 
 
-register("sae", "selforacle.monitors.sae:SAE", description="simple autoencoder, one dense hidden layer")
-register("dae", "selforacle.monitors.dae:DAE", description="deep dense autoencoder, five hidden layers")
-register("cae", "selforacle.monitors.cae:CAE", description="convolutional autoencoder")
-register("vae", "selforacle.monitors.vae:VAE", description="variational autoencoder with KL term")
-register("lstm", "selforacle.monitors.lstm:LSTM", description="sequence-based: previous k frames predict the current")
-register("deeproad", "selforacle.monitors.deeproad:DeepRoad", description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
+register("sae", "selforacle.monitors.sae:SAE", in_study=True, description="simple autoencoder, one dense hidden layer")
+register("dae", "selforacle.monitors.dae:DAE", in_study=True, description="deep dense autoencoder, five hidden layers")
+register("cae", "selforacle.monitors.cae:CAE", in_study=True, description="convolutional autoencoder")
+register("vae", "selforacle.monitors.vae:VAE", in_study=True, description="variational autoencoder with KL term")
+register("lstm", "selforacle.monitors.lstm:LSTM", in_study=True, description="sequence-based: previous k frames predict the current")
+register("deeproad", "selforacle.monitors.deeproad:DeepRoad", in_study=True, description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")

@@ -185,9 +185,17 @@ def _evaluate(model: nn.Module, data: DrivingData, rows: np.ndarray, cfg: Traini
 
 def train_model(name: str, data: DrivingData, cfg: TrainingConfig, **model_params: Any
                 ) -> tuple[nn.Module, dict[str, Any]]:
-    """Train model `name` on `data`; returns (best model in eval mode, training summary with loss history)."""
+    """Train model `name` on `data`; returns (best model in eval mode, training summary with loss history).
+
+    The seed applies to this training only: the caller's torch random state is restored afterwards."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(cfg.seed)
+        return _train_seeded(name, data, cfg, **model_params)
+
+
+def _train_seeded(name: str, data: DrivingData, cfg: TrainingConfig, **model_params: Any
+                  ) -> tuple[nn.Module, dict[str, Any]]:
     check_model_name(name)
-    torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     if cfg.threads:
         torch.set_num_threads(cfg.threads)

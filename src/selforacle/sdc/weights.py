@@ -19,6 +19,7 @@ from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
 from selforacle.fileio import atomic_write_bytes, load_tagged
+from selforacle.provenance import stamp
 from selforacle.sdc.models import MODELS, build_model
 from selforacle.sdc.preprocessing import DrivingPreprocessing
 
@@ -31,6 +32,7 @@ def save_model(path: str | os.PathLike, name: str, model: nn.Module, *, preproce
     payload = {
         "format": FORMAT, "model": name, "params": model.get_params(), "preprocessing": preprocessing.to_dict(),
         "training": training or {},
+        "provenance": stamp((training or {}).get("seed")),
         "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
     }
     buffer = io.BytesIO()
