@@ -22,8 +22,9 @@ from selforacle.bridge.protocol import (
     encode_telemetry,
 )
 from selforacle.bridge.recorder import BridgeRecorder, MisbehaviourTracker
-from selforacle.bridge.server import SLOW_MPH, Bridge
+from selforacle.bridge.server import Bridge
 from selforacle.data.recordings import read_recording
+from selforacle.healing import SLOW_MPH
 from selforacle.oracle import OracleStep
 
 FRAME = np.full(FRAME_SHAPE, 90, dtype=np.uint8)
@@ -172,30 +173,54 @@ def test_confidence_and_loss_follow_the_oracle() -> None:
     assert confidences == ["1", "0", "-1"] and losses == pytest.approx([0.1, 0.6, 1.5])
 
 
+class ScriptedMonitor:
+    """A monitor stand-in for a real OnlineOracle: theta 1.0, k 1, its stream returns the scripted scores."""
+
+    filter_k_ = 1
+
+    def __init__(self, scores: list[float]) -> None:
+        self.scores = iter(scores)  # one script over the monitor's life, across new streams
+
+    def threshold(self, eps: float) -> float:
+        return 1.0 if eps <= 0.05 else 0.5
+
+    def stream(self):
+        scores = self.scores
+
+        class Stream:
+            def push(self, frame):
+                return next(scores)
+
+        return Stream()
+
+
 @pytest.mark.parametrize("healing", ["slow", "stop"])
-def test_healing_holds_from_alarm_until_score_below_theta(healing: str) -> None:
-    scores = [0.2, 1.5, 1.2, 0.9, 0.2]  # alarm at 1, 2; below theta from 3
-    bridge = Bridge(FakeAgent(steering=0.0, throttle=1.0), ScriptedOracle(scores), healing=healing)
+def test_healing_lasts_for_the_oracles_episode(healing: str) -> None:
+    from selforacle.oracle import OnlineOracle
+
+    scores = [0.2, 1.5, 0.9, 1.2, 0.2, 0.2, 0.2, 0.2]  # alarms at 1 and 3 (flicker at 2), calm 4, 5 heal (h=2)
+    oracle = OnlineOracle(ScriptedMonitor(scores), epsilon=0.05, healing_frames=2)
+    bridge = Bridge(FakeAgent(steering=0.0, throttle=1.0), oracle, healing=healing)
     packet = {**GOOD, "speed": f"{SLOW_MPH + 5:.1f}"}
-    throttles = [float(bridge.on_telemetry(packet)[1]["throttle"]) for _ in scores]
-    assert throttles[0] == 1.0 and throttles[3:] == [1.0, 1.0]
-    if healing == "stop":
-        assert throttles[1:3] == [-1.0, -1.0]
-    else:  # 5 mph above SLOW_MPH: brake 0.5, as the embedded simulator's runner does
-        assert throttles[1:3] == [-0.5, -0.5]
+    payloads = [bridge.on_telemetry(packet)[1] for _ in scores]
+    throttles = [float(p["throttle"]) for p in payloads]
+    brakes = [float(p["brake"]) for p in payloads]
+    want = -1.0 if healing == "stop" else -0.5  # 5 mph above SLOW_MPH: brake 0.5
+    assert throttles == [1.0] + [want] * 5 + [1.0, 1.0]
+    assert brakes == [0.0] + [-want] * 5 + [0.0, 0.0]  # brake and negative throttle say the same
+    assert [p["confidence"] for p in payloads] == ["1"] + ["-1"] * 5 + ["1", "1"]  # -1 while healing acts
+    assert bridge.stats.alarms == 2
 
 
-def test_slow_healing_matches_the_simulator_runner() -> None:
-    from selforacle.sim.runner import SLOW_MPH as RUNNER_SLOW_MPH
-    from selforacle.sim.runner import limit_speed
+def test_reconnect_ends_the_episode() -> None:
+    from selforacle.oracle import OnlineOracle
 
-    assert SLOW_MPH == RUNNER_SLOW_MPH
-    bridge = Bridge(FakeAgent(steering=0.0, throttle=1.0), ScriptedOracle([2.0]), healing="slow")
-    for speed in (5.0, 12.0, 40.0):
-        payload = bridge.on_telemetry({**GOOD, "speed": str(speed)})[1]
-        want_throttle, want_brake = limit_speed(1.0, speed, SLOW_MPH)
-        assert float(payload["brake"]) == pytest.approx(want_brake)
-        assert float(payload["throttle"]) == pytest.approx(want_throttle if want_brake == 0 else -want_brake)
+    oracle = OnlineOracle(ScriptedMonitor([1.5, 0.2, 0.2]), epsilon=0.05, healing_frames=10)
+    bridge = Bridge(FakeAgent(steering=0.0, throttle=1.0), oracle, healing="stop")
+    assert float(bridge.on_telemetry(GOOD)[1]["throttle"]) == -1.0
+    assert float(bridge.on_telemetry(GOOD)[1]["throttle"]) == -1.0  # calm, still in the episode
+    bridge.on_connect()
+    assert float(bridge.on_telemetry(GOOD)[1]["throttle"]) == 1.0
 
 
 def test_misbehaviour_tracker_counters_and_crash_flag() -> None:

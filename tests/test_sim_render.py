@@ -12,9 +12,9 @@ from selforacle.data.recordings import (
     load_frames,
     read_recording,
 )
+from selforacle.healing import SLOW_MPH
 from selforacle.oracle import OnlineOracle
 from selforacle.sim import Simulator, run_simulation
-from selforacle.sim.runner import SLOW_MPH
 
 pytest.importorskip("panda3d")
 
@@ -116,14 +116,16 @@ class FakeMonitor:
 
 
 @pytest.mark.parametrize("healing", ["none", "slow"])
-def test_live_oracle_columns_and_slow_healing(tmp_path, healing):
-    oracle = OnlineOracle(FakeMonitor(theta=0.0), epsilon=0.05)  # always in alarm
+def test_live_oracle_columns_are_recorded(tmp_path, healing):
+    # theta 0: always in alarm (episode boundaries under healing: tests/test_alarms_healing.py, theta > 0)
+    oracle = OnlineOracle(FakeMonitor(theta=0.0), epsilon=0.05)
     out = tmp_path / healing
     summary = run_simulation("lake", "nominal", 1, "expert", out, oracle=oracle, healing=healing, max_seconds=8,
                              progress=False)
     log = read_recording(out).log
     assert all(c in log.columns for c in MONITOR_COLUMNS)
     assert (log["alarm"] == 1).all() and summary.alarms == len(log)
+    assert (log["healing"] == 1).all() and summary.extra["healing_frames"] == len(log)
     assert np.isfinite(log["loss"]).all()
     top = log["speed"].max()
     if healing == "slow":

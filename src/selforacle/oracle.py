@@ -1,6 +1,8 @@
 """The online oracle that the simulator and the Udacity bridge call on every frame.
 
-The filter it applies (`CausalMean`; batch: `causal_mean`) lives in `selforacle.filters`.
+The filter it applies (`CausalMean`; batch: `causal_mean`) lives in `selforacle.filters`, the alarm rule and the
+alarm episodes (`is_alarm`, `Episodes`) in `selforacle.alarms`; the oracle puts them together per frame and
+reports the episode state that the healing policy (`selforacle.healing`) acts on.
 """
 
 from __future__ import annotations
@@ -12,26 +14,28 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from selforacle.alarms import HEALING_FRAMES, Episodes, is_alarm
 from selforacle.filters import CausalMean
+from selforacle.healing import HEALING, SLOW_MPH  # noqa: F401  (re-exported: their old home)
 
 if TYPE_CHECKING:
     from selforacle.monitors.base import Monitor
 
 State = Literal["normal", "warning", "alarm"]
-#: Self-healing actions on an alarm (the simulator and the Udacity bridge apply them until the score falls back).
-HEALING: tuple[str, ...] = ("none", "slow", "stop")
-#: Speed limit while the 'slow' action is active [mph].
-SLOW_MPH = 10.0
 
 
 @dataclass(frozen=True)
 class OracleStep:
-    """What the oracle says about one frame: raw error, filtered score (None while undefined) and state."""
+    """What the oracle says about one frame: raw error, filtered score (None while undefined), state, and
+    whether the frame belongs to an alarm episode (`healing`: the alarm frames and the calm frames after them)
+    and whether it started one (`episode_start`)."""
 
     loss: float | None
     score: float | None
     state: State
     threshold: float
+    healing: bool = False
+    episode_start: bool = False
 
     @property
     def alarm(self) -> bool:
@@ -39,7 +43,8 @@ class OracleStep:
 
     @property
     def confidence(self) -> int:
-        """The modified Udacity simulator's confidence: 1 normal, 0 warning, -1 alarm."""
+        """The modified Udacity simulator's confidence of this frame's state: 1 normal, 0 warning, -1 alarm
+        (the bridge sends -1 for every frame its healing policy acts on, see `Bridge`)."""
         return {"normal": 1, "warning": 0, "alarm": -1}[self.state]
 
 
@@ -52,8 +57,10 @@ class OnlineOracle:
     epsilon : false-alarm rate of the alarm threshold theta.
     warning_epsilon : looser rate for the `warning` state (default 10 x epsilon, capped below 1).
     filter_k : moving-average length (default: the monitor's stored k).
-    healing_frames : an alarm episode ends once the score stayed below theta this many frames (paper: 60).
+    healing_frames : an alarm episode ends after this many calm frames (no alarm) in a row (paper: 60).
     on_alarm : called once per alarm episode with the OracleStep that started it.
+
+    A restart (`reset`) ends the running episode; `episodes` counts the episodes over the oracle's life.
     """
 
     def __init__(
@@ -63,7 +70,7 @@ class OnlineOracle:
         *,
         warning_epsilon: float | None = None,
         filter_k: int | None = None,
-        healing_frames: int = 60,
+        healing_frames: int = HEALING_FRAMES,
         on_alarm: Callable[[OracleStep], None] | None = None,
     ) -> None:
         self.monitor = monitor
@@ -75,39 +82,38 @@ class OnlineOracle:
         self.healing_frames = healing_frames
         self.on_alarm = on_alarm
         self._stream = monitor.stream()
-        self.in_episode = False
-        self._below = 0
-        self.episodes = 0
+        self._episodes = Episodes(healing_frames)
+
+    @property
+    def in_episode(self) -> bool:
+        """True while an alarm episode runs (after the last step)."""
+        return self._episodes.active
+
+    @property
+    def episodes(self) -> int:
+        """Alarm episodes started so far (restarts included)."""
+        return self._episodes.count
 
     def reset(self) -> None:
         """Start a new stream (e.g. after the simulator restarts the car)."""
         self.filter.reset()
         self._stream = self.monitor.stream()
-        self.in_episode = False
-        self._below = 0
+        self._episodes.reset()
 
     def step(self, frame: np.ndarray) -> OracleStep:
         """Score one RGB uint8 frame (H, W, 3) as it comes from the camera."""
         loss = self._stream.push(frame)
         score = self.filter.push(loss)
         defined = math.isfinite(score)
-        if defined and score >= self.theta:
+        if is_alarm(score, self.theta):
             state: State = "alarm"
-        elif defined and score >= self.warning_theta:
+        elif is_alarm(score, self.warning_theta):
             state = "warning"
         else:
             state = "normal"
-        result = OracleStep(loss=loss, score=score if defined else None, state=state, threshold=self.theta)
-        if state == "alarm":
-            self._below = 0
-            if not self.in_episode:
-                self.in_episode = True
-                self.episodes += 1
-                if self.on_alarm is not None:
-                    self.on_alarm(result)
-        elif self.in_episode:
-            self._below += 1
-            if self._below >= self.healing_frames:
-                self.in_episode = False
-                self._below = 0
+        healing = self._episodes.push(state == "alarm")
+        result = OracleStep(loss=loss, score=score if defined else None, state=state, threshold=self.theta,
+                            healing=healing, episode_start=self._episodes.started)
+        if result.episode_start and self.on_alarm is not None:
+            self.on_alarm(result)
         return result

@@ -94,6 +94,7 @@ class BridgeRecorder:
             fields["loss"] = _cell(None if loss is None else float(loss))
             fields["score"] = _cell(None if score is None else float(score))
             fields["alarm"] = int(bool(getattr(oracle_step, "alarm", False)))
+            fields["healing"] = int(bool(getattr(oracle_step, "healing", False)))  # in an alarm episode
         self.writer.write(telemetry.image, **fields)
 
     def close(self) -> None:

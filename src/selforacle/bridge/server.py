@@ -32,8 +32,8 @@ from selforacle.bridge.protocol import (
     encode_steer,
     is_manual,
 )
-from selforacle.errors import DataError, UnknownIdError
-from selforacle.oracle import HEALING, SLOW_MPH
+from selforacle.errors import DataError
+from selforacle.healing import SLOW_MPH, HealingPolicy, check_action  # noqa: F401  (SLOW_MPH: old import)
 
 log = logging.getLogger("selforacle.bridge")
 
@@ -88,8 +88,9 @@ class Bridge:
     agent : callable ``agent(frame (160, 320, 3) uint8 RGB, telemetry {'speed': mph, ...}) -> (steering,
         throttle)``, optionally with ``reset()`` (see `selforacle.sdc.agent.load_agent`).
     oracle : an `selforacle.oracle.OnlineOracle`, or None to drive without a monitor (confidence always 1).
-    healing : 'none', 'slow' (speed limit `SLOW_MPH`) or 'stop' (full brake), from an alarm until the filtered
-        score is back under the threshold.
+    healing : the healing policy's action (`selforacle.healing`): 'none', 'slow' (speed limit `SLOW_MPH`) or
+        'stop' (full brake), for as long as the oracle's alarm episode lasts; `confidence` is -1 on every frame
+        it acts on.
     recorder : a `selforacle.bridge.recorder.BridgeRecorder`, or None.
     max_laps : sent with every steer for the modified simulator (None: not sent).
     defer_record : keep each frame's recording row until `flush_record()` (the server writes it after the
@@ -99,8 +100,7 @@ class Bridge:
     def __init__(self, agent: Agent, oracle: Any = None, *, healing: str = "none", recorder: Any = None,
                  max_laps: int | None = None, shape: tuple[int, int, int] = FRAME_SHAPE,
                  defer_record: bool = False) -> None:
-        if healing not in HEALING:
-            raise UnknownIdError("healing action", healing, HEALING)
+        self.policy = HealingPolicy(healing)
         if healing != "none" and oracle is None:
             raise ValueError("self-healing needs an oracle (a monitor)")
         self.agent = agent
@@ -110,17 +110,15 @@ class Bridge:
         self.max_laps = max_laps
         self.shape = shape
         self.stats = BridgeStats()
-        self.healing_on = False
         self.defer_record = defer_record
         self._pending: tuple[Any, ...] | None = None
 
     def reset(self) -> None:
-        """Start a new stream: forget the agent's history, the oracle's window and the healing state."""
+        """Start a new stream: forget the agent's history, the oracle's window and its alarm episode."""
         for part in (self.agent, self.oracle, getattr(self.recorder, "tracker", None)):
             reset = getattr(part, "reset", None)
             if callable(reset):
                 reset()
-        self.healing_on = False
 
     def on_connect(self) -> dict[str, str]:
         """A simulator connected: reset, and return the first `steer` (all zeros)."""
@@ -162,24 +160,17 @@ class Bridge:
 
     def _drive(self, telemetry: Any) -> Command:
         step = self.oracle.step(telemetry.image) if self.oracle is not None else None
-        if step is not None:
-            if step.alarm:
-                self.healing_on = True
-                self.stats.alarms += 1
-            elif step.score is not None and step.score < step.threshold:
-                self.healing_on = False
+        if step is not None and step.alarm:
+            self.stats.alarms += 1
         info = {"speed": telemetry.speed, "steering": telemetry.steering, "throttle": telemetry.throttle,
                 **telemetry.extra}
         steering, throttle = (float(v) for v in self.agent(telemetry.image, info))
         if not (math.isfinite(steering) and math.isfinite(throttle)):
             raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
         steering, throttle = min(1.0, max(-1.0, steering)), min(1.0, max(-1.0, throttle))
-        if self.healing_on and self.healing == "slow" and telemetry.speed > SLOW_MPH:
-            throttle = -min(1.0, 0.1 * (telemetry.speed - SLOW_MPH))  # as `sim run`'s limit_speed
-        elif self.healing_on and self.healing == "stop":
-            throttle = -1.0
-        brake = max(0.0, -throttle)
-        confidence = step.confidence if step is not None else 1
+        throttle, brake = self.policy.control(throttle, telemetry.speed, step)
+        throttle = throttle if brake == 0.0 else -brake  # the stock simulator brakes on a negative throttle
+        confidence = -1 if self.policy.active(step) else (step.confidence if step is not None else 1)
         loss = step.loss if step is not None and step.loss is not None else 0.0
         if self.recorder is not None:
             self.flush_record()  # a row still pending from the previous frame goes first
@@ -283,8 +274,7 @@ def build_bridge(agent: str | Agent, monitor: str | Any = None, *, epsilon: floa
                  threads: int | None = None) -> Bridge:
     """A Bridge from specs: `agent` a model name/file (see `load_agent`) or a callable, `monitor` a monitor
     file or a fitted monitor, `record` a folder for the recording (None: none)."""
-    if healing not in HEALING:
-        raise UnknownIdError("healing action", healing, HEALING)
+    check_action(healing)
     if threads is not None:
         import torch
 

@@ -43,7 +43,7 @@ def resolve_threshold(
 @click.command()
 @click.argument("scores_csv", type=click.Path(dir_okay=False))
 @click.option("--threshold", "threshold", type=float, default=None,
-              help="Alarm threshold theta on the filtered score (a window alarms when its score >= theta).")
+              help="Alarm threshold theta on the filtered score (a window alarms when its score reaches theta).")
 @click.option("--epsilon", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True), default=None,
               help="False-alarm rate: theta from --monitor's gamma fit, in place of --threshold.")
 @click.option("--monitor", "monitor_file", type=click.Path(dir_okay=False), default=None,

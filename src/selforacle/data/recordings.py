@@ -30,7 +30,7 @@ SIM_COLUMNS: tuple[str, ...] = (
     "crashed", "obe", "misbehaviour", "cte",
 )
 #: Columns a live monitor adds.
-MONITOR_COLUMNS: tuple[str, ...] = ("loss", "score", "alarm")
+MONITOR_COLUMNS: tuple[str, ...] = ("loss", "score", "alarm", "healing")
 LOG_NAME = "driving_log.csv"
 IMAGE_DIR = "IMG"
 NUMERIC_COLUMNS = ("steering", "throttle", "brake", "speed")

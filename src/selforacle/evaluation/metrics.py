@@ -1,6 +1,6 @@
 """Count labelled windows at a threshold and compute the paper's metrics (section 5.5.2, issue 5 rules 6-8).
 
-A window raises an alarm when its score >= theta. Anomalous windows are TP (alarm) or FN. Normal windows, in
+A window raises an alarm by the rule of `selforacle.alarms` (score at or above theta). Anomalous windows are TP (alarm) or FN. Normal windows, in
 order within a run, are TN (no alarm) or FP (alarm), except that an alarming normal window whose predecessor is a
 normal window ending on the frame just before it that also alarmed is not counted ("suppressed": the
 self-healing is already running). AUC-ROC and AUC-PRC use all windows (no suppression), anomalous = 1.
@@ -17,6 +17,7 @@ from collections.abc import Iterable, Sequence
 import numpy as np
 import pandas as pd
 
+from selforacle.alarms import alarms, count_alarms
 from selforacle.evaluation.labelling import (
     ANOMALOUS,
     NORMAL,
@@ -62,21 +63,17 @@ def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
 
 
 def annotate(windows: pd.DataFrame, theta: float) -> pd.DataFrame:
-    """Copy of a window table with `alarm` (score >= theta) and `counted_as` (tp, fn, tn, fp or suppressed)."""
+    """Copy of a window table with `alarm` (`selforacle.alarms.alarms`) and `counted_as` (tp, fn, tn, fp or suppressed)."""
     out = windows.copy()
     score = out["score"].to_numpy(dtype=np.float64)
-    alarm = score >= theta
+    alarm = alarms(score, theta)
     anomalous = (out["kind"] == ANOMALOUS).to_numpy()
-    suppressed = ~anomalous & alarm & (previous_normal_scores(out) >= theta)
+    suppressed = ~anomalous & alarm & alarms(previous_normal_scores(out), theta)
     counted = np.where(anomalous, np.where(alarm, "tp", "fn"), np.where(alarm, "fp", "tn")).astype(object)
     counted[suppressed] = "suppressed"
     out["alarm"] = alarm
     out["counted_as"] = counted
     return out
-
-
-def _count_ge(sorted_scores: np.ndarray, thetas: np.ndarray) -> np.ndarray:
-    return len(sorted_scores) - np.searchsorted(sorted_scores, thetas, side="left")
 
 
 def counts_at(windows: pd.DataFrame, thetas: float | Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
@@ -88,10 +85,10 @@ def counts_at(windows: pd.DataFrame, thetas: float | Sequence[float] | np.ndarra
     norm = np.sort(score[~anomalous])
     prev = previous_normal_scores(windows)
     has_prev = ~anomalous & ~np.isnan(prev)
-    pair = np.sort(np.minimum(score[has_prev], prev[has_prev]))  # suppressed iff both >= theta
-    tp = _count_ge(anom, t)
-    alarmed = _count_ge(norm, t)
-    suppressed = _count_ge(pair, t)
+    pair = np.sort(np.minimum(score[has_prev], prev[has_prev]))  # suppressed iff both alarm
+    tp = count_alarms(anom, t)
+    alarmed = count_alarms(norm, t)
+    suppressed = count_alarms(pair, t)
     return {
         "tp": tp, "fn": len(anom) - tp, "fp": alarmed - suppressed, "tn": len(norm) - alarmed,
         "suppressed": suppressed,
@@ -232,17 +229,17 @@ def evaluate_grid(
 
 
 def frame_alarm_rate(df: pd.DataFrame, theta: float, *, filter_k: int = 1) -> float | None:
-    """Fraction of frames with a defined filtered score whose score >= theta (the direct check of epsilon on
+    """Fraction of frames with a defined filtered score that raise an alarm at theta (the direct check of epsilon on
     nominal runs); None when no frame has a defined score."""
     theta = _check_theta(theta)
     check_params(1, 0, 0, filter_k)
-    alarms = defined = 0
+    alarmed = defined = 0
     for _, rows in split_runs(check_scores(df)):
         s = causal_mean(rows["loss"].to_numpy(), filter_k)
         ok = ~np.isnan(s)
         defined += int(ok.sum())
-        alarms += int((s[ok] >= theta).sum())
-    return alarms / defined if defined else None
+        alarmed += int(alarms(s[ok], theta).sum())
+    return alarmed / defined if defined else None
 
 
 def curves(windows: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from selforacle.alarms import alarms
 from selforacle.data.recordings import LoadReport, load_frames, read_recording
 from selforacle.errors import DataError
 from selforacle.filters import causal_mean
@@ -68,7 +69,7 @@ def score_recording(
 
     Returns a DataFrame with `SCORE_COLUMNS` (+ `misbehaviour` when the recording has it): `loss` is the raw
     error (NaN where unscored or skipped), `score` the causal moving average over `filter_k` frames (default:
-    the monitor's), `alarm` 1 where score >= theta(epsilon).
+    the monitor's), `alarm` 1 where the score raises an alarm at theta(epsilon) (`selforacle.alarms`).
     """
     rec = read_recording(directory)
     frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)
@@ -85,7 +86,7 @@ def score_recording(
         "image": log["center"].to_numpy(),
         "loss": loss,
         "score": score,
-        "alarm": (np.nan_to_num(score, nan=-np.inf) >= theta).astype(int),
+        "alarm": alarms(score, theta).astype(int),
     })
     if "misbehaviour" in log:
         out["misbehaviour"] = pd.to_numeric(log["misbehaviour"], errors="coerce").fillna(0).astype(int).to_numpy()

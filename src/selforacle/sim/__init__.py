@@ -6,10 +6,11 @@ See docs/simulator.md.
 
 from __future__ import annotations
 
+from selforacle.healing import HEALING
 from selforacle.sim.agents import ConstantAgent, make_agent
 from selforacle.sim.conditions import CONDITIONS, check_condition, environment_at
 from selforacle.sim.expert import ExpertDriver
-from selforacle.sim.runner import HEALING, RunSummary, collect, run_simulation
+from selforacle.sim.runner import RunSummary, collect, run_simulation
 from selforacle.sim.simulator import CAMERAS, FRAME_SHAPE, Simulator
 from selforacle.sim.tracks import DIRECTIONS, TRACKS, check_direction, check_track, get_track
 

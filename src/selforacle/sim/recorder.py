@@ -35,6 +35,7 @@ class SimRecorder:
             fields["loss"] = "" if loss is None or loss != loss else float(loss)
             fields["score"] = "" if score is None else float(score)
             fields["alarm"] = int(bool(getattr(oracle_step, "alarm", False)))
+            fields["healing"] = int(bool(getattr(oracle_step, "healing", False)))  # in an alarm episode
         center = frames.get("center")
         if center is None:
             raise ValueError("a recording needs the centre camera")

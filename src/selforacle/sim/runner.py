@@ -2,9 +2,9 @@
 
 A run drives until `laps` laps are done, or `max_seconds` simulated seconds (default: three times the time of
 the requested laps at 30 mph, so a car that keeps failing still ends). With an online oracle attached, each
-centre frame is scored before the agent acts; with `healing` 'slow' the speed limit drops to `SLOW_MPH`
-while healing is active, with 'stop' the car brakes to a halt. Healing starts on an alarm and ends when the
-filtered score falls back below the threshold.
+centre frame is scored before the agent acts, and the healing policy (`selforacle.healing`: 'slow' caps the
+speed at `SLOW_MPH`, 'stop' brakes to a halt) acts for as long as the oracle's alarm episode lasts: from the
+first alarm until `healing_frames` calm frames later. A restart of the car ends the episode.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from selforacle.errors import UnknownIdError
-from selforacle.oracle import HEALING, SLOW_MPH
+from selforacle.healing import HealingPolicy, check_action, limit_speed  # noqa: F401  (limit_speed: old home)
 from selforacle.sim.agents import Agent, make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
@@ -49,17 +49,6 @@ class RunSummary:
         return {**asdict(self), "fps": self.fps}
 
 
-def limit_speed(throttle: float, speed: float, limit: float) -> tuple[float, float]:
-    """Enforce a speed limit [mph] on a throttle command: returns (throttle >= 0 or 0, brake)."""
-    brake = 0.0
-    if throttle < 0:
-        brake, throttle = -throttle, 0.0
-    if speed > limit:
-        throttle = 0.0
-        brake = max(brake, min(1.0, 0.1 * (speed - limit)))
-    return throttle, brake
-
-
 def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
     if not enabled:
         return None
@@ -71,28 +60,22 @@ def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
 def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None, oracle: Any = None,
           healing: str = "none", speed_limit: float = 30.0, max_seconds: float | None = None,
           progress: Any = None) -> dict[str, int]:
-    """Drive `sim` with `agent` from its current state; returns counts of frames, misbehaviour frames, alarms."""
-    if healing not in HEALING:
-        raise UnknownIdError("healing action", healing, HEALING)
+    """Drive `sim` with `agent` from its current state; returns counts of frames, misbehaviour frames, alarm
+    frames, frames in an alarm episode (`healing_frames`) and episodes started."""
+    policy = HealingPolicy(healing)
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress
     frames, tel = sim.observe(), sim.telemetry
-    counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0}
-    healing_on = False
+    counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0, "healing_frames": 0, "episodes": 0}
     reset_agent = getattr(agent, "reset", None)
     while True:
-        step = oracle.step(frames["center"]) if oracle is not None else None
+        step = oracle.step(frames.get("center")) if oracle is not None else None
         if step is not None:
-            if step.alarm:
-                healing_on = True
-            elif step.score is not None and step.score < step.threshold:
-                healing_on = False
             counts["alarms"] += int(step.alarm)
+            counts["healing_frames"] += int(step.healing)
+            counts["episodes"] += int(step.episode_start)
         steering, throttle = agent(frames.get("center"), tel)
-        limit = SLOW_MPH if healing == "slow" and healing_on else speed_limit
-        throttle, brake = limit_speed(float(throttle), float(tel["speed"]), limit)
-        if healing == "stop" and healing_on:
-            throttle, brake = 0.0, 1.0
+        throttle, brake = policy.control(float(throttle), float(tel["speed"]), step, speed_limit=speed_limit)
         if recorder is not None:
             recorder.write(frames, tel, steering, throttle, brake, step)
         counts["frames"] += 1
@@ -100,8 +83,7 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
         frames, tel = sim.step(steering, throttle, brake)
         if tel["restarted"]:
             if oracle is not None:
-                oracle.reset()
-            healing_on = False
+                oracle.reset()  # ends the alarm episode
             if callable(reset_agent):
                 reset_agent()
         done_laps = (sim.progress - start_progress) / sim.track.length
@@ -124,8 +106,7 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` or `render=False` records nothing (the
     oracle, if any, needs rendering). Returns a RunSummary.
     """
-    if healing not in HEALING:
-        raise UnknownIdError("healing action", healing, HEALING)
+    check_action(healing)
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps}")
     if oracle is not None and not render:
@@ -152,7 +133,9 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     return RunSummary(sim.track_name, condition, direction, counts["frames"], sim.laps_completed, sim.obes,
                       sim.crashes, counts["misbehaviour_frames"], counts["alarms"], sim.time_s,
                       time.perf_counter() - t0, None if recorder is None else str(out_dir),
-                      {"healing": healing, "seed": seed, "agent": repr(pilot)})
+                      {"healing": healing, "seed": seed, "agent": repr(pilot),
+                       "healing_frames": counts["healing_frames"], "episodes": counts["episodes"],
+                       "distance_m": sim.progress})
 
 
 def collect(track: str, laps: int, out_dir: str | os.PathLike, *, direction: str = "normal", seed: int = 0,
