@@ -103,9 +103,16 @@ def _fmt(value: float | None) -> str:
               help="Ray cluster address for --executor ray ('auto', 'ray://HOST:10001'; default: a local Ray).")
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--healing", "healing_action", type=click.Choice(["slow", "stop"]), default=None,
+              help="Closed loop: drive every run again with the oracle and this healing policy in the loop "
+                   "(may run as a second invocation on a finished study folder).")
+@click.option("--healing-monitors", default=None,
+              help="Monitor kinds for the closed loop (default: the best two by AUC-PRC, plus DeepRoad if present).")
+@click.option("--healing-epsilons", default="0.05", show_default=True,
+              help="Comma-separated epsilons of the closed-loop oracle (each one drives every run again).")
 @exits_cleanly
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
-          address, quick, seed) -> None:
+          address, quick, seed, healing_action, healing_monitors, healing_epsilons) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
     from selforacle.sdc.models import MODELS
@@ -121,6 +128,28 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         options["conditions"] = parse_list(conditions, CONDITIONS, "condition")
     if laps:
         options["laps"] = laps
+    if healing_monitors and not healing_action:
+        raise click.UsageError("--healing-monitors needs --healing slow or stop")
+    if healing_action:
+        options["closed_loop"] = healing_action
+        options["closed_loop_monitors"] = parse_list(healing_monitors, MONITOR_KINDS, "monitor kind")
+        options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
     report = run_study(config, log=lambda text: click.echo(text, err=True))
     click.echo(f"report: {report}")
+
+
+def parse_epsilons(text: str) -> tuple[float, ...]:
+    """'0.05,0.01' -> (0.05, 0.01), each in (0, 1); a bad value is a usage error."""
+    values = []
+    for item in (v.strip() for v in text.split(",") if v.strip()):
+        try:
+            eps = float(item)
+        except ValueError:
+            raise click.BadParameter(f"{item!r} is not a number", param_hint="--healing-epsilons") from None
+        if not 0 < eps < 1:
+            raise click.BadParameter(f"{item} is not in (0, 1)", param_hint="--healing-epsilons")
+        values.append(eps)
+    if not values:
+        raise click.BadParameter("give at least one epsilon", param_hint="--healing-epsilons")
+    return tuple(dict.fromkeys(values))

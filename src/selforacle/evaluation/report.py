@@ -358,6 +358,9 @@ def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figure
         lines += ["", "## ROC and precision-recall curves (windows, total)", "", f"![curves]({figures['curves']})"]
     if timelines:
         lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in timelines]
+    from selforacle.evaluation.closed_loop_report import closed_loop_markdown
+
+    lines += [""] + closed_loop_markdown(study.store, study.out / "report")
     lines += [""] + comparison_markdown(rows, rq2)
     lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md), `scores/<kind>.csv` (for `selforacle "
               "evaluate`), `report/table1.csv`, `report/rq2.csv`, `report/k_sweep.csv`, `datasheet.md`."]

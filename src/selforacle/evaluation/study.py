@@ -58,6 +58,11 @@ class StudyConfig:
     healing: int = 60
     seed: int = 0
     quick: bool = False
+    #: Closed-loop step (`selforacle.evaluation.closed_loop`): the healing action ('slow', 'stop'; None: no step),
+    #: the monitor kinds (None: the best two by AUC-PRC plus DeepRoad) and the oracle's epsilons.
+    closed_loop: str | None = None
+    closed_loop_monitors: tuple[str, ...] | None = None
+    closed_loop_epsilons: tuple[float, ...] = (0.05,)
 
     @classmethod
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
@@ -260,6 +265,10 @@ class Study:
         grid = self._timed("simulations", self.simulate)
         ids = self._timed("ground truth", self.ground_truth)
         self._timed("scoring", self.score, monitors, ids)
+        if self.cfg.closed_loop:
+            from selforacle.evaluation.closed_loop import run_closed_loop
+
+            self._timed("closed loop", run_closed_loop, self, monitors)
         report = self._timed("evaluation and report", write_report, self, monitors, grid)
         self.log(f"study finished in {time.perf_counter() - started:.0f} s this session")
         return report

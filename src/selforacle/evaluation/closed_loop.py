@@ -1,0 +1,167 @@
+"""The closed-loop study step: every grid run driven again with an online oracle and a healing policy in the loop.
+
+For each monitor of `StudyConfig.closed_loop_monitors` (default: the best two by AUC-PRC over the open-loop
+unexpected-condition runs, plus the DeepRoad stand-in if the study has one) and each epsilon of
+`StudyConfig.closed_loop_epsilons`, every run of the grid (unexpected conditions and nominal) is driven a second
+time, same model, track, condition and seed, with `OnlineOracle(monitor, epsilon)` and the policy
+`StudyConfig.closed_loop` ('slow' or 'stop'). Runs go through the study's executor in worker processes, each
+into OUT/closed-loop/<action>/<kind>-eps<epsilon>/<run>/ (renamed into place when complete, with a run.json);
+each finished run is a step `closed-loop/<action>/<kind>/<epsilon>/<run>` in the results store whose info holds
+what the report needs, beside the same numbers of the open-loop run. A rerun, or a second invocation on a
+finished study folder, drives only what is missing and reuses the monitors and the open-loop runs.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.healing import check_action
+
+if TYPE_CHECKING:
+    from selforacle.evaluation.study import Study
+
+#: Prefix of the closed-loop steps in the results store.
+STEP = "closed-loop"
+MPH_TO_MS = 0.44704
+
+
+def step_key(action: str, kind: str, epsilon: float, run: str) -> str:
+    return f"{STEP}/{action}/{kind}/{epsilon:g}/{run}"
+
+
+def run_dir(out: Path, action: str, kind: str, epsilon: float, run: str) -> Path:
+    return Path(out) / STEP / action / f"{kind}-eps{epsilon:g}" / run
+
+
+def distance_m(log: pd.DataFrame, fps: float) -> float:
+    """Distance driven in a recording [m]: the speed column (mph) integrated over its frames."""
+    speed = pd.to_numeric(log.get("speed", pd.Series(dtype=float)), errors="coerce").fillna(0.0).to_numpy()
+    return float(np.clip(speed, 0, None).sum() * MPH_TO_MS / fps)
+
+
+def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames: int, action: str, model: str,
+                  track: str, condition: str, direction: str, laps: int, max_seconds: float | None,
+                  seed: int) -> str:
+    """Worker: one grid run with the oracle and the healing policy in the loop (skipped when finished)."""
+    import torch
+
+    from selforacle.fileio import atomic_write_json
+    from selforacle.monitors import load_monitor
+    from selforacle.oracle import OnlineOracle
+    from selforacle.sdc import grid
+
+    torch.set_num_threads(1)
+    final = Path(target)
+    if (final / "run.json").is_file():
+        return final.name
+    partial = final.with_name(f".{final.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    oracle = OnlineOracle(load_monitor(monitor_file), epsilon=epsilon, healing_frames=healing_frames)
+    summary = grid.drive(grid.load_agent(model), track, condition, direction, laps, partial,
+                         max_seconds=max_seconds, seed=seed, oracle=oracle, healing=action)
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(partial, final)
+    extra = summary.get("extra", {})
+    atomic_write_json(final / "run.json", {
+        "frames": summary["frames"], "alarm_frames": summary["alarms"], "sim_seconds": summary["sim_seconds"],
+        "healing_frames": extra.get("healing_frames", 0), "episodes": extra.get("episodes", 0),
+        "wall_seconds": summary["wall_seconds"]})
+    return final.name
+
+
+def default_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:
+    """The best two monitor kinds by AUC-PRC over the open-loop unexpected-condition runs, plus DeepRoad if present.
+
+    A monitor without an AUC-PRC (no anomalous window) ranks last.
+    """
+    from selforacle.evaluation.metrics import metrics_at
+    from selforacle.evaluation.report import Evaluation
+
+    ev = Evaluation(study, monitors)
+    ranked = []
+    for kind, monitor in monitors.items():
+        if kind == "deeproad":
+            continue
+        windows = ev._windows(ev.subset(kind, model=None, nominal=False), ev.params(kind))
+        auc = metrics_at(windows, monitor.threshold(0.05)).get("auc_prc") if windows is not None else None
+        ranked.append((-(auc if auc is not None and math.isfinite(auc) else -1.0), kind))
+    best = [kind for _, kind in sorted(ranked)[:2]]
+    return tuple(best + (["deeproad"] if "deeproad" in monitors else []))
+
+
+def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
+    """Drive what is missing of the closed-loop runs, store each finished one; returns `results(study)`."""
+    from selforacle.data.recordings import read_log
+    from selforacle.evaluation.study import frame_rate
+    from selforacle.monitors.deeproad import display_name_of
+
+    cfg = study.cfg
+    action = check_action(cfg.closed_loop)
+    kinds = tuple(cfg.closed_loop_monitors or default_monitors(study, monitors))
+    missing = [k for k in kinds if k not in monitors]
+    if missing:
+        from selforacle.errors import SelfOracleError
+
+        raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not among the study's monitors "
+                              f"({','.join(monitors)})")
+    study.log(f"closed loop ({action}): monitors {', '.join(kinds)} at epsilon "
+              f"{', '.join(f'{e:g}' for e in cfg.closed_loop_epsilons)}")
+    todo = [(kind, eps, run) for kind in kinds for eps in cfg.closed_loop_epsilons for run in study.grid_runs()
+            if not study.store.is_done(step_key(action, kind, eps, run.name))]
+    jobs = [(str(run_dir(study.out, action, kind, eps, run.name)), str(study.out / "monitors" / f"{kind}.pt"),
+             float(eps), int(cfg.healing), action, run.model, run.track, run.condition, run.direction, cfg.laps,
+             cfg.max_seconds, cfg.seed) for kind, eps, run in todo]
+    study._pool(jobs, _drive_healed, f"closed loop ({action})")
+    open_root = study.out / "grid" / "recordings"
+    for kind, eps, run in todo:
+        target = run_dir(study.out, action, kind, eps, run.name)
+        info = _read_json(target / "run.json")
+        log, open_log = read_log(target), read_log(open_root / run.name)
+        fps = frame_rate(log)
+        open_info = _read_json(open_root / run.name / "run.json")
+        from selforacle.sdc.grid import count_episodes
+
+        obes, crashes = count_episodes(log)
+        study.store.mark_done(step_key(action, kind, eps, run.name), **{
+            **info, "action": action, "kind": kind, "monitor": display_name_of(monitors[kind]), "epsilon": eps,
+            "model": run.model, "track": run.track, "condition": run.condition, "direction": run.direction,
+            "obes": obes, "crashes": crashes, "distance_m": distance_m(log, fps),
+            "open_misbehaviours": int(open_info["obes"]) + int(open_info["crashes"]),
+            "open_frames": len(open_log), "open_distance_m": distance_m(open_log, frame_rate(open_log)),
+            "fps": fps,
+        })
+    return results(study.store)
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    import json
+
+    return json.loads(Path(path).read_text())
+
+
+#: Columns of `results`.
+RESULT_COLUMNS = ("action", "monitor", "kind", "epsilon", "model", "track", "condition", "direction", "frames",
+                  "misbehaviours", "open_misbehaviours", "healing_frames", "episodes", "minutes", "distance_m",
+                  "open_frames", "open_distance_m", "fps")
+
+
+def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:
+    """One row per stored closed-loop run (`RESULT_COLUMNS`), in the order they finished."""
+    rows = []
+    steps = store.steps()
+    for key, info in zip(steps.get("key", ()), steps.get("info", ()), strict=True):
+        if not key.startswith(f"{STEP}/") or (actions is not None and info.get("action") not in actions):
+            continue
+        fps = float(info.get("fps") or 12.0)
+        rows.append({**{c: info.get(c) for c in RESULT_COLUMNS},
+                     "misbehaviours": int(info["obes"]) + int(info["crashes"]),
+                     "minutes": int(info["frames"]) / fps / 60.0})
+    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))

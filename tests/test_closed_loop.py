@@ -1,0 +1,76 @@
+"""The closed-loop study step end to end on a tiny study: a second invocation on a finished study folder."""
+
+import json
+
+import pandas as pd
+import pytest
+
+import selforacle.sdc.grid as grid
+from selforacle.data.recordings import read_log
+from selforacle.data.synthetic import road_frames, write_recording
+from selforacle.evaluation.closed_loop import distance_m, results, run_dir, step_key
+from selforacle.evaluation.closed_loop_report import summarise
+from selforacle.evaluation.store import ResultsStore
+from selforacle.evaluation.study import StudyConfig, frame_rate, run_study
+
+
+def config(out, **overrides):
+    base = {"models": ("dave2",), "tracks": ("lake",), "conditions": ("nominal", "fog"), "monitors": ("sae",),
+            "laps": 1, "max_seconds": 4.0, "workers": 1, "monitor_epochs": {"sae": 1}, "healing": 12}
+    return StudyConfig(out=out, **{**base, **overrides})
+
+
+def test_closed_loop_on_a_finished_study_drives_each_run_again_reports_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")  # no trained weights needed
+    out = tmp_path / "study"
+    write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))
+    run_study(config(out), log=lambda text: None)  # the open-loop study, finished
+    assert "## Closed loop" not in (out / "report" / "report.md").read_text()
+
+    cfg = config(out, closed_loop="slow", closed_loop_epsilons=(0.05, 0.01))
+    report = run_study(cfg, log=lambda text: None)
+    text = report.read_text()
+    for heading in ("## Closed loop", "### SAE, epsilon 0.05, healing 'slow'", "### SAE, epsilon 0.01, healing 'slow'",
+                    "| **total** |", "Goal (best monitor at epsilon 0.05", "closed loop"):
+        assert heading in text
+    assert (report.parent / "closed_loop.png").is_file()
+
+    with ResultsStore(out / "results.sqlite") as store:
+        df = results(store)
+        keys = set(store.steps()["key"])
+    assert len(df) == 4 and set(df["condition"]) == {"nominal", "fog"} and set(df["epsilon"]) == {0.05, 0.01}
+    for row in df.itertuples(index=False):
+        rec = run_dir(out, "slow", "sae", row.epsilon, f"dave2-lake-{row.condition}")
+        log = read_log(rec)
+        assert len(log) == row.frames == 48  # 4 s at 12 fps
+        assert int(log["healing"].sum()) == row.healing_frames  # the recording and the store agree
+        assert row.distance_m == pytest.approx(distance_m(log, frame_rate(log)))
+        open_info = json.loads((out / "grid" / "recordings" / f"dave2-lake-{row.condition}" / "run.json").read_text())
+        assert row.open_misbehaviours == open_info["obes"] + open_info["crashes"]
+        if row.healing_frames > 24:  # healed for most of the run: it drove less far than the open loop
+            assert row.distance_m < row.open_distance_m
+    assert "time/closed loop" in keys and step_key("slow", "sae", 0.05, "dave2-lake-fog") in keys
+
+    # Resumable: a rerun drives nothing again, and the report is the same.
+    def refuse(*args, **kwargs):
+        raise AssertionError("drove a finished run again")
+
+    monkeypatch.setattr(grid, "drive", refuse)
+    assert run_study(cfg, log=lambda text: None) == report
+    assert "### SAE, epsilon 0.05, healing 'slow'" in report.read_text()
+
+
+def test_summary_counts_prevented_share_and_false_healing():
+    rows = pd.DataFrame([
+        {"condition": "fog", "open_misbehaviours": 4, "misbehaviours": 1, "healing_frames": 60, "frames": 600,
+         "distance_m": 500.0, "minutes": 1.0, "open_distance_m": 800.0, "open_frames": 720, "fps": 12.0,
+         "episodes": 3},
+        {"condition": "nominal", "open_misbehaviours": 0, "misbehaviours": 0, "healing_frames": 30, "frames": 7200,
+         "distance_m": 8000.0, "minutes": 10.0, "open_distance_m": 8000.0, "open_frames": 7200, "fps": 12.0,
+         "episodes": 2},
+    ])
+    s = summarise(rows)
+    assert s["prevented"] == pytest.approx(0.75)
+    assert s["false_per_10min"] == pytest.approx(2.0)  # only the nominal run's episodes count
+    assert s["healing_share"] == pytest.approx(90 / 7800)
+    assert s["open_distance_per_min"] == pytest.approx(8800 / 11)
