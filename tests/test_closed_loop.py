@@ -8,7 +8,7 @@ import pytest
 import selforacle.sdc.grid as grid
 from selforacle.data.recordings import read_log
 from selforacle.data.synthetic import road_frames, write_recording
-from selforacle.evaluation.closed_loop import distance_m, results, run_dir, step_key
+from selforacle.evaluation.closed_loop import distance_m, pick_monitors, results, run_dir, step_key
 from selforacle.evaluation.closed_loop_report import summarise
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study import StudyConfig, frame_rate, run_study
@@ -74,3 +74,27 @@ def test_summary_counts_prevented_share_and_false_healing():
     assert s["false_per_10min"] == pytest.approx(2.0)  # only the nominal run's episodes count
     assert s["healing_share"] == pytest.approx(90 / 7800)
     assert s["open_distance_per_min"] == pytest.approx(8800 / 11)
+
+
+def test_default_monitors_are_the_best_two_by_auc_prc_plus_deeproad():
+    aucs = {"sae": 0.2, "vae": 0.5, "lstm": None, "cae": 0.3, "deeproad": 0.1}
+    assert pick_monitors(aucs) == ("vae", "cae", "deeproad")
+    assert pick_monitors({"sae": None, "dae": float("nan")}) == ("sae", "dae")
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--healing-monitors", "sae"], "--healing-monitors needs --healing"),
+    (["--healing", "slow", "--healing-epsilons", "0"], "not in (0, 1)"),
+    (["--healing", "slow", "--healing-epsilons", "x"], "not a number"),
+    (["--healing", "slow", "--healing-monitors", "sea"], "unknown monitor kind 'sea'"),
+    (["--healing", "swerve"], "Invalid value for '--healing'"),
+])
+def test_study_cli_checks_the_closed_loop_options(tmp_path, args, message):
+    from click.testing import CliRunner
+
+    from selforacle.cli import main
+
+    out = tmp_path / "study"
+    result = CliRunner().invoke(main, ["study", "--out", str(out), *args])
+    assert result.exit_code == 2 and message in result.output
+    assert not out.exists()

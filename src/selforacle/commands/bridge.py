@@ -46,7 +46,7 @@ def _stop_on_sigterm() -> None:
 @click.option("--speed-limit", type=click.FloatRange(min=1.0, max=30.0), default=30.0, show_default=True,
               help="mph, for the throttle rule")
 @click.option("--healing", type=click.Choice(["none", "slow", "stop"]), default="none", show_default=True,
-              help="self-healing action while an alarm lasts")
+              help="self-healing action while the oracle's alarm episode lasts")
 @click.option("--max-laps", type=click.IntRange(min=1), default=None, help="sent to the modified simulator")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads")
 @click.option("--quiet", is_flag=True, help="log only warnings")

@@ -13,6 +13,7 @@ finished study folder, drives only what is missing and reuses the monitors and t
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
@@ -23,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
+from selforacle.errors import SelfOracleError
 from selforacle.healing import check_action
 
 if TYPE_CHECKING:
@@ -78,23 +80,26 @@ def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames
 
 
 def default_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:
-    """The best two monitor kinds by AUC-PRC over the open-loop unexpected-condition runs, plus DeepRoad if present.
-
-    A monitor without an AUC-PRC (no anomalous window) ranks last.
-    """
+    """The best two monitor kinds by AUC-PRC over the open-loop unexpected-condition runs, plus DeepRoad if present."""
     from selforacle.evaluation.metrics import metrics_at
     from selforacle.evaluation.report import Evaluation
 
     ev = Evaluation(study, monitors)
-    ranked = []
+    aucs = {}
     for kind, monitor in monitors.items():
-        if kind == "deeproad":
-            continue
         windows = ev._windows(ev.subset(kind, model=None, nominal=False), ev.params(kind))
-        auc = metrics_at(windows, monitor.threshold(0.05)).get("auc_prc") if windows is not None else None
-        ranked.append((-(auc if auc is not None and math.isfinite(auc) else -1.0), kind))
-    best = [kind for _, kind in sorted(ranked)[:2]]
-    return tuple(best + (["deeproad"] if "deeproad" in monitors else []))
+        aucs[kind] = metrics_at(windows, monitor.threshold(0.05)).get("auc_prc") if windows is not None else None
+    return pick_monitors(aucs)
+
+
+def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ...]:
+    """The `best` kinds by AUC-PRC (None or NaN ranks last; ties keep the given order), then 'deeproad' if given."""
+    def key(kind: str) -> float:
+        auc = aucs[kind]
+        return -auc if auc is not None and math.isfinite(auc) else math.inf
+
+    ranked = sorted((k for k in aucs if k != "deeproad"), key=key)
+    return tuple(ranked[:best] + (["deeproad"] if "deeproad" in aucs else []))
 
 
 def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
@@ -102,14 +107,13 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     from selforacle.data.recordings import read_log
     from selforacle.evaluation.study import frame_rate
     from selforacle.monitors.deeproad import display_name_of
+    from selforacle.sdc.grid import count_episodes
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
     kinds = tuple(cfg.closed_loop_monitors or default_monitors(study, monitors))
     missing = [k for k in kinds if k not in monitors]
     if missing:
-        from selforacle.errors import SelfOracleError
-
         raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not among the study's monitors "
                               f"({','.join(monitors)})")
     study.log(f"closed loop ({action}): monitors {', '.join(kinds)} at epsilon "
@@ -127,8 +131,6 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
         log, open_log = read_log(target), read_log(open_root / run.name)
         fps = frame_rate(log)
         open_info = _read_json(open_root / run.name / "run.json")
-        from selforacle.sdc.grid import count_episodes
-
         obes, crashes = count_episodes(log)
         study.store.mark_done(step_key(action, kind, eps, run.name), **{
             **info, "action": action, "kind": kind, "monitor": display_name_of(monitors[kind]), "epsilon": eps,
@@ -142,8 +144,6 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
 
 
 def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
     return json.loads(Path(path).read_text())
 
 

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 from selforacle.errors import UnknownIdError
-from selforacle.healing import HealingPolicy, check_action, limit_speed  # noqa: F401  (limit_speed: old home)
+from selforacle.healing import SLOW_MPH, HealingPolicy, check_action, limit_speed  # noqa: F401  (old imports)
 from selforacle.sim.agents import Agent, make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
