@@ -38,6 +38,7 @@ def test_closed_loop_on_a_finished_study_drives_each_run_again_reports_and_resum
     with ResultsStore(out / "results.sqlite") as store:
         df = results(store)
         keys = set(store.steps()["key"])
+        assert store.step_info("closed-loop-monitors") == {"kinds": ["sae"]}  # the default, kept for resuming
     assert len(df) == 4 and set(df["condition"]) == {"nominal", "fog"} and set(df["epsilon"]) == {0.05, 0.01}
     for row in df.itertuples(index=False):
         rec = run_dir(out, "slow", "sae", row.epsilon, f"dave2-lake-{row.condition}")

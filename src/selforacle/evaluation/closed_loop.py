@@ -32,6 +32,8 @@ if TYPE_CHECKING:
 
 #: Prefix of the closed-loop steps in the results store.
 STEP = "closed-loop"
+#: Store step holding the default monitor choice.
+CHOICE = "closed-loop-monitors"
 MPH_TO_MS = 0.44704
 
 
@@ -92,6 +94,15 @@ def default_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:
     return pick_monitors(aucs)
 
 
+def chosen_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:
+    """`default_monitors`, chosen once and kept in the store, so a resumed study closes the loop with the same."""
+    info = study.store.step_info(CHOICE)
+    if info is None:
+        info = {"kinds": list(default_monitors(study, monitors))}
+        study.store.mark_done(CHOICE, **info)
+    return tuple(info["kinds"])
+
+
 def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ...]:
     """The `best` kinds by AUC-PRC (None or NaN ranks last; ties keep the given order), then 'deeproad' if given."""
     def key(kind: str) -> float:
@@ -111,7 +122,7 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
-    kinds = tuple(cfg.closed_loop_monitors or default_monitors(study, monitors))
+    kinds = tuple(cfg.closed_loop_monitors or chosen_monitors(study, monitors))
     missing = [k for k in kinds if k not in monitors]
     if missing:
         raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not among the study's monitors "
