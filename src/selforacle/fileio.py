@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
+import re
 import uuid
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -12,18 +14,66 @@ from typing import Any
 
 import pandas as pd
 
+#: Longest part of an output's name kept in its temporary name (longer names are cut and given a hash).
+TEMP_NAME_PART = 64
+#: What a temporary name adds to that part at most: ".", ".", pid (7 digits), "-", 6 random, ".tmp".
+TEMP_OVERHEAD = 20
+
+
+def temp_prefix(name: str) -> str:
+    """The start of every temporary name of output `name`: short, so a legal long name stays legal."""
+    if len(name) > TEMP_NAME_PART:
+        name = name[:TEMP_NAME_PART - 9] + "~" + hashlib.sha1(name.encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return f".{name}."
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def remove_stale_temporaries(path: str | os.PathLike, suffix: str = "") -> int:
+    """Delete temporary files of `path` left by writers that were killed (their process is gone); return how many.
+
+    A temporary of a writer that is still running is kept, so concurrent writers never break each other.
+    """
+    path = Path(path)
+    prefix = temp_prefix(path.name)
+    pattern = re.compile(re.escape(prefix) + r"(\d+)-[0-9a-f]{6}\.tmp" + re.escape(suffix) + "$")
+    removed = 0
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return 0
+    for entry in entries:
+        match = pattern.match(entry.name)
+        if match and not _pid_alive(int(match.group(1))):
+            try:
+                os.unlink(entry.path)
+                removed += 1
+            except OSError:
+                pass
+    return removed
+
 
 @contextmanager
 def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
     """Yield a temporary path beside `path`; when the block ends without error, rename it over `path`.
 
     The name is unique per writer (process id and a random part), so processes writing the same file at once
-    never rename each other's half-written file; on an error the temporary file is removed. `suffix` keeps an
-    extension that a writer looks at (e.g. ".png" for matplotlib).
+    never rename each other's half-written file; on an error the temporary file is removed, and temporaries a
+    killed writer left behind are removed at the next write. `suffix` keeps an extension that a writer looks at
+    (e.g. ".png" for matplotlib). The temporary name stays short (see `temp_prefix`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}-{uuid.uuid4().hex[:8]}.tmp{suffix}")
+    remove_stale_temporaries(path, suffix)
+    tmp = path.with_name(f"{temp_prefix(path.name)}{os.getpid()}-{uuid.uuid4().hex[:6]}.tmp{suffix}")
     try:
         yield tmp
         os.replace(tmp, path)
@@ -75,3 +125,38 @@ def load_tagged(path: str | os.PathLike, fmt: str, what: str) -> dict[str, Any]:
     if not isinstance(payload, dict) or payload.get("format") != fmt:
         raise DataError(f"{path} is not a SelfOracle {what} file (expected format {fmt!r})")
     return payload
+
+
+def read_csv_table(path: str | os.PathLike, header_hint: str = "a header line") -> tuple[list[str], list[list[str]], list[int]]:
+    """(header, rows, line numbers) of a CSV file with a header; blank lines skipped, a UTF-8 BOM accepted.
+
+    DataError (naming the file and line) for a missing, unreadable or non-UTF-8 file, an empty one, or a row
+    whose number of fields differs from the header's.
+    """
+    import csv
+
+    from selforacle.errors import DataError
+
+    path = Path(path)
+    rows: list[list[str]] = []
+    lines: list[int] = []
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            reader = csv.reader(fh)
+            header = next(reader, None)
+            for row in reader:
+                if not row or (len(row) == 1 and not row[0].strip()):
+                    continue  # blank line
+                if header is not None and len(row) != len(header):
+                    raise DataError(f"{path}: line {reader.line_num}: {len(row)} fields, the header has {len(header)}")
+                rows.append(row)
+                lines.append(reader.line_num)
+    except FileNotFoundError as exc:
+        raise DataError(f"{path}: no such file") from exc
+    except UnicodeDecodeError as exc:
+        raise DataError(f"{path}: not a UTF-8 text file (byte {exc.start}: {exc.reason})") from exc
+    except (csv.Error, OSError) as exc:
+        raise DataError(f"{path}: cannot read CSV: {exc}") from exc
+    if header is None:
+        raise DataError(f"{path}: empty file (expected {header_hint})")
+    return [c.strip() for c in header], rows, lines

@@ -101,8 +101,12 @@ class GammaFit:
 def fit_gamma(errors: Iterable[float]) -> GammaFit:
     """Fit a gamma distribution (location 0) to nominal errors by maximum likelihood."""
     e = check_errors(errors)
-    shape = gamma_mle_shape(e)
-    scale = float(e.mean() / shape)
+    with np.errstate(over="ignore", invalid="ignore"):
+        shape = gamma_mle_shape(e)
+        scale = float(e.mean() / shape)
+    if not (math.isfinite(shape) and math.isfinite(scale) and shape > 0 and scale > 0):
+        raise DataError(f"cannot fit a gamma to these {e.size} errors (largest {e.max():.3g}): the fit is "
+                        f"shape={shape}, scale={scale}")
     ks = stats.kstest(e, "gamma", args=(shape, 0.0, scale))
     return GammaFit(shape=shape, scale=scale, n=int(e.size), ks_statistic=float(ks.statistic),
                     ks_pvalue=float(ks.pvalue))

@@ -10,6 +10,7 @@ from typing import Any
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.outputs import check_outputs
 
 
 def _stop_on_sigterm() -> None:
@@ -56,6 +57,7 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
     """Drive the Udacity simulator (or `selforacle sim connect`) with AGENT, monitored online."""
     if healing != "none" and monitor_file is None:
         raise click.UsageError("--healing needs --monitor")
+    check_outputs({}, inputs={"--monitor": monitor_file, "--agent": agent}, folders={"--record": record})
     logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     for noisy in ("socketio", "engineio"):  # they log every packet at INFO

@@ -5,6 +5,7 @@ from __future__ import annotations
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.outputs import check_outputs
 
 
 @click.command()
@@ -16,6 +17,7 @@ from selforacle.commands import exits_cleanly
 @exits_cleanly
 def demo(out: str, workers: int, monitor_only: bool) -> None:
     """Run the quick study end to end (simulator, driving models, monitors, evaluation) and print the report."""
+    check_outputs({}, folders={"--out": out})
     if monitor_only:
         from selforacle.demo import run_monitor_demo
 

@@ -13,6 +13,7 @@ from pathlib import Path
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.outputs import check_outputs
 
 #: Columns of the `--windows` CSV, in order.
 WINDOW_CSV_COLUMNS: tuple[str, ...] = (
@@ -67,6 +68,8 @@ def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, hea
     from selforacle.evaluation.scores_io import read_scores
     from selforacle.fileio import atomic_write_csv, atomic_write_json
 
+    check_outputs({"--json": json_out, "--windows": windows_out},
+                  inputs={"SCORES_CSV": scores_csv, "--monitor": monitor_file})
     theta, k = resolve_threshold(threshold, epsilon, monitor_file, filter_k)
     scores = read_scores(scores_csv)
     metrics, windows = evaluate_scores(scores, theta, window=window, reaction=reaction, healing=healing,
@@ -121,6 +124,7 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         options["conditions"] = parse_list(conditions, CONDITIONS, "condition")
     if laps:
         options["laps"] = laps
+    check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
     report = run_study(config, log=lambda text: click.echo(text, err=True))
     click.echo(f"report: {report}")

@@ -10,16 +10,12 @@ import click
 
 from selforacle.commands import exits_cleanly
 from selforacle.errors import DataError
+from selforacle.outputs import check_outputs, existing_folders
 
 EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
 
 
-def _existing_dirs(dirs: tuple[str, ...]) -> list[Path]:
-    paths = [Path(d) for d in dirs]
-    for p in paths:
-        if not p.is_dir():
-            raise DataError(f"recording folder not found: {p}")
-    return paths
+DATA_HELP = "Recording folder(s); several may follow one --data, or repeat --data."
 
 
 @click.group()
@@ -29,7 +25,8 @@ def monitor() -> None:
 
 @monitor.command()
 @click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm (deeproad when installed).")
-@click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
+@click.option("--data", "data", required=True, multiple=True, help=DATA_HELP + " Nominal driving.")
+@click.argument("more_data", nargs=-1, type=click.Path())
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
 @click.option("--samples-per-epoch", type=click.IntRange(min=1), default=None,
@@ -53,12 +50,14 @@ def monitor() -> None:
 @click.option("--pca-frames", type=click.IntRange(min=10), default=None,
               help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
 @exits_cleanly
-def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
+def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
           vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
     """Train a monitor on nominal recordings and fit its gamma threshold."""
     from selforacle.monitors import make
     from selforacle.monitors.pipeline import load_training_frames
 
+    dirs = existing_folders((*data, *more_data))
+    check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
     params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k}
     if epochs is not None:
         params["epochs"] = epochs
@@ -74,7 +73,7 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
         raise DataError("--vgg-weights, --deeproad-standin, --deeproad-input, --score-stride and --pca-frames "
                         "apply to --kind deeproad only")
     model = make(kind, **params)
-    loaded = load_training_frames(model, _existing_dirs(data), side_cameras=side_cameras, skip_bad=skip_bad)
+    loaded = load_training_frames(model, dirs, side_cameras=side_cameras, skip_bad=skip_bad)
     for folder, report in loaded.reports.items():
         click.echo(f"{folder}: {report.summary()}", err=True)
     model.fit(loaded.frames, loaded.groups, extra_training=loaded.side, progress=True)
@@ -85,20 +84,23 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
 
 @monitor.command()
 @click.option("--monitor", "monitor_file", required=True, type=click.Path(dir_okay=False), help="Monitor file.")
-@click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) to score.")
+@click.option("--data", "data", required=True, multiple=True, help=DATA_HELP)
+@click.argument("more_data", nargs=-1, type=click.Path())
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="SCORES.csv to write.")
 @click.option("--epsilon", type=EPSILON, default=0.05, show_default=True, help="False-alarm rate of the alarm column.")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None, help="Moving-average length (default: stored).")
 @click.option("--skip-bad", is_flag=True, help="Leave missing or corrupt frames unscored instead of failing.")
 @exits_cleanly
-def score(monitor_file, data, out, epsilon, filter_k, skip_bad) -> None:
+def score(monitor_file, data, more_data, out, epsilon, filter_k, skip_bad) -> None:
     """Score every centre frame of the recordings; one CSV row per frame, in recording order."""
     from selforacle.fileio import atomic_write_csv
     from selforacle.monitors import load_monitor
     from selforacle.monitors.pipeline import score_recordings
 
+    dirs = existing_folders((*data, *more_data))
+    check_outputs({"--out": out}, inputs={"--monitor": monitor_file}, recordings=dirs)
     model = load_monitor(monitor_file)
-    table, reports = score_recordings(model, _existing_dirs(data), epsilon=epsilon, filter_k=filter_k,
+    table, reports = score_recordings(model, dirs, epsilon=epsilon, filter_k=filter_k,
                                       skip_bad=skip_bad)
     for folder, report in reports.items():
         if report.skipped:
@@ -142,30 +144,52 @@ def info(monitor_file, as_json) -> None:
 @click.option("--json", "json_out", required=True, type=click.Path(dir_okay=False), help="Where to write the fit.")
 @exits_cleanly
 def threshold(losses_csv, epsilon, column, json_out) -> None:
-    """Fit a gamma (location 0) to a column of nominal errors; write shape, scale, threshold, epsilon as JSON."""
-    import pandas as pd
+    """Fit a gamma (location 0) to a column of nominal errors; write shape, scale, threshold, epsilon as JSON.
 
+    Empty cells (frames `monitor score --skip-bad` left unscored) are skipped and counted, as `evaluate` does.
+    """
     from selforacle.fileio import atomic_write_json
     from selforacle.threshold import fit_gamma
 
+    check_outputs({"--json": json_out}, inputs={"LOSSES_CSV": losses_csv})
     path = Path(losses_csv)
-    if not path.is_file():
-        raise DataError(f"file not found: {path}")
+    values, unscored = read_loss_column(path, column)
     try:
-        table = pd.read_csv(path, dtype=str, keep_default_na=False)
-    except pd.errors.EmptyDataError:
-        raise DataError(f"{path} is empty") from None
-    if column not in table.columns:
-        raise DataError(f"{path} has no column {column!r}; columns: {', '.join(table.columns) or '(none)'}")
-    cells = table[column].str.strip()
-    values = pd.to_numeric(cells, errors="coerce")
-    bad = values.isna() | ~values.map(lambda v: math.isfinite(v) if v == v else False)
-    if len(values) == 0:
-        raise DataError(f"{path} has no rows")
-    if bad.any():
-        i = int(bad.to_numpy().argmax())
-        raise DataError(f"{path}, row {i + 1}: {column!r} is not a finite number: {cells.iloc[i]!r}")
-    fit = fit_gamma(values.to_numpy())
-    result = {"shape": fit.shape, "scale": fit.scale, "threshold": fit.threshold(epsilon), "epsilon": epsilon}
+        fit = fit_gamma(values)
+    except DataError as exc:
+        raise DataError(f"{path}: {exc}") from None
+    theta = fit.threshold(epsilon)
+    if not math.isfinite(theta):
+        raise DataError(f"{path}: theta at epsilon={epsilon:g} is {theta} (epsilon too small for this gamma fit); "
+                        "use a larger --epsilon")
+    result = {"shape": fit.shape, "scale": fit.scale, "threshold": theta, "epsilon": epsilon}
     atomic_write_json(json_out, result)
-    click.echo(f"{fit.describe()}; theta={result['threshold']:.6g} at epsilon={epsilon}")
+    skipped = f"; {unscored} unscored (empty) cells skipped" if unscored else ""
+    click.echo(f"{fit.describe()}; theta={theta:.6g} at epsilon={epsilon}{skipped}")
+
+
+def read_loss_column(path: Path, column: str) -> tuple[list[float], int]:
+    """The finite numbers of one CSV column and how many of its cells were empty (unscored frames)."""
+    from selforacle.fileio import read_csv_table
+
+    names, rows, lines = read_csv_table(path, f"a header with a {column!r} column")
+    if column not in names:
+        raise DataError(f"{path} has no column {column!r}; columns: {', '.join(names) or '(none)'}")
+    at = names.index(column)
+    values: list[float] = []
+    unscored = 0
+    for row, line in zip(rows, lines, strict=True):
+        cell = row[at].strip()
+        if not cell:
+            unscored += 1
+            continue
+        try:
+            value = float(cell)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            raise DataError(f"{path}, line {line}: {column!r} is not a finite number: {cell[:40]!r}")
+        values.append(value)
+    if not values:
+        raise DataError(f"{path} has no scored rows" + (f" ({unscored} empty cells)" if unscored else ""))
+    return values, unscored

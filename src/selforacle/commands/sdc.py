@@ -8,7 +8,7 @@ from pathlib import Path
 import click
 
 from selforacle.commands import exits_cleanly
-from selforacle.errors import DataError
+from selforacle.outputs import check_outputs, existing_folders
 
 MODEL_NAMES = ("dave2", "epoch", "chauffeur")
 
@@ -44,10 +44,8 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
     """Train a driving model on recordings (centre camera, optionally left/right) and write its weights."""
     from selforacle.sdc.training import DEFAULT_EPOCHS, TrainingConfig, train_and_save
 
-    dirs = [Path(d) for d in (*data, *more_data)]
-    for d in dirs:
-        if not d.is_dir():
-            raise DataError(f"recording folder not found: {d}")
+    dirs = existing_folders((*data, *more_data))
+    check_outputs({"--out": out}, recordings=dirs)
     if sequence_length is not None and name != "chauffeur":
         raise click.UsageError("--sequence-length applies to chauffeur only")
     cfg = TrainingConfig(epochs=epochs or DEFAULT_EPOCHS[name], seed=seed, patience=patience,

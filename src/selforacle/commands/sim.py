@@ -7,6 +7,7 @@ import json
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.outputs import check_outputs
 
 TRACK_HELP = "lake, jungle or mountain"
 CONDITION_HELP = "nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, daynight+fog"
@@ -37,6 +38,7 @@ def sim() -> None:
 def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: bool) -> None:
     """Training mode: the expert drives LAPS nominal laps; all three cameras are recorded."""
     _check_names(track)
+    check_outputs({}, folders={"--out": out})
     from selforacle.sim.runner import collect as collect_laps
 
     for s in collect_laps(track, laps, out, direction=direction, seed=seed, progress=not quiet):
@@ -73,6 +75,8 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
     _check_names(track, condition)
     if healing != "none" and monitor is None:
         raise click.UsageError("--healing needs --monitor")
+    check_outputs({}, inputs={"--monitor": monitor, "--agent": agent},
+                  folders={"--out": out})
     oracle = None
     if monitor is not None:
         from selforacle.monitors import load_monitor
@@ -105,6 +109,7 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
 def preview(track: str, condition: str, out: str, direction: str, period: float, seed: int) -> None:
     """Write a contact sheet of 8 frames across one intensity cycle."""
     _check_names(track, condition)
+    check_outputs({"--out": out})
     from selforacle.sim.preview import write_preview
 
     path = write_preview(track, condition, out, direction=direction, period_s=period, seed=seed, scale=0.75)

@@ -7,7 +7,6 @@ or an infinite value is an error, so that a broken scorer cannot pass for an uns
 
 from __future__ import annotations
 
-import csv
 import os
 from pathlib import Path
 
@@ -15,6 +14,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import DataError
+from selforacle.fileio import read_csv_table
 
 #: Columns SCORES.csv must have (`run` is optional: without it all rows are one run).
 REQUIRED_COLUMNS: tuple[str, ...] = ("frame", "misbehaviour", "loss")
@@ -139,30 +139,9 @@ def check_scores(df: pd.DataFrame, *, lines: np.ndarray | None = None) -> pd.Dat
 def read_scores(path: str | os.PathLike) -> pd.DataFrame:
     """Read SCORES.csv (header, columns run (optional), frame, misbehaviour, loss, any others ignored) and validate."""
     path = Path(path)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            reader = csv.reader(fh)
-            header = next(reader, None)
-            rows: list[list[str]] = []
-            lines: list[int] = []
-            for row in reader:
-                if not row or (len(row) == 1 and not row[0].strip()):
-                    continue  # blank line
-                if header is not None and len(row) != len(header):
-                    raise DataError(f"line {reader.line_num}: {len(row)} fields, the header has {len(header)}")
-                rows.append(row)
-                lines.append(reader.line_num)
-    except FileNotFoundError as exc:
-        raise DataError(f"{path}: no such file") from exc
-    except (csv.Error, UnicodeDecodeError, OSError) as exc:
-        raise DataError(f"{path}: cannot read CSV: {exc}") from exc
-    except DataError as exc:
-        raise DataError(f"{path}: {exc}") from exc
-    if header is None:
-        raise DataError(f"{path}: empty file (expected a header with run,frame,misbehaviour,loss)")
+    names, rows, lines = read_csv_table(path, "a header with run,frame,misbehaviour,loss")
     if not rows:
         raise DataError(f"{path}: no data rows after the header")
-    names = [c.strip() for c in header]
     repeated = sorted({c for c in names if names.count(c) > 1})
     if repeated:
         raise DataError(f"{path}: line 1: repeated column name(s) {', '.join(repeated)}")
