@@ -10,8 +10,10 @@ from selforacle.monitors.registry import kinds, make, register, spec
 def load_monitor(path: str | os.PathLike):
     """Load a fitted monitor from its file (safely: no code in the file can run)."""
     from selforacle.monitors.base import read_monitor_file
+    from selforacle.monitors.validation import validate_payload
 
     payload = read_monitor_file(path)
+    validate_payload(path, payload)
     return spec(payload["kind"]).load().from_payload(payload)
 
 

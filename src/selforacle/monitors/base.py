@@ -167,6 +167,13 @@ class Monitor(ABC):
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what `_state_dict` returned."""
 
+    def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
+        """Check a loaded file's state against these parameters before `_load_state_dict` builds anything.
+
+        Raise `selforacle.monitors.validation.MonitorFileError`; see `validation.check_tensors`.
+        """
+        return None
+
     def stream(self) -> FrameStream:
         """A fresh online scorer that takes raw frames one at a time."""
         self._check_fitted()
@@ -273,13 +280,14 @@ class Monitor(ABC):
         monitor.thresholds_ = {float(e): float(t) for e, t in payload["thresholds"]}
         monitor.filter_k_ = int(payload["filter_k"])
         monitor.training_ = dict(payload["training"])
+        monitor.format_version_ = int(payload.get("format_version", FORMAT_VERSION))
         return monitor
 
     def info(self) -> dict[str, Any]:
         """What `selforacle monitor info` prints."""
         self._check_fitted()
         return {
-            "kind": self.kind, "format_version": FORMAT_VERSION, "params": self.get_params(),
+            "kind": self.kind, "format_version": getattr(self, "format_version_", FORMAT_VERSION), "params": self.get_params(),
             "preprocessing": self.preprocessing.to_dict(), "training": self.training_,
             "gamma": self.gamma_.to_dict(), "gamma_fit": self.gamma_.describe(),
             "thresholds": self.thresholds_, "filter_k": self.filter_k_,
@@ -289,7 +297,10 @@ class Monitor(ABC):
 def read_monitor_file(path: str | os.PathLike) -> dict[str, Any]:
     """Load a monitor file safely (no code runs: weights_only=True) and check its format and version."""
     payload = load_tagged(path, FORMAT, "monitor")
-    if int(payload.get("format_version", 0)) > FORMAT_VERSION:
+    version = payload.get("format_version", 0)
+    if isinstance(version, bool) or not isinstance(version, int):
+        raise DataError(f"{path}: field 'format_version': must be an integer, got {version!r:.40}")
+    if version > FORMAT_VERSION:
         raise DataError(f"{path} has format version {payload['format_version']}; this SelfOracle reads up to "
                         f"{FORMAT_VERSION}: upgrade selforacle")
     return payload

@@ -20,6 +20,7 @@ then carries a scored frame's error over the unscored ones (k is at least N).
 from __future__ import annotations
 
 import math
+import os
 import time
 from typing import Any, ClassVar
 
@@ -352,6 +353,25 @@ class DeepRoad(Monitor):
             "explained_variance_ratio": list(self.explained_variance_ratio_),
             "points": torch.from_numpy(self.points_), "k": int(self.k_),
         }
+
+    def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
+        """VGG19 tensors, PCA of the feature length, k-NN points in the PCA space, 1 <= k <= points."""
+        from selforacle.monitors.validation import MonitorFileError, check_tensors, meta_state_dict
+
+        check_tensors(path, "state.vgg", state.get("vgg"), meta_state_dict(lambda: VGG19Features().features))
+        dim = feature_dim(self.height, self.width)
+        points = state.get("points")
+        n = points.shape[0] if isinstance(points, torch.Tensor) and points.ndim == 2 else 0
+        arrays = {k: state.get(k) for k in ("pca_mean", "pca_components", "points")}
+        shapes = {"pca_mean": torch.empty(dim, device="meta"), "points": torch.empty(n, N_COMPONENTS, device="meta"),
+                  "pca_components": torch.empty(N_COMPONENTS, dim, device="meta")}
+        check_tensors(path, "state", arrays, shapes)
+        k = state.get("k")
+        if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= max(n, 1) or n == 0:
+            raise MonitorFileError(f"{path}: field 'state.k': {k!r:.40} must be an integer in [1, {n}] (points: {n})")
+        ratios = state.get("explained_variance_ratio")
+        if not isinstance(ratios, list | tuple) or not all(isinstance(v, int | float) for v in ratios):
+            raise MonitorFileError(f"{path}: field 'state.explained_variance_ratio': must be a list of numbers")
 
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         net = VGG19Features()

@@ -6,6 +6,7 @@ override how batches are formed. Prepared uint8 frames are converted to float [0
 
 from __future__ import annotations
 
+import os
 from abc import abstractmethod
 from typing import Any
 
@@ -163,6 +164,12 @@ class ReconstructorMonitor(Monitor):
 
     def _state_dict(self) -> dict[str, Any]:
         return {"net": self.net_.state_dict()}
+
+    def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
+        """The stored network's tensors must be those these parameters build (checked on the meta device)."""
+        from selforacle.monitors.validation import check_tensors, meta_state_dict
+
+        check_tensors(path, "state.net", state.get("net"), meta_state_dict(self.build_network))
 
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         self.net_ = self.build_network()
