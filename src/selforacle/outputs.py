@@ -85,12 +85,16 @@ def check_writable(path: PathLike, *, what: str, folder: bool = False) -> Path:
 
 
 def existing_folders(dirs: Iterable[PathLike], what: str = "recording folder") -> list[Path]:
-    """The folders as Paths; DataError for one that is missing (or whose name is too long to exist)."""
+    """The folders as Paths; DataError for one that is missing (or whose name is too long to exist) or repeated."""
     paths = [Path(d) for d in dirs]
+    seen: set[Path] = set()
     for p in paths:
+        shown = str(p) if len(str(p)) <= 200 else str(p)[:200] + "..."
         if not _is_dir(p):
-            shown = str(p) if len(str(p)) <= 200 else str(p)[:200] + "..."
             raise DataError(f"{what} not found: {shown}")
+        if _absolute(p) in seen:
+            raise DataError(f"{what} {shown} is given twice")
+        seen.add(_absolute(p))
     return paths
 
 

@@ -37,6 +37,10 @@ OPTIONAL_NUMBERS: dict[str, str] = {
 OPTIONAL_TEXT: tuple[str, ...] = ("track", "condition", "direction")
 #: Largest text field accepted [characters].
 MAX_TEXT_CHARS = 64
+#: Largest magnitude of a numeric field; larger values are malformed (1e200 mph would overflow the throttle rule).
+MAX_MAGNITUDE = 1e6
+#: Tighter bounds of some fields: simulator name -> largest magnitude.
+FIELD_MAGNITUDE: dict[str, float] = {"steering_angle": 100.0, "throttle": 100.0, "speed": 1000.0, "brake": 100.0}
 
 
 class BridgeError(SelfOracleError):
@@ -75,6 +79,9 @@ def _number(data: Mapping[str, Any], key: str) -> float:
         raise PacketError(f"field {key!r} is not a number: {str(value)[:40]!r}") from None
     if not math.isfinite(number):
         raise PacketError(f"field {key!r} is not finite: {str(value)[:40]!r}")
+    limit = FIELD_MAGNITUDE.get(key, MAX_MAGNITUDE)
+    if abs(number) > limit:
+        raise PacketError(f"field {key!r} is out of range: {str(value)[:40]!r} (magnitude at most {limit:g})")
     return number
 
 

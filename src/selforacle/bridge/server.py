@@ -37,9 +37,9 @@ from selforacle.oracle import HEALING, SLOW_MPH
 
 log = logging.getLogger("selforacle.bridge")
 
-#: Malformed packets logged one by one before logging only every `LOG_EVERY`-th (so a flood cannot fill a disk).
-LOG_FIRST = 10
-LOG_EVERY = 100
+#: A recurring problem (malformed packets, frames that fail) is logged at most once per this many seconds, with
+#: a count of those in between, so a flood cannot fill a disk.
+LOG_INTERVAL_S = 1.0
 
 #: Largest socket.io message accepted over HTTP polling [bytes] (a telemetry packet is ~20-40 kB).
 MAX_MESSAGE_BYTES = 4_000_000
@@ -80,6 +80,28 @@ class BridgeStats:
         return out
 
 
+class ThrottledLog:
+    """Log a recurring problem at most once per `interval` seconds, saying how many occurred since the last line."""
+
+    def __init__(self, interval: float = LOG_INTERVAL_S, clock: Callable[[], float] = time.monotonic) -> None:
+        self.interval = interval
+        self.clock = clock
+        self.last = -math.inf
+        self.unlogged = 0
+
+    def __call__(self, level: int, message: str, *args: Any, exc_info: bool = False) -> bool:
+        """Log `message % args` unless a line was logged less than `interval` ago; True when logged."""
+        now = self.clock()
+        if now - self.last < self.interval:
+            self.unlogged += 1
+            return False
+        if self.unlogged:
+            message, args = message + " (%d more since the last report)", (*args, self.unlogged)
+        self.last, self.unlogged = now, 0
+        log.log(level, message, *args, exc_info=exc_info)
+        return True
+
+
 class Bridge:
     """Serve one simulator: telemetry in, steering/throttle/brake/confidence/loss out.
 
@@ -113,6 +135,8 @@ class Bridge:
         self.healing_on = False
         self.defer_record = defer_record
         self._pending: tuple[Any, ...] | None = None
+        self._log_malformed = ThrottledLog()
+        self._log_error = ThrottledLog()
 
     def reset(self) -> None:
         """Start a new stream: forget the agent's history, the oracle's window and the healing state."""
@@ -146,7 +170,8 @@ class Bridge:
             command = self._drive(telemetry)
         except Exception as exc:  # a model or disk error must not stop the server
             self.stats.errors += 1
-            log.exception("cannot serve frame %d: %s", self.stats.frames, exc)
+            self._log_error(logging.ERROR, "cannot serve frame %d (error #%d): %s", self.stats.frames,
+                            self.stats.errors, exc, exc_info=True)
             command = SAFE_COMMAND
         self.stats.frames += 1
         payload = encode_steer(command, self.max_laps)
@@ -156,9 +181,8 @@ class Bridge:
 
     def _malformed(self, reason: str) -> None:
         self.stats.malformed += 1
-        n = self.stats.malformed
-        if n <= LOG_FIRST or n % LOG_EVERY == 0:
-            log.warning("malformed telemetry #%d answered with steering 0, throttle 0: %s", n, reason)
+        self._log_malformed(logging.WARNING, "malformed telemetry #%d answered with steering 0, throttle 0: %s",
+                            self.stats.malformed, reason)
 
     def _drive(self, telemetry: Any) -> Command:
         step = self.oracle.step(telemetry.image) if self.oracle is not None else None

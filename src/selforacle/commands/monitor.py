@@ -103,7 +103,7 @@ def score(monitor_file, data, more_data, out, epsilon, filter_k, skip_bad) -> No
     table, reports = score_recordings(model, dirs, epsilon=epsilon, filter_k=filter_k,
                                       skip_bad=skip_bad)
     for folder, report in reports.items():
-        if report.skipped:
+        if report.skipped or report.notes:
             click.echo(f"{folder}: {report.summary()}", err=True)
     atomic_write_csv(out, table)
     click.echo(f"wrote {out}: {len(table)} frames, {int(table['alarm'].sum())} with alarm at epsilon={epsilon}")

@@ -34,6 +34,8 @@ MONITOR_COLUMNS: tuple[str, ...] = ("loss", "score", "alarm")
 LOG_NAME = "driving_log.csv"
 IMAGE_DIR = "IMG"
 NUMERIC_COLUMNS = ("steering", "throttle", "brake", "speed")
+#: (height, width) of the simulator's camera frames; other sizes are resized by the preprocessing (and reported).
+CAMERA_SIZE = (160, 320)
 
 
 @dataclass
@@ -42,11 +44,14 @@ class LoadReport:
 
     loaded: int = 0
     skipped: list[tuple[int, str, str]] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
 
     def summary(self) -> str:
         text = f"{self.loaded} frames loaded"
         if self.skipped:
             text += f", {len(self.skipped)} skipped (first: row {self.skipped[0][0]}: {self.skipped[0][2]})"
+        for note in self.notes:
+            text += f"; {note}"
         return text
 
 
@@ -56,6 +61,8 @@ class Recording:
 
     root: Path
     log: pd.DataFrame
+    #: Warnings about the log (counted, e.g. empty driving values read as 0); `load_frames` reports them.
+    notes: list[str] = field(default_factory=list)
 
     @property
     def name(self) -> str:
@@ -70,7 +77,13 @@ class Recording:
 
 
 def _looks_like_header(first_row: Sequence[str]) -> bool:
-    return bool(first_row) and first_row[0].strip().lower() == "center"
+    """A header names the 'center' column somewhere (a data row has an image path there, never that word)."""
+    return any(c.strip().lower() == "center" for c in first_row)
+
+
+def _column_name(cell: str) -> str:
+    name = cell.strip()
+    return name.lower() if name.lower() in UDACITY_COLUMNS else name
 
 
 def resolve_image(root: Path, raw: str) -> Path | None:
@@ -92,7 +105,9 @@ def read_log(root: str | os.PathLike) -> pd.DataFrame:
     """Parse `driving_log.csv` of a recording folder into a DataFrame with the Udacity columns first.
 
     Adds `center_path`, `left_path`, `right_path` (resolved, or None) and `row` (0-based data row of the CSV).
-    Raises DataError for a missing folder or log, an empty log, or non-numeric driving values.
+    A header may come in any column order; a UTF-8 BOM is ignored. Empty driving values are read as 0 and
+    counted in `log.attrs["notes"]`. Raises DataError for a missing folder or log, an empty log, a row that
+    lacks Udacity fields, or non-numeric driving values.
     """
     root = Path(root)
     log_path = root / LOG_NAME
@@ -100,12 +115,15 @@ def read_log(root: str | os.PathLike) -> pd.DataFrame:
         raise DataError(f"recording folder not found: {root}")
     if not log_path.is_file():
         raise DataError(f"no {LOG_NAME} in recording folder {root}")
-    text = log_path.read_text(encoding="utf-8", errors="replace")
+    text = log_path.read_text(encoding="utf-8-sig", errors="replace")
     rows = [r for r in csv.reader(io.StringIO(text), skipinitialspace=True) if any(c.strip() for c in r)]
     if not rows:
         raise DataError(f"{log_path} is empty")
     if _looks_like_header(rows[0]):
-        header = [c.strip() for c in rows[0]]
+        header = [_column_name(c) for c in rows[0]]
+        repeated = sorted({c for c in header if header.count(c) > 1})
+        if repeated:
+            raise DataError(f"{log_path}: the header repeats column(s) {', '.join(repeated)}")
         rows = rows[1:]
     else:
         width = max(len(r) for r in rows)
@@ -114,7 +132,10 @@ def read_log(root: str | os.PathLike) -> pd.DataFrame:
         header = list(UDACITY_COLUMNS) + [f"extra_{i}" for i in range(width - len(UDACITY_COLUMNS))]
     if not rows:
         raise DataError(f"{log_path} has a header but no frames")
+    needed = max((header.index(c) for c in UDACITY_COLUMNS if c in header), default=0) + 1
     for i, r in enumerate(rows):
+        if len(r) < needed:
+            raise DataError(f"{log_path}, row {i + 1}: {len(r)} fields, the driving columns need {needed}")
         if len(r) < len(header):
             r.extend([""] * (len(header) - len(r)))
         elif len(r) > len(header):
@@ -122,8 +143,13 @@ def read_log(root: str | os.PathLike) -> pd.DataFrame:
     log = pd.DataFrame(rows, columns=header)
     for col in log.columns:
         log[col] = log[col].str.strip()
+    notes = []
     for col in NUMERIC_COLUMNS:
         if col in log:
+            empty = int((log[col] == "").sum())
+            if empty:
+                notes.append(f"{empty} empty {col!r} cell(s) read as 0 (first: row "
+                             f"{int(np.flatnonzero((log[col] == '').to_numpy())[0]) + 1})")
             values = pd.to_numeric(log[col].replace("", "0"), errors="coerce")
             bad = values.isna() | ~np.isfinite(values.to_numpy(dtype=float, na_value=np.nan))
             if bad.any():
@@ -142,13 +168,15 @@ def read_log(root: str | os.PathLike) -> pd.DataFrame:
         cells = log[cam] if cam in log else pd.Series([""] * len(log))
         log[f"{cam}_path"] = [resolve_image(root, c) for c in cells]
     log["row"] = np.arange(len(log))
+    log.attrs["notes"] = notes
     return log
 
 
 def read_recording(root: str | os.PathLike) -> Recording:
     """Open a recording folder (see `read_log`)."""
     root = Path(root)
-    return Recording(root=root, log=read_log(root))
+    log = read_log(root)
+    return Recording(root=root, log=log, notes=list(log.attrs.get("notes", [])))
 
 
 def decode_image(path: Path) -> np.ndarray:
@@ -171,36 +199,48 @@ def load_frames(
 
     Returns (frames, kept_rows, report): `frames` stacks the transformed images, `kept_rows` are the log rows
     they belong to. A missing or corrupt image raises DataError naming the file and row, unless `skip_bad`,
-    in which case it is counted in `report.skipped`. Applying `transform` per image (e.g. crop and resize)
+    in which case it is counted in `report.skipped`. So is an image that `transform` refuses (too small to crop)
+    or whose size differs from the first frame's. Applying `transform` per image (e.g. crop and resize)
     keeps peak memory at the size of the result, not of the raw frames.
     """
     paths = recording.paths(camera)
     cells = list(recording.log[camera]) if camera in recording.log else [""] * len(paths)
     selected = list(range(len(paths))) if rows is None else list(rows)
-    report = LoadReport()
+    report = LoadReport(notes=list(recording.notes))
 
-    def work(i: int) -> tuple[int, np.ndarray | None, str]:
+    def work(i: int) -> tuple[int, np.ndarray | None, str, tuple[int, ...]]:
         path = paths[i]
         if path is None:
-            return i, None, f"image not found: {cells[i] or '(empty cell)'}"
+            return i, None, f"image not found: {cells[i] or '(empty cell)'}", ()
         try:
             image = decode_image(path)
         except Exception as exc:  # PIL raises many types for corrupt files
-            return i, None, f"cannot decode {path}: {exc}"
-        return i, (transform(image) if transform else image), ""
+            return i, None, f"cannot decode {path}: {exc}", ()
+        try:
+            return i, (transform(image) if transform else image), "", image.shape
+        except DataError as exc:
+            return i, None, f"{path} ({image.shape[1]}x{image.shape[0]}): {exc}", image.shape
 
     n_workers = workers or min(8, (os.cpu_count() or 2) * 2)
     kept: list[int] = []
     out: list[np.ndarray] = []
+    size: tuple[int, ...] = ()
     with ThreadPoolExecutor(max_workers=n_workers) as pool:
-        for i, image, why in pool.map(work, selected):
+        for i, image, why, shape in pool.map(work, selected):
+            if image is not None and size and shape != size:
+                image, why = None, (f"{paths[i]} is {shape[1]}x{shape[0]}, the recording's first frame "
+                                    f"{size[1]}x{size[0]}")
             if image is None:
                 if not skip_bad:
                     raise DataError(f"{recording.root / LOG_NAME}, row {i + 1}, {camera} image: {why}")
                 report.skipped.append((i + 1, str(paths[i] or cells[i]), why))
                 continue
+            size = size or shape
             kept.append(i)
             out.append(image)
+    if size and tuple(size[:2]) != CAMERA_SIZE:
+        report.notes.append(f"{camera} frames are {size[1]}x{size[0]}, not the simulator's "
+                            f"{CAMERA_SIZE[1]}x{CAMERA_SIZE[0]}: resized by the preprocessing")
     report.loaded = len(out)
     if not out:
         raise DataError(f"no loadable {camera} frames in {recording.root}")

@@ -170,7 +170,7 @@ class Monitor(ABC):
     def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
         """Check a loaded file's state against these parameters before `_load_state_dict` builds anything.
 
-        Raise `selforacle.monitors.validation.MonitorFileError`; see `validation.check_tensors`.
+        Raise `selforacle.filecheck.FileContentError`; see `filecheck.check_tensors`.
         """
         return None
 

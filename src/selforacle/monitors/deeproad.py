@@ -356,7 +356,7 @@ class DeepRoad(Monitor):
 
     def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
         """VGG19 tensors, PCA of the feature length, k-NN points in the PCA space, 1 <= k <= points."""
-        from selforacle.monitors.validation import MonitorFileError, check_tensors, meta_state_dict
+        from selforacle.filecheck import FileContentError, check_tensors, meta_state_dict
 
         check_tensors(path, "state.vgg", state.get("vgg"), meta_state_dict(lambda: VGG19Features().features))
         dim = feature_dim(self.height, self.width)
@@ -368,10 +368,10 @@ class DeepRoad(Monitor):
         check_tensors(path, "state", arrays, shapes)
         k = state.get("k")
         if isinstance(k, bool) or not isinstance(k, int) or not 1 <= k <= max(n, 1) or n == 0:
-            raise MonitorFileError(f"{path}: field 'state.k': {k!r:.40} must be an integer in [1, {n}] (points: {n})")
+            raise FileContentError(f"{path}: field 'state.k': {k!r:.40} must be an integer in [1, {n}] (points: {n})")
         ratios = state.get("explained_variance_ratio")
         if not isinstance(ratios, list | tuple) or not all(isinstance(v, int | float) for v in ratios):
-            raise MonitorFileError(f"{path}: field 'state.explained_variance_ratio': must be a list of numbers")
+            raise FileContentError(f"{path}: field 'state.explained_variance_ratio': must be a list of numbers")
 
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         net = VGG19Features()

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from selforacle.data.recordings import LoadReport, load_frames, read_recording
+from selforacle.data.recordings import LoadReport, Recording, load_frames, read_recording
 from selforacle.errors import DataError
 from selforacle.filters import causal_mean
 from selforacle.monitors.base import Monitor
@@ -45,8 +45,10 @@ def load_training_frames(
     for g, d in enumerate(dirs):
         rec = read_recording(d)
         lo, hi = (int(round(len(rec) * f)) for f in fraction)
-        rows = range(lo, hi)
+        rows = unique_rows(rec, range(lo, hi))
         f, _, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad, rows=rows)
+        if len(rows) < hi - lo:
+            report.notes.append(f"{hi - lo - len(rows)} duplicated row(s) (same centre image) left out of training")
         reports[str(d)] = report
         frames.append(f)
         groups.append(np.full(len(f), g, dtype=np.int64))
@@ -58,6 +60,20 @@ def load_training_frames(
                     side.append(s)
     return TrainingFrames(np.concatenate(frames), np.concatenate(groups), np.concatenate(side) if side else None,
                           reports)
+
+
+def unique_rows(rec: Recording, rows: Sequence[int]) -> list[int]:
+    """`rows` without those repeating an earlier row's centre image: a duplicate in the training part would also
+    land in the calibration split and leak a training frame into the threshold fit."""
+    seen: set[str] = set()
+    kept = []
+    for i in rows:
+        path = rec.log["center_path"].iloc[i]
+        key = str(path) if path is not None else f"row {i}"
+        if key not in seen:
+            seen.add(key)
+            kept.append(i)
+    return kept
 
 
 def score_recording(

@@ -16,6 +16,7 @@ from torch import nn
 from tqdm.auto import tqdm
 
 from selforacle.data.augmentation import Augmenter
+from selforacle.errors import DataError
 from selforacle.monitors.base import Monitor
 
 SCORE_BATCH = 256
@@ -126,7 +127,9 @@ class ReconstructorMonitor(Monitor):
         optimiser = torch.optim.Adam(self.net_.parameters(), lr=self.learning_rate, fused=True)
         items = self.training_items(groups)
         if len(items) == 0:
-            raise ValueError("no training items (sequences too short for the context length?)")
+            longest = int(np.unique(groups, return_counts=True)[1].max())
+            raise DataError(f"no training items: {self.kind} needs a recording with more than {self.context_frames}"
+                            f" training frames after the calibration split; the longest has {longest}")
         rng = np.random.default_rng(self.seed)
         augmenter = Augmenter(p=0.6, seed=self.seed) if self.augment else None
         # samples_per_epoch bounds the cost of an epoch on large data: each epoch draws that many items afresh
@@ -167,7 +170,7 @@ class ReconstructorMonitor(Monitor):
 
     def _check_state(self, path: str | os.PathLike, state: dict[str, Any]) -> None:
         """The stored network's tensors must be those these parameters build (checked on the meta device)."""
-        from selforacle.monitors.validation import check_tensors, meta_state_dict
+        from selforacle.filecheck import check_tensors, meta_state_dict
 
         check_tensors(path, "state.net", state.get("net"), meta_state_dict(self.build_network))
 

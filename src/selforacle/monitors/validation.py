@@ -9,14 +9,14 @@ and the field.
 
 from __future__ import annotations
 
-import math
 import os
 from collections.abc import Mapping
 from typing import Any
 
-import torch
-
-from selforacle.errors import DataError, SelfOracleError
+from selforacle.errors import SelfOracleError
+from selforacle.filecheck import check_int as _check_int
+from selforacle.filecheck import check_number as _check_number
+from selforacle.filecheck import fail as _fail
 
 #: Required top-level fields and their types.
 FIELDS: dict[str, type | tuple[type, ...]] = {
@@ -39,27 +39,6 @@ FLOAT_RANGES: dict[str, tuple[float, float, bool]] = {
 }
 #: Largest stored filter k (the base clips its own choice to 12; a user may ask for more).
 MAX_FILTER_K = INT_RANGES["filter_k"][1]
-
-
-class MonitorFileError(DataError):
-    """A monitor file whose content is inconsistent; the message names the file and the field."""
-
-
-def _fail(path: str | os.PathLike, field: str, why: str) -> MonitorFileError:
-    return MonitorFileError(f"{path}: field {field!r}: {why}")
-
-
-def _check_int(path: str | os.PathLike, field: str, value: Any, low: int, high: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise _fail(path, field, f"must be an integer, got {type(value).__name__} {value!r:.40}")
-    if not low <= value <= high:
-        raise _fail(path, field, f"{value} is out of range [{low}, {high}]")
-
-
-def _check_number(path: str | os.PathLike, field: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(float(value)):
-        raise _fail(path, field, f"must be a finite number, got {value!r:.40}")
-    return float(value)
 
 
 def check_params(path: str | os.PathLike, cls: type, params: Mapping[str, Any]) -> None:
@@ -110,37 +89,10 @@ def check_thresholds(path: str | os.PathLike, thresholds: Any) -> None:
             raise _fail(path, f"thresholds[{i}]", f"epsilon {eps} is not in (0, 1)")
 
 
-def check_tensors(path: str | os.PathLike, field: str, stored: Any, expected: Mapping[str, torch.Tensor]) -> None:
-    """`stored` must hold exactly the tensors of `expected` (e.g. a meta-device state dict), shape for shape."""
-    if not isinstance(stored, Mapping):
-        raise _fail(path, field, f"must be a dict of tensors, got {type(stored).__name__}")
-    missing = [k for k in expected if k not in stored]
-    extra = [k for k in stored if k not in expected]
-    if missing or extra:
-        what = (f"missing {', '.join(missing[:3])}" if missing else "") + (" and " if missing and extra else "") + (
-            f"unexpected {', '.join(map(str, extra[:3]))}" if extra else "")
-        raise _fail(path, field, f"does not match the network of these parameters: {what}")
-    for key, want in expected.items():
-        got = stored[key]
-        if not isinstance(got, torch.Tensor):
-            raise _fail(path, f"{field}.{key}", f"must be a tensor, got {type(got).__name__}")
-        if tuple(got.shape) != tuple(want.shape):
-            raise _fail(path, f"{field}.{key}", f"has shape {tuple(got.shape)}, the parameters give "
-                                                f"{tuple(want.shape)}")
-        if got.is_floating_point() and not bool(torch.isfinite(got).all()):
-            raise _fail(path, f"{field}.{key}", "holds NaN or infinite values")
-
-
-def meta_state_dict(module_factory: Any) -> dict[str, torch.Tensor]:
-    """The state dict (shapes only) of the module `module_factory()` builds, on the meta device: no memory used."""
-    with torch.device("meta"):
-        return module_factory().state_dict()
-
-
 def validate_payload(path: str | os.PathLike, payload: Mapping[str, Any]) -> Any:
     """Check a whole monitor file payload; return an unfitted monitor of its kind with its parameters.
 
-    Raises MonitorFileError (exit status 2 in the CLI) naming the file and the first bad field.
+    Raises FileContentError (exit status 2 in the CLI) naming the file and the first bad field.
     """
     from selforacle.monitors.registry import spec
 

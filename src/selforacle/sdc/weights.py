@@ -8,6 +8,7 @@ File layout (a plain dict, so `torch.load(path, weights_only=True)` reads it wit
 
 from __future__ import annotations
 
+import inspect
 import io
 import os
 from importlib import resources
@@ -18,6 +19,7 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
+from selforacle.filecheck import check_int, check_number, check_tensors, fail, meta_state_dict
 from selforacle.fileio import atomic_write_bytes, load_tagged
 from selforacle.sdc.models import MODELS, build_model
 from selforacle.sdc.preprocessing import DrivingPreprocessing
@@ -40,11 +42,52 @@ def save_model(path: str | os.PathLike, name: str, model: nn.Module, *, preproce
     return path
 
 
-def read_model_file(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a model file's dict safely (weights_only=True); DataError for a missing or foreign file."""
-    payload = load_tagged(path, FORMAT, "driving-model")
+#: Model parameters: (type, smallest, largest); sizes bounded so that no file can ask for absurd memory.
+PARAM_RANGES: dict[str, tuple[type, float, float]] = {
+    "dropout": (float, 0.0, 0.999), "spatial_dropout": (float, 0.0, 0.999), "dense_units": (int, 1, 65_536),
+    "hidden": (int, 1, 65_536), "sequence_length": (int, 1, 1000), "pool": (int, 1, 8),
+}
+#: Fields of the file, their types.
+MODEL_FIELDS: dict[str, type] = {"params": dict, "preprocessing": dict, "training": dict, "state_dict": dict}
+
+
+def check_model_payload(path: str | os.PathLike, payload: dict[str, Any]) -> None:
+    """Check every field of a model file, and its tensors against the model its params build (meta device)."""
     if payload.get("model") not in MODELS:
         raise DataError(f"{path}: unknown model {payload.get('model')!r}; known: {', '.join(MODELS)}")
+    for name, kind in MODEL_FIELDS.items():
+        if not isinstance(payload.get(name), kind):
+            raise fail(path, name, "is missing" if name not in payload else f"has type {type(payload[name]).__name__}")
+    params = payload["params"]
+    known = [p for p in inspect.signature(MODELS[payload["model"]].__init__).parameters if p != "self"]
+    for name, value in params.items():
+        if name not in known or name not in PARAM_RANGES:
+            raise fail(path, f"params.{name}", f"is not a parameter of {payload['model']} ({', '.join(known)})")
+        kind, low, high = PARAM_RANGES[name]
+        for item in value if name == "pool" and isinstance(value, list | tuple) and len(value) == 2 else [value]:
+            if kind is int:
+                check_int(path, f"params.{name}", item, int(low), int(high))
+            elif not low <= check_number(path, f"params.{name}", item) <= high:
+                raise fail(path, f"params.{name}", f"{item} is out of range [{low}, {high}]")
+    if "pool" in params and not (isinstance(params["pool"], list | tuple) and len(params["pool"]) == 2):
+        raise fail(path, "params.pool", f"must be two integers, got {params['pool']!r:.40}")
+    pre = payload["preprocessing"]
+    default = DrivingPreprocessing()
+    for name in ("crop_top", "crop_bottom"):
+        check_int(path, f"preprocessing.{name}", pre.get(name), 0, 10_000)
+    for name in ("height", "width"):
+        if pre.get(name) != getattr(default, name):
+            raise fail(path, f"preprocessing.{name}", f"must be {getattr(default, name)} (the models' input), "
+                                                      f"got {pre.get(name)!r:.40}")
+    check_tensors(path, "state_dict", payload["state_dict"],
+                  meta_state_dict(lambda: build_model(payload["model"], **params)))
+
+
+def read_model_file(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a model file's dict safely (weights_only=True) and check it whole; DataError for a missing, foreign or
+    inconsistent file (naming the field)."""
+    payload = load_tagged(path, FORMAT, "driving-model")
+    check_model_payload(path, payload)
     return payload
 
 
