@@ -41,16 +41,17 @@ def check_number(path: str | os.PathLike, field: str, value: Any) -> float:
     return number
 
 
-def check_tensors(path: str | os.PathLike, field: str, stored: Any, expected: Mapping[str, torch.Tensor]) -> None:
+def check_tensors(path: str | os.PathLike, field: str, stored: Any, expected: Mapping[str, torch.Tensor],
+                  what: str = "network") -> None:
     """`stored` must hold exactly the tensors of `expected` (e.g. a meta-device state dict), shape for shape."""
     if not isinstance(stored, Mapping):
         raise fail(path, field, f"must be a dict of tensors, got {type(stored).__name__}")
     missing = [k for k in expected if k not in stored]
     extra = [k for k in stored if k not in expected]
     if missing or extra:
-        what = (f"missing {', '.join(missing[:3])}" if missing else "") + (" and " if missing and extra else "") + (
+        problem = (f"missing {', '.join(missing[:3])}" if missing else "") + (" and " if missing and extra else "") + (
             f"unexpected {', '.join(map(str, extra[:3]))}" if extra else "")
-        raise fail(path, field, f"does not match the network of these parameters: {what}")
+        raise fail(path, field, f"does not match the {what} of these parameters: {problem}")
     for key, want in expected.items():
         got = stored[key]
         if not isinstance(got, torch.Tensor):

@@ -172,7 +172,8 @@ class ReconstructorMonitor(Monitor):
         """The stored network's tensors must be those these parameters build (checked on the meta device)."""
         from selforacle.filecheck import check_tensors, meta_state_dict
 
-        check_tensors(path, "state.net", state.get("net"), meta_state_dict(self.build_network))
+        check_tensors(path, "state.net", state.get("net"), meta_state_dict(self.build_network),
+                      what=f"kind {self.kind!r} network")
 
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         self.net_ = self.build_network()
