@@ -123,7 +123,8 @@ def check_outputs(
     `outputs` and `folders` map an option name (e.g. "--out") to the file or folder it writes (None: not given);
     `inputs` maps option names to the files read (those that do not exist are ignored), `recordings` lists the input recording folders. An output
     file may not be an input file, lie inside an input recording, or be another output; an output folder may not
-    be or contain an input recording, nor hold an input file. Returns the absolute output paths by option name.
+    be an input file, be, contain or lie inside an input recording, or hold another output. Returns the absolute
+    output paths by option name.
     """
     ins = {name: _absolute(p) for name, p in (inputs or {}).items() if p is not None and _exists(Path(p))}
     recs = [_absolute(r) for r in recordings]
@@ -135,7 +136,7 @@ def check_outputs(
         is_folder = name in folder_names
         target = check_writable(path, what=name, folder=is_folder)
         for in_name, source in ins.items():
-            if _same(target, source) or (is_folder and _inside(source, target)):
+            if _same(target, source):
                 raise DataError(f"{name} {path} would overwrite the input {in_name} {source}: choose another path")
         for rec in recs:
             if _inside(target, rec) or (is_folder and _inside(rec, target)):

@@ -79,10 +79,11 @@ def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, t
     from selforacle.sdc.grid import plan, run_grid
     from selforacle.sim.conditions import CONDITIONS
 
-    torch.set_num_threads(threads)
-
     def split(text: str) -> list[str]:
         return [p.strip() for p in text.split(",") if p.strip()]
+
+    check_outputs({}, inputs={f"--models {m}": m for m in split(models)}, folders={"--out": out})
+    torch.set_num_threads(threads)
 
     runs = plan(split(models), split(tracks), list(CONDITIONS) if conditions == "all" else split(conditions),
                 split(directions))
