@@ -62,17 +62,18 @@ def remove_stale_temporaries(path: str | os.PathLike, suffix: str = "") -> int:
 
 
 @contextmanager
-def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
+def replacing(path: str | os.PathLike, suffix: str = "", *, clean: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside `path`; when the block ends without error, rename it over `path`.
 
     The name is unique per writer (process id and a random part), so processes writing the same file at once
     never rename each other's half-written file; on an error the temporary file is removed, and temporaries a
-    killed writer left behind are removed at the next write. `suffix` keeps an extension that a writer looks at
+    killed writer left behind are removed at the next write (`clean`; it lists the folder). `suffix` keeps an extension that a writer looks at
     (e.g. ".png" for matplotlib). The temporary name stays short (see `temp_prefix`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    remove_stale_temporaries(path, suffix)
+    if clean:
+        remove_stale_temporaries(path, suffix)
     tmp = path.with_name(f"{temp_prefix(path.name)}{os.getpid()}-{uuid.uuid4().hex[:6]}.tmp{suffix}")
     try:
         yield tmp
@@ -84,9 +85,10 @@ def replacing(path: str | os.PathLike, suffix: str = "") -> Iterator[Path]:
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = True) -> None:
     """Write `data` to a temporary file beside `path`, then rename it over `path`.
 
-    `durable` also fsyncs before the rename (survives a power cut, costs a few ms); frames of a recording skip it.
+    `durable` also fsyncs before the rename (survives a power cut, costs a few ms) and removes stale temporaries
+    of `path`; frames of a recording skip both (listing a folder of thousands of frames per frame would cost).
     """
-    with replacing(path) as tmp, open(tmp, "wb") as fh:
+    with replacing(path, clean=durable) as tmp, open(tmp, "wb") as fh:
         fh.write(data)
         if durable:
             fh.flush()
