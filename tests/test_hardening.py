@@ -210,17 +210,29 @@ def _frame_packet(speed: str) -> dict:
     return packet
 
 
+class Ticking:
+    """A clock that advances `step` seconds each time it is read (a packet every `step` s, on any machine)."""
+
+    def __init__(self, step: float) -> None:
+        self.now, self.step = 0.0, step
+
+    def __call__(self) -> float:
+        self.now += self.step
+        return self.now
+
+
 def test_a_flood_of_out_of_range_packets_logs_a_few_lines_and_the_bridge_still_answers(caplog):
     from selforacle.bridge.server import Bridge
 
     bridge = Bridge(lambda frame, info: (0.25, 0.5 - info["speed"] * 0.01))
+    bridge._log_malformed.clock = Ticking(0.02)  # 1,000 packets in 20 s
     flood = _frame_packet("1e200")
     with caplog.at_level(logging.WARNING, logger="selforacle.bridge"):
         for _ in range(1000):
             event, reply = bridge.on_telemetry(flood)
             assert event == "steer" and reply["steering_angle"] == "0.000000"
     assert bridge.stats.malformed == 1000
-    assert 1 <= len(caplog.records) <= 36
+    assert 15 <= len(caplog.text.splitlines()) <= 25
     assert "out of range" in caplog.records[0].getMessage()
     event, reply = bridge.on_telemetry(_frame_packet("5.0"))
     assert event == "steer" and reply["steering_angle"] == "0.250000"
@@ -233,11 +245,13 @@ def test_failing_frames_are_logged_at_most_once_a_second_with_a_count(caplog):
         raise OverflowError("math range error")
 
     bridge = Bridge(agent)
+    bridge._log_error.clock = Ticking(0.05)  # 300 frames in 15 s
     with caplog.at_level(logging.WARNING, logger="selforacle.bridge"):
         for _ in range(300):
             bridge.on_telemetry(_frame_packet("5.0"))
     assert bridge.stats.errors == 300
-    assert len(caplog.text.splitlines()) <= 60  # 4,502 lines before (a traceback per packet)
+    assert sum("Traceback" in line for line in caplog.text.splitlines()) == 1  # with the first line only
+    assert len(caplog.text.splitlines()) <= 40  # 4,502 lines before (a traceback per packet)
     now = [0.0]
     throttled = ThrottledLog(clock=lambda: now[0])
     with caplog.at_level(logging.WARNING, logger="selforacle.bridge"):

@@ -81,13 +81,17 @@ class BridgeStats:
 
 
 class ThrottledLog:
-    """Log a recurring problem at most once per `interval` seconds, saying how many occurred since the last line."""
+    """Log a recurring problem at most once per `interval` seconds, saying how many occurred since the last line.
+
+    A traceback (`exc_info`) is logged with the first line only: the later ones repeat it.
+    """
 
     def __init__(self, interval: float = LOG_INTERVAL_S, clock: Callable[[], float] = time.monotonic) -> None:
         self.interval = interval
         self.clock = clock
         self.last = -math.inf
         self.unlogged = 0
+        self.lines = 0
 
     def __call__(self, level: int, message: str, *args: Any, exc_info: bool = False) -> bool:
         """Log `message % args` unless a line was logged less than `interval` ago; True when logged."""
@@ -98,7 +102,8 @@ class ThrottledLog:
         if self.unlogged:
             message, args = message + " (%d more since the last report)", (*args, self.unlogged)
         self.last, self.unlogged = now, 0
-        log.log(level, message, *args, exc_info=exc_info)
+        log.log(level, message, *args, exc_info=exc_info and self.lines == 0)
+        self.lines += 1
         return True
 
 
