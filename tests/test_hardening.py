@@ -387,3 +387,15 @@ def test_data_takes_several_folders_or_repeats(tmp_path, monitor_file):
                    "given twice")
     readme = (__import__("pathlib").Path(__file__).parents[1] / "README.md").read_text()
     assert "--data DIR [DIR ...]" in readme
+
+
+def test_other_commands_check_their_outputs_up_front(rec, tmp_path):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    before = digest(rec)
+    assert_refused(run("sdc", "train", "--model", "dave2", "--data", rec, "--out", rec / "IMG" / "m.pt"),
+                   "input recording")
+    assert_refused(run("sim", "collect", "--track", "lake", "--out", afile / "sub"), "is a file")
+    assert_refused(run("sim", "preview", "--track", "lake", "--out", afile / "p.png"), "is a file")
+    assert_refused(run("sim", "run", "--track", "lake", "--agent", "expert", "--out", afile / "r"), "is a file")
+    assert digest(rec) == before and afile.read_text() == "x"
