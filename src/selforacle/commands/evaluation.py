@@ -14,6 +14,7 @@ import click
 
 from selforacle.commands import exits_cleanly
 from selforacle.monitors.registry import study_kinds
+from selforacle.outputs import check_outputs
 
 #: Columns of the `--windows` CSV, in order.
 WINDOW_CSV_COLUMNS: tuple[str, ...] = (
@@ -68,6 +69,8 @@ def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, hea
     from selforacle.evaluation.scores_io import read_scores
     from selforacle.fileio import atomic_write_csv, atomic_write_json
 
+    check_outputs({"--json": json_out, "--windows": windows_out},
+                  inputs={"SCORES_CSV": scores_csv, "--monitor": monitor_file})
     theta, k = resolve_threshold(threshold, epsilon, monitor_file, filter_k)
     scores = read_scores(scores_csv)
     metrics, windows = evaluate_scores(scores, theta, window=window, reaction=reaction, healing=healing,
@@ -135,8 +138,9 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         raise click.UsageError("--healing-monitors needs --healing slow or stop")
     if healing_action:
         options["closed_loop"] = healing_action
-        options["closed_loop_monitors"] = parse_list(healing_monitors, MONITOR_KINDS, "monitor kind")
+        options["closed_loop_monitors"] = parse_list(healing_monitors, kinds(), "monitor kind")
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
+    check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
     report = run_study(config, log=lambda text: click.echo(text, err=True))
     click.echo(f"report: {report}")
