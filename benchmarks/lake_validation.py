@@ -1,10 +1,13 @@
 """Monitors on a real Udacity recording: train on the first 70% of the frames, test on the remaining 30%.
 
 Run: .venv/bin/python -m benchmarks.lake_validation --data ../shared/data/udacity-lake [--kinds sae,dae,cae,vae,lstm]
+     [--options mse,mse:both,...] [--epochs N]
 
-Reports, per kind: the share of held-out nominal frames with an alarm at epsilon 0.05 (filtered score >= theta,
-as `monitor score` writes it, and raw error >= theta), and the AUC-ROC separating the held-out frames from the
-same frames darkened (night), with synthetic fog (contrast loss) and with snow-like speckle.
+Each kind's network is trained once; every score option (`scoring[:tails]`, see selforacle.monitors.scores) is
+then fitted on that network (its latent density, reference gammas and gamma threshold, on the monitor's own
+calibration split). Reports, per kind and option: the share of held-out nominal frames with an alarm at epsilon
+0.05 (filtered score >= theta, as `monitor score` writes it, and raw score >= theta), and the AUC-ROC separating
+the held-out frames from the same frames under night, dusk, fog, snow and rain.
 """
 
 from __future__ import annotations
@@ -17,60 +20,106 @@ from sklearn.metrics import roc_auc_score
 
 from benchmarks.common import write_results
 from selforacle.data.recordings import load_frames, read_recording
-from selforacle.data.synthetic import darken, fog, snow
+from selforacle.data.synthetic import darken, dusk, fog, rain, snow
 from selforacle.filters import causal_mean
 from selforacle.monitors import make
 
-CONDITIONS = {"night": lambda f: darken(f, 0.3), "fog": lambda f: fog(f, 0.5), "snow": lambda f: snow(f, 0.05)}
+CONDITIONS = {"night": lambda f: darken(f, 0.3), "dusk": lambda f: dusk(f, 0.5), "fog": lambda f: fog(f, 0.5),
+              "snow": lambda f: snow(f, 0.05), "rain": lambda f: rain(f, 0.5)}
+OPTIONS = ("mse", "mse:both", "ssim", "ssim:both", "gradient", "gradient:both", "mahalanobis", "mse+mahalanobis",
+           "mse+ssim:both")
+TARGET = {"night": 0.95, "fog": 0.95, "snow": 0.95, "rain": 0.95}
 
 
-def evaluate(kind: str, raw: np.ndarray, split: int, epochs: int | None) -> dict[str, float]:
+def parse_option(option: str) -> dict[str, str]:
+    scoring, _, tails = option.partition(":")
+    return {"scoring": scoring, "tails": tails or "upper"}
+
+
+def auc(clean: np.ndarray, bad: np.ndarray) -> float:
+    ok = np.isfinite(clean) & np.isfinite(bad)
+    labels = np.r_[np.zeros(ok.sum()), np.ones(ok.sum())]
+    return float(roc_auc_score(labels, np.r_[clean[ok], bad[ok]]))
+
+
+def evaluate_kind(kind: str, raw: np.ndarray, split: int, epochs: int | None,
+                  options: list[str]) -> list[dict[str, float | str]]:
+    """Train one network of `kind`, then fit and test every score option on it."""
     params = {"seed": 0} | ({"epochs": epochs} if epochs else {})
-    m = make(kind, **params)
-    prep = lambda frames: np.stack([m.preprocess(f) for f in frames])  # noqa: E731
+    base = make(kind, **params)
+    prep = lambda frames: np.stack([base.preprocess(f) for f in frames])  # noqa: E731
+    train = prep(raw[:split])
     t = time.perf_counter()
-    m.fit(prep(raw[:split]))
+    base.fit(train)
     train_s = time.perf_counter() - t
     test = raw[split:]
-    clean = m.score(prep(test))
-    theta = m.threshold(0.05)
-    filtered = causal_mean(clean, m.filter_k_)
-    out = {"train_s": train_s, "ks": m.gamma_.ks_statistic, "k": m.filter_k_,
-           "alarm_rate_filtered": float(np.nanmean(filtered[np.isfinite(filtered)] >= theta)),
-           "alarm_rate_raw": float(np.mean(clean[np.isfinite(clean)] >= theta))}
-    for name, corrupt in CONDITIONS.items():
-        bad = m.score(prep(corrupt(test)))
-        ok = np.isfinite(clean) & np.isfinite(bad)
-        labels = np.r_[np.zeros(ok.sum()), np.ones(ok.sum())]
-        out[f"auc_{name}"] = float(roc_auc_score(labels, np.r_[clean[ok], bad[ok]]))
-    return out
+    clean_frames = prep(test)
+    shifted = {name: prep(corrupt(test)) for name, corrupt in CONDITIONS.items()}
+    rows = []
+    for option in options:
+        t = time.perf_counter()
+        m = make(kind, **params, **parse_option(option)).fit(train, pretrained=base)
+        clean = m.score(clean_frames)
+        theta = m.threshold(0.05)
+        filtered = causal_mean(clean, m.filter_k_)
+        row: dict[str, float | str] = {
+            "kind": kind, "option": option, "name": m.display_name, "train_s": train_s, "ks": m.gamma_.ks_statistic,
+            "k": m.filter_k_, "alarm_rate_filtered": float(np.mean(filtered[np.isfinite(filtered)] >= theta)),
+            "alarm_rate_raw": float(np.mean(clean[np.isfinite(clean)] >= theta))}
+        for name, frames in shifted.items():
+            row[f"auc_{name}"] = auc(clean, m.score(frames))
+        row["score_s"] = time.perf_counter() - t
+        rows.append(row)
+    return rows
+
+
+def meets_target(row: dict) -> bool:
+    return row["alarm_rate_filtered"] <= 0.08 and all(row[f"auc_{c}"] >= v for c, v in TARGET.items())
+
+
+def format_row(r: dict) -> str:
+    aucs = " | ".join(f"{r[f'auc_{c}']:.3f}" for c in CONDITIONS)
+    return (f"| {r['kind']} | `{r['option']}` | {r['alarm_rate_filtered']:.1%} | {r['alarm_rate_raw']:.1%} | {aucs} | "
+            f"{r['ks']:.3f} | {r['k']} | {'yes' if meets_target(r) else ''} |")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--data", default="../shared/data/udacity-lake")
     parser.add_argument("--kinds", default="sae,dae,cae,vae,lstm")
+    parser.add_argument("--options", default=",".join(OPTIONS), help="scoring[:tails] options, comma-separated")
     parser.add_argument("--epochs", type=int, default=None, help="default: each kind's default")
     args = parser.parse_args()
     rec = read_recording(args.data)
     raw, _, report = load_frames(rec)
     split = int(round(0.7 * len(raw)))
     print(report.summary(), f"train on {split}, test on {len(raw) - split}", flush=True)
-    rows = []
+    options = args.options.split(",")
+    lines, training = [], []
+    command = (f"python -m benchmarks.lake_validation --data {args.data} --kinds {args.kinds}"
+               + (f" --epochs {args.epochs}" if args.epochs else "")
+               + (f" --options {args.options}" if args.options != ",".join(OPTIONS) else ""))
     for kind in args.kinds.split(","):
-        r = evaluate(kind, raw, split, args.epochs)
-        rows.append(f"| {kind} | {r['alarm_rate_filtered']:.1%} | {r['alarm_rate_raw']:.1%} | {r['auc_night']:.3f} | "
-                    f"{r['auc_fog']:.3f} | {r['auc_snow']:.3f} | {r['ks']:.3f} | {r['k']} | {r['train_s']:.0f} |")
-        print(rows[-1], flush=True)
-    body = (f"Recording: `{args.data}` ({len(raw)} real Udacity lake-track frames); trained on the first {split} "
-            f"frames (the monitor's own 20% calibration split held out of those), tested on the last "
-            f"{len(raw) - split}. Epochs: {args.epochs or 'defaults'}.\n\n"
-            "| kind | alarms on held-out nominal, eps 0.05 (filtered) | same, raw error | AUC night | AUC fog | "
-            "AUC snow | KS of gamma fit | filter k | training s |\n|---|---|---|---|---|---|---|---|---|\n"
-            + "\n".join(rows) + "\n\nNight = brightness x0.3; fog = 50% blend towards grey 200 (contrast loss); "
-            "snow = 5% white speckle + slight whitening (`selforacle.data.synthetic`).")
-    print(write_results("lake-validation", "Monitors on the real Udacity lake recording",
-                        f"python -m benchmarks.lake_validation --data {args.data} --kinds {args.kinds}", body))
+        rows = evaluate_kind(kind, raw, split, args.epochs, options)
+        training.append(f"{kind} {rows[0]['train_s']:.0f} s")
+        for r in rows:
+            lines.append(format_row(r))
+            print(lines[-1], f"({r['score_s']:.0f} s)", flush=True)
+        body = (f"Recording: `{args.data}` ({len(raw)} real Udacity lake-track frames); trained on the first {split} "
+                f"frames (the monitor's own 20% calibration split held out of those), tested on the last "
+                f"{len(raw) - split}. Epochs: {args.epochs or 'defaults'}. One network per kind, trained with the "
+                f"plain error; every option is fitted on it (training: {', '.join(training)}).\n\n"
+                "| kind | option | alarms on held-out nominal, eps 0.05 (filtered) | same, raw score | "
+                + " | ".join(f"AUC {c}" for c in CONDITIONS) + " | KS of gamma fit | filter k | target met |\n"
+                "|---|---|---|---|" + "---|" * len(CONDITIONS) + "---|---|---|\n"
+                + "\n".join(lines) + "\n\nOption `scoring:tails` (`selforacle monitor train --score S --tails T`; "
+                "no `:tails` = upper). Night = brightness x0.3; dusk = halfway to night (x0.65) with the "
+                "simulator's warm dusk cast; fog = 50% blend towards grey 200 (contrast loss); snow = 5% white "
+                "speckle + slight whitening; rain = the simulator's rain at intensity 0.5 (wet-lens smear, streaks; "
+                "`selforacle.data.synthetic`). Target met: AUC >= 0.95 for night, fog, snow and rain and at most "
+                "8% filtered alarms on held-out nominal frames.")
+        path = write_results("lake-validation", "Monitors on the real Udacity lake recording", command, body)
+    print(path)
 
 
 if __name__ == "__main__":

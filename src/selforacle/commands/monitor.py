@@ -40,6 +40,11 @@ def monitor() -> None:
               help="Held-out fraction of each recording the gamma is fitted on; 0 = fit on training errors (paper).")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None,
               help="Moving-average length (default: chosen from the calibration errors).")
+@click.option("--score", "scoring", default=None,
+              help="Reconstructors: what is scored, measures joined by '+': mse (default), ssim, gradient, "
+                   "mahalanobis (e.g. mse+mahalanobis); checked against the kind's allowed measures.")
+@click.option("--tails", type=click.Choice(["upper", "both"]), default=None,
+              help="Reconstructors: 'both' tests both tails of each measure (epsilon/2 each); default upper.")
 @click.option("--side-cameras/--no-side-cameras", default=False, show_default=True,
               help="Add left/right camera frames to the training frames (as the paper's autoencoders did).")
 @click.option("--skip-bad", is_flag=True, help="Skip missing or corrupt images (counted and reported).")
@@ -53,10 +58,10 @@ def monitor() -> None:
 @click.option("--pca-frames", type=click.IntRange(min=10), default=None,
               help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
 @exits_cleanly
-def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
-          vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
+def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, scoring, tails,
+          side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
     """Train a monitor on nominal recordings and fit its gamma threshold."""
-    from selforacle.monitors import make
+    from selforacle.monitors import make, spec
     from selforacle.monitors.pipeline import load_training_frames
 
     params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k}
@@ -73,6 +78,10 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
     elif any(v is not None for v in deeproad.values()):
         raise DataError("--vgg-weights, --deeproad-standin, --deeproad-input, --score-stride and --pca-frames "
                         "apply to --kind deeproad only")
+    score_options = {k: v for k, v in {"scoring": scoring, "tails": tails}.items() if v is not None}
+    if score_options and "scoring" not in spec(kind).load()._param_names():
+        raise DataError(f"--score and --tails apply to the reconstructor kinds only, not to {kind}")
+    params.update(score_options)
     model = make(kind, **params)
     loaded = load_training_frames(model, _existing_dirs(data), side_cameras=side_cameras, skip_bad=skip_bad)
     for folder, report in loaded.reports.items():

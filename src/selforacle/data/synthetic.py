@@ -50,6 +50,25 @@ def darken(frames: np.ndarray, factor: float = 0.25) -> np.ndarray:
     return np.clip(frames.astype(np.float32) * factor, 0, 255).astype(np.uint8)
 
 
+def dusk(frames: np.ndarray, intensity: float = 0.5, night: float = 0.3) -> np.ndarray:
+    """Dusk: `intensity` of the way from day (x1) to night (x`night`, as `darken` in the benchmarks), with the warm
+    cast of the simulator's dusk sun (R, G, B x 1, 0.62, 0.35) mixed in at half the intensity."""
+    brightness = 1.0 - (1.0 - night) * intensity
+    warm = 1.0 - 0.5 * intensity * (1.0 - np.array([1.0, 0.62, 0.35], dtype=np.float32))
+    return np.clip(frames.astype(np.float32) * (brightness * warm), 0, 255).astype(np.uint8)
+
+
+def rain(frames: np.ndarray, intensity: float = 0.5, seed: int = 0) -> np.ndarray:
+    """Rain as the simulator draws it at `intensity` (wet-lens smear and streaks, `selforacle.sim.effects.rain`)."""
+    from selforacle.sim.conditions import RATES, Environment, appearance
+    from selforacle.sim.effects import rain as draw_rain
+
+    lo, hi = RATES["rain"]
+    env = Environment("rain", 0.0, 1.0, 1.0, "rain", intensity, lo + (hi - lo) * intensity)
+    look = appearance(env)
+    return np.stack([draw_rain(f, env, look, np.random.default_rng([seed, i])) for i, f in enumerate(frames)])
+
+
 def fog(frames: np.ndarray, strength: float = 0.6, grey: float = 200.0) -> np.ndarray:
     """Fog: blend towards a light grey (contrast loss)."""
     return np.clip(frames.astype(np.float32) * (1 - strength) + grey * strength, 0, 255).astype(np.uint8)

@@ -167,6 +167,21 @@ class Monitor(ABC):
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what `_state_dict` returned."""
 
+    def _fit_score(self, train_frames: np.ndarray, train_groups: np.ndarray, cal_frames: np.ndarray,
+                   cal_groups: np.ndarray) -> None:
+        """Fit what the score needs beyond the trained model (a latent density, reference distributions)."""
+        return None  # the plain error needs nothing more
+
+    def _adopt(self, pretrained: Monitor) -> dict[str, Any]:
+        """Take over the learned state of a fitted monitor of the same kind; return its training summary."""
+        pretrained._check_fitted()
+        if pretrained.kind != self.kind:
+            raise DataError(f"cannot adopt a {pretrained.kind} monitor's state into a {self.kind} monitor")
+        self._load_state_dict(pretrained._state_dict())
+        keep = set(pretrained.training_) - {"frames", "runs", "training_frames", "calibration_frames",
+                                             "extra_training_frames", "gamma_fitted_on", "calibration_error_mean"}
+        return {k: pretrained.training_[k] for k in keep}
+
     def stream(self) -> FrameStream:
         """A fresh online scorer that takes raw frames one at a time."""
         self._check_fitted()
@@ -186,12 +201,14 @@ class Monitor(ABC):
 
     def fit(self, frames: np.ndarray, groups: np.ndarray | None = None, *, progress: bool = False,
             extra_training: np.ndarray | None = None,
-            epsilons: tuple[float, ...] = DEFAULT_EPSILONS) -> Monitor:
+            epsilons: tuple[float, ...] = DEFAULT_EPSILONS, pretrained: Monitor | None = None) -> Monitor:
         """Train on prepared nominal frames, then fit the gamma on the calibration split and set thresholds.
 
         `groups` gives each frame's run (sequence models never cross runs; each run's last
         `calibration_split` fraction is held out). With calibration_split = 0 the gamma is fitted on the
-        training errors, as in the paper (they run low: the model has seen those frames).
+        training errors, as in the paper (they run low: the model has seen those frames). `pretrained`, a
+        fitted monitor of the same kind trained on the same frames, lends its network instead of training one
+        (to compare score options on one network); the score and the threshold are fitted afresh.
         """
         self._check_params()
         frames = np.asarray(frames)
@@ -212,8 +229,12 @@ class Monitor(ABC):
             n_extra = len(extra_training)
             train_frames = np.concatenate([train_frames, extra_training])
             train_groups = np.concatenate([train_groups, np.full(n_extra, int(groups.max()) + 1)])
-        summary = self._fit(train_frames, train_groups, progress)
+        if pretrained is None:
+            summary = self._fit(train_frames, train_groups, progress)
+        else:
+            summary = self._adopt(pretrained)
         cal_idx = np.flatnonzero(cal) if cal.any() else train_idx
+        self._fit_score(train_frames, train_groups, frames[cal_idx], groups[cal_idx])
         errors = self._score(frames[cal_idx], groups[cal_idx])
         finite = errors[np.isfinite(errors)]
         self.gamma_ = fit_gamma(finite)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import torch
 from torch import nn
+from torch.nn import functional
 
 from selforacle.monitors.reconstructor import AroundMean, ReconstructorMonitor
 
@@ -39,3 +41,7 @@ class CAE(ReconstructorMonitor):
     def build_network(self) -> nn.Module:
         channels = tuple(int(c) for c in self.channels)
         return nn.Sequential(conv_encoder(channels), conv_decoder(channels), AroundMean(self.image_shape))
+
+    def latent_code(self, x: torch.Tensor) -> torch.Tensor:
+        """The encoder's feature maps, 2x2 average-pooled (16 x 5 x 10 = 800 values at the defaults)."""
+        return functional.avg_pool2d(self.net_[0](x), 2).flatten(1)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Iterator
 
 import numpy as np
 import torch
@@ -22,7 +23,6 @@ from selforacle.monitors.reconstructor import (
     SCORE_BATCH,
     AroundMean,
     ReconstructorMonitor,
-    per_frame_mse,
     to_tensor,
 )
 
@@ -62,10 +62,12 @@ class SequenceStream(FrameStream):
         net: SequenceNet = self.monitor.net_  # type: ignore[attr-defined]
         x = to_tensor(self.monitor.preprocess(frame)[None])
         value: float | None = None
+        code = net.encode(x)
         if len(self.codes) == self.codes.maxlen:
             predicted = net.predict(torch.stack(list(self.codes), dim=1))
-            value = float(per_frame_mse(predicted, x)[0])
-        self.codes.append(net.encode(x))
+            scorer = self.monitor.scorer_  # type: ignore[attr-defined]
+            value = float(scorer.combine(scorer.measure(x, predicted, code))[0])
+        self.codes.append(code)
         return value if value is not None and math.isfinite(value) else None
 
 
@@ -113,21 +115,23 @@ class LSTM(ReconstructorMonitor):
     def target(self, x: torch.Tensor) -> torch.Tensor:
         return x[:, -1]
 
-    @torch.inference_mode()
-    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
-        """Batch scoring that encodes every frame once (not k times, as one window per item would)."""
+    def latent_code(self, x: torch.Tensor) -> torch.Tensor:
+        """The frame's code (the encoder's output the LSTM reads)."""
+        return self.net_.encode(x)  # type: ignore[operator]
+
+    def _batches(self, frames: np.ndarray, groups: np.ndarray,
+                 with_latent: bool) -> Iterator[tuple[np.ndarray, torch.Tensor, torch.Tensor, torch.Tensor | None]]:
+        """Batches that encode every frame once (not k times, as one window per item would)."""
         net: SequenceNet = self.net_  # type: ignore[assignment]
         k = self.context_frames
         items = self.training_items(groups)
-        out = np.full(len(frames), np.nan)
         for start in range(0, len(items), SCORE_BATCH):
             idx = items[start:start + SCORE_BATCH]
             first = int(idx[0]) - k
-            codes = net.encode(to_tensor(frames[first:int(idx[-1])]))  # frames first .. last item - 1
+            codes = net.encode(to_tensor(frames[first:int(idx[-1]) + 1]))  # frames first .. last item
             window = (idx[:, None] - first) + np.arange(-k, 0)[None, :]
             predicted = net.predict(codes[torch.from_numpy(window)])
-            out[idx] = per_frame_mse(predicted, to_tensor(frames[idx])).double().numpy()
-        return out
+            yield idx, to_tensor(frames[idx]), predicted, codes[torch.from_numpy(idx - first)] if with_latent else None
 
     def stream(self) -> FrameStream:
         self._check_fitted()

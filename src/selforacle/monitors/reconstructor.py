@@ -1,13 +1,16 @@
-"""Common training and scoring of PyTorch reconstructors: the error is d(x, x'), the mean squared pixel error.
+"""Common training and scoring of PyTorch reconstructors: by default the error is d(x, x'), the mean squared pixel error.
 
-Single-image reconstructors only define their network (`build_network`); sequence-based ones (LSTM) also
-override how batches are formed. Prepared uint8 frames are converted to float [0, 1] NCHW tensors batch by batch.
+Single-image reconstructors only define their network (`build_network`) and their latent code (`latent`);
+sequence-based ones (LSTM) also override how batches are formed. Prepared uint8 frames are converted to float
+[0, 1] NCHW tensors batch by batch. The `scoring` and `tails` options (see `selforacle.monitors.scores`) choose
+what of (x, x', latent code) becomes the score; the network is trained the same way whatever the score.
 """
 
 from __future__ import annotations
 
 from abc import abstractmethod
-from typing import Any
+from collections.abc import Iterator
+from typing import Any, ClassVar
 
 import numpy as np
 import torch
@@ -16,18 +19,15 @@ from tqdm.auto import tqdm
 
 from selforacle.data.augmentation import Augmenter
 from selforacle.monitors.base import Monitor
+from selforacle.monitors.scores import MEASURES, ScoreFunction, per_frame_mse
 
 SCORE_BATCH = 256
+__all__ = ["ReconstructorMonitor", "per_frame_mse", "to_tensor"]
 
 
 def to_tensor(frames: np.ndarray) -> torch.Tensor:
     """uint8 (N, H, W, C) -> float32 (N, C, H, W) in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float().div_(255.0)
-
-
-def per_frame_mse(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
-    """d(x, x') = mean over channels and pixels of the squared difference, one value per frame."""
-    return (x - y).pow(2).flatten(1).mean(dim=1)
 
 
 class MeanImage(nn.Module):
@@ -67,6 +67,12 @@ def dense_autoencoder(shape: tuple[int, int, int], hidden: list[int]) -> nn.Sequ
     return nn.Sequential(*layers)
 
 
+def dense_latent(net: nn.Sequential, hidden: list[int], x: torch.Tensor) -> torch.Tensor:
+    """The narrowest hidden layer's pre-activations (before the ReLU, which can leave every unit at 0)."""
+    narrowest = int(np.argmin(hidden))
+    return net[:2 + 2 * narrowest](x)
+
+
 def mean_image(frames: np.ndarray, chunk: int = 512) -> torch.Tensor:
     """Mean of uint8 (N, H, W, C) frames as a float (C, H, W) tensor in [0, 1], computed in chunks."""
     total = np.zeros(frames.shape[1:], dtype=np.float64)
@@ -76,9 +82,23 @@ def mean_image(frames: np.ndarray, chunk: int = 512) -> torch.Tensor:
 
 
 class ReconstructorMonitor(Monitor):
-    """A monitor whose score is the reconstruction error of a PyTorch network."""
+    """A monitor whose score is the reconstruction error of a PyTorch network (or another score option)."""
 
     net_: nn.Module
+    #: Measures this kind can score (see selforacle.monitors.scores).
+    score_measures: ClassVar[tuple[str, ...]] = MEASURES
+
+    def __init__(self, *, scoring: str = "mse", tails: str = "upper", **kwargs: Any) -> None:
+        super().__init__(**kwargs)
+        self.scoring = scoring
+        self.tails = tails
+        self.scorer_ = ScoreFunction(scoring, tails, self.score_measures)  # validates the options
+
+    @property
+    def display_name(self) -> str:
+        """Report name: the kind in capitals, with the score option when it is not the plain error (SAE-mahalanobis)."""
+        suffix = "" if self.scoring == "mse" else f"-{self.scoring}"
+        return self.kind.upper() + suffix + ("-2tailed" if self.tails == "both" else "")
 
     @property
     def input_dim(self) -> int:
@@ -96,6 +116,10 @@ class ReconstructorMonitor(Monitor):
     def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
         """x' for a batch x, shaped like x."""
         return self.net_(x).view_as(x)
+
+    @abstractmethod
+    def latent_code(self, x: torch.Tensor) -> torch.Tensor:
+        """The latent code (N, D) of a batch of target frames (N, C, H, W)."""
 
     def target(self, x: torch.Tensor) -> torch.Tensor:
         """What the network must reproduce from batch x (x itself; the last frame for sequence models)."""
@@ -151,20 +175,45 @@ class ReconstructorMonitor(Monitor):
         self.net_.eval()
         return {"epochs": self.epochs, "samples_per_epoch": per_epoch, "loss_per_epoch": losses, "augmented": bool(self.augment)}
 
-    @torch.inference_mode()
-    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    def _batches(self, frames: np.ndarray, groups: np.ndarray,
+                 with_latent: bool) -> Iterator[tuple[np.ndarray, torch.Tensor, torch.Tensor, torch.Tensor | None]]:
+        """(frame indices, targets x, reconstructions x', latent codes of x or None) over scoring batches."""
         items = self.training_items(groups)
-        out = np.full(len(frames), np.nan)
         for start in range(0, len(items), SCORE_BATCH):
             idx = items[start:start + SCORE_BATCH]
-            x = self.make_batch(frames, idx, None)
-            out[idx] = per_frame_mse(self.reconstruct(x), self.target(x)).double().numpy()
+            batch = self.make_batch(frames, idx, None)
+            x = self.target(batch)
+            yield idx, x, self.reconstruct(batch), self.latent_code(x) if with_latent else None
+
+    @torch.inference_mode()
+    def _measures(self, frames: np.ndarray, groups: np.ndarray) -> dict[str, np.ndarray]:
+        """Each of the score's measures per frame (NaN where a frame cannot be scored)."""
+        out = {name: np.full(len(frames), np.nan) for name in self.scorer_.measures}
+        for idx, x, y, z in self._batches(frames, groups, self.scorer_.needs_latent):
+            for name, values in self.scorer_.measure(x, y, z).items():
+                out[name][idx] = values
         return out
 
+    def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        return self.scorer_.combine(self._measures(frames, groups))
+
+    @torch.inference_mode()
+    def _fit_score(self, train_frames: np.ndarray, train_groups: np.ndarray, cal_frames: np.ndarray,
+                   cal_groups: np.ndarray) -> None:
+        """The latent density on the training frames' codes, the measures' reference gammas on the calibration split."""
+        self.scorer_ = ScoreFunction(self.scoring, self.tails, self.score_measures)
+        if self.scorer_.needs_latent:
+            codes = [z for _, _, _, z in self._batches(train_frames, train_groups, True)]
+            self.scorer_.fit_density(torch.cat(codes).double().numpy(), self.seed)
+        if not self.scorer_.is_raw:
+            self.scorer_.fit_references(self._measures(cal_frames, cal_groups))
+
     def _state_dict(self) -> dict[str, Any]:
-        return {"net": self.net_.state_dict()}
+        return {"net": self.net_.state_dict(), "score": self.scorer_.to_state()}
 
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         self.net_ = self.build_network()
         self.net_.load_state_dict(state["net"])
         self.net_.eval()
+        self.scorer_ = ScoreFunction(self.scoring, self.tails, self.score_measures)
+        self.scorer_.load_state(state.get("score"))  # files from before the score options: plain error

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import torch
 from torch import nn
 
-from selforacle.monitors.reconstructor import ReconstructorMonitor, dense_autoencoder
+from selforacle.monitors.reconstructor import ReconstructorMonitor, dense_autoencoder, dense_latent
 
 
 class SAE(ReconstructorMonitor):
@@ -18,3 +19,6 @@ class SAE(ReconstructorMonitor):
 
     def build_network(self) -> nn.Module:
         return dense_autoencoder(self.image_shape, [self.hidden])
+
+    def latent_code(self, x: torch.Tensor) -> torch.Tensor:
+        return dense_latent(self.net_, [self.hidden], x)

@@ -48,6 +48,10 @@ class VAE(ReconstructorMonitor):
     def build_network(self) -> nn.Module:
         return VAENet(self.image_shape, self.hidden, self.latent)
 
+    def latent_code(self, x: torch.Tensor) -> torch.Tensor:
+        """The mean of the latent code."""
+        return self.net_.encode(x)[0]  # type: ignore[operator]
+
     def training_loss(self, x: torch.Tensor) -> torch.Tensor:
         net: VAENet = self.net_  # type: ignore[assignment]
         mu, log_var = net.encode(x)

@@ -1,0 +1,192 @@
+"""Score options of the reconstructors (issue 15): contrast loss, two-sided tails, latent density, files, options."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy import stats
+from sklearn.metrics import roc_auc_score
+
+from selforacle.cli import main
+from selforacle.data.synthetic import road_frames
+from selforacle.errors import DataError
+from selforacle.monitors import load_monitor, make
+from selforacle.monitors.reconstructor import to_tensor
+from selforacle.monitors.scores import (
+    MEASURES,
+    LatentDensity,
+    ScoreFunction,
+    parse_score,
+    per_frame_gradient_error,
+    per_frame_ssim_error,
+    tail_surprise,
+)
+from selforacle.threshold import GammaFit
+
+
+@pytest.fixture(scope="module")
+def data():
+    m = make("sae")
+    train = road_frames(160, seed=21)
+    test = road_frames(40, seed=22)
+    prep = lambda frames: np.stack([m.preprocess(f) for f in frames])  # noqa: E731
+    return prep(train), prep(test)
+
+
+@pytest.fixture(scope="module")
+def sae(data):
+    return make("sae", epochs=4, batch_size=32, seed=0).fit(data[0])
+
+
+def towards_mean(frames: np.ndarray, mean: np.ndarray, strength: float = 0.6) -> np.ndarray:
+    """Contrast loss that keeps the brightness: blend each frame towards the mean training frame."""
+    return np.clip(frames * (1 - strength) + mean * strength, 0, 255).astype(np.uint8)
+
+
+def auc(clean, bad):
+    return roc_auc_score(np.r_[np.zeros(len(clean)), np.ones(len(bad))], np.r_[clean, bad])
+
+
+def test_scores_rise_with_contrast_loss_where_the_pixel_error_falls(data, sae):
+    train, test = data
+    low_contrast = towards_mean(test, train.mean(axis=0))
+    plain_clean, plain_bad = sae.score(test), sae.score(low_contrast)
+    assert np.median(plain_bad) < np.median(plain_clean)  # the failure of issue 15: an easier frame
+    for scoring, tails in [("mse", "both"), ("mahalanobis", "upper"), ("mse+mahalanobis", "upper")]:
+        m = make("sae", epochs=4, batch_size=32, seed=0, scoring=scoring, tails=tails).fit(train, pretrained=sae)
+        assert auc(m.score(test), m.score(low_contrast)) >= 0.9, (scoring, tails)
+
+
+def test_structural_errors_rise_when_contrast_is_lowered_against_the_original():
+    x = to_tensor(road_frames(4, seed=3)[:, ::2, ::2])
+    grey = 0.5 * x + 0.5 * 0.78
+    assert (per_frame_ssim_error(x, x) < 1e-3).all()
+    assert (per_frame_ssim_error(grey, x) > 0.05).all()
+    assert (per_frame_gradient_error(x, x) == 0).all()
+    assert (per_frame_gradient_error(grey, x) > per_frame_gradient_error(x * 0.98 + 0.01, x)).all()
+
+
+@settings(max_examples=50, deadline=None)
+@given(q=st.floats(1e-6, 0.5 - 1e-6), shape=st.floats(0.5, 50), scale=st.floats(1e-4, 10))
+def test_two_sided_surprise_puts_epsilon_half_in_each_tail(q, shape, scale):
+    fit = GammaFit(shape, scale, 100, 0.0, 1.0)
+    lo, hi = stats.gamma.ppf([q, 1 - q], shape, scale=scale)
+    s = tail_surprise(np.array([lo, hi]), fit, "both")
+    # a value at the q or 1-q quantile has two-sided tail probability 2q: surprise -log(2q) at both ends
+    np.testing.assert_allclose(s, -np.log(2 * q), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(tail_surprise(np.array([hi]), fit, "upper"), -np.log(q), rtol=1e-5, atol=1e-6)
+
+
+def test_two_sided_alarm_rate_matches_epsilon_on_nominal_values():
+    rng = np.random.default_rng(0)
+    fit = GammaFit(20.0, 0.01, 100, 0.0, 1.0)
+    values = rng.gamma(20.0, 0.01, 200_000)
+    s = tail_surprise(values, fit, "both")
+    for eps in (0.1, 0.05, 0.01):
+        low, high = values <= stats.gamma.ppf(eps / 2, 20, scale=0.01), values >= stats.gamma.isf(eps / 2, 20, scale=0.01)
+        alarms = s >= -np.log(eps)
+        assert abs(alarms.mean() - eps) < 0.003
+        assert alarms[low].all() and alarms[high].all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.sampled_from(MEASURES), min_size=1, max_size=4, unique=True))
+def test_score_names_parse_and_round_trip(parts):
+    assert parse_score("+".join(parts)) == tuple(parts)
+
+
+@pytest.mark.parametrize("bad", ["", "psnr", "mse+", "mse+mse", "MSE"])
+def test_unknown_scores_and_tails_are_refused(bad):
+    with pytest.raises(DataError):
+        make("sae", scoring=bad)
+    with pytest.raises(DataError, match="tails"):
+        make("vae", tails="left")
+
+
+def test_latent_density_is_larger_away_from_the_codes_and_round_trips():
+    rng = np.random.default_rng(1)
+    codes = rng.normal(size=(400, 8)) * np.arange(1, 9)
+    d = LatentDensity.fit(codes)
+    near, far = d.distance(codes[:50]), d.distance(codes[:50] + 5.0)
+    assert (far > near).mean() > 0.9
+    back = LatentDensity.from_state(d.to_state())
+    np.testing.assert_allclose(back.distance(codes[:5]), d.distance(codes[:5]))
+
+
+@pytest.mark.parametrize("kind,scoring,tails", [("sae", "mahalanobis", "upper"), ("vae", "mse+ssim", "both"),
+                                                ("lstm", "gradient+mahalanobis", "both"), ("cae", "ssim", "upper")])
+def test_options_are_stored_and_files_round_trip(kind, scoring, tails, data, tmp_path):
+    train, test = data
+    m = make(kind, epochs=1, batch_size=32, scoring=scoring, tails=tails).fit(train[:100])
+    s = m.score(test)
+    path = tmp_path / f"{kind}.pt"
+    m.save(path)
+    torch.load(path, weights_only=True)
+    loaded = load_monitor(path)
+    assert (loaded.scoring, loaded.tails) == (scoring, tails)
+    np.testing.assert_allclose(loaded.score(test), s, rtol=1e-5, equal_nan=True)
+    assert loaded.threshold(0.05) == pytest.approx(m.threshold(0.05))
+    assert scoring in loaded.display_name and loaded.display_name.startswith(kind.upper())
+    finite = s[np.isfinite(s)]
+    assert (finite > 0).all() and len(finite) >= len(test) - m.context_frames
+
+
+def test_online_stream_matches_batch_scores_for_an_option(data):
+    train, _ = data
+    raw = road_frames(10, seed=22)
+    m = make("lstm", epochs=1, batch_size=32, scoring="mse+mahalanobis").fit(train[:100])
+    batch = m.score(np.stack([m.preprocess(f) for f in raw]))
+    stream = m.stream()
+    online = [stream.push(f) for f in raw]
+    assert online[:m.context_frames] == [None] * m.context_frames
+    np.testing.assert_allclose(online[m.context_frames:], batch[m.context_frames:], rtol=1e-4)
+
+
+def test_files_without_score_options_load_with_the_plain_error(data, sae, tmp_path):
+    train, test = data
+    path = tmp_path / "old.pt"
+    sae.save(path)
+    payload = torch.load(path, weights_only=True)
+    for key in ("scoring", "tails"):
+        del payload["params"][key]
+    del payload["state"]["score"]
+    torch.save(payload, path)
+    old = load_monitor(path)
+    assert old.scoring == "mse" and old.display_name == "SAE"
+    np.testing.assert_allclose(old.score(test), sae.score(test), rtol=1e-6)
+
+
+def test_pretrained_network_is_reused_only_for_the_same_kind(data, sae):
+    train, test = data
+    plain = make("sae", epochs=4, batch_size=32, seed=0).fit(train, pretrained=sae)
+    np.testing.assert_allclose(plain.score(test), sae.score(test), rtol=1e-6)
+    assert plain.threshold(0.05) == pytest.approx(sae.threshold(0.05))
+    with pytest.raises(DataError, match="adopt"):
+        make("dae", epochs=1).fit(train, pretrained=sae)
+
+
+def test_score_function_raw_and_combined():
+    assert ScoreFunction("mse").is_raw and not ScoreFunction("mse", "both").is_raw
+    assert not ScoreFunction("mse+ssim").is_raw and ScoreFunction("mahalanobis").needs_latent
+
+
+def test_cli_score_options(nominal_recording, tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "m.pt"
+    r = runner.invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(nominal_recording), "--out", str(out),
+                             "--epochs", "1", "--score", "mse+mahalanobis", "--tails", "both"])
+    assert r.exit_code == 0, r.output
+    info = json.loads(runner.invoke(main, ["monitor", "info", str(out), "--json"]).output)
+    assert info["params"]["scoring"] == "mse+mahalanobis" and info["params"]["tails"] == "both"
+    bad = tmp_path / "bad.pt"
+    r = runner.invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(nominal_recording), "--out", str(bad),
+                             "--score", "psnr"])
+    assert r.exit_code == 2 and "unknown score 'psnr'" in r.output and len(r.output.strip().splitlines()) == 1
+    r = runner.invoke(main, ["monitor", "train", "--kind", "deeproad", "--data", str(nominal_recording),
+                             "--out", str(bad), "--score", "ssim", "--deeproad-standin", "x"])
+    assert r.exit_code == 2 and "reconstructor kinds only" in r.output
+    assert not bad.exists()
