@@ -190,3 +190,10 @@ def test_cli_score_options(nominal_recording, tmp_path):
                              "--out", str(bad), "--score", "ssim", "--deeproad-standin", "x"])
     assert r.exit_code == 2 and "reconstructor kinds only" in r.output
     assert not bad.exists()
+
+
+def test_registered_option_kind_for_the_study():
+    m = make("vae-mahalanobis")
+    assert (m.kind, m.scoring, m.tails) == ("vae", "mse+mahalanobis", "upper")
+    assert m.display_name == "VAE-mse+mahalanobis"
+    assert make("vae-mahalanobis", scoring="ssim").scoring == "ssim"

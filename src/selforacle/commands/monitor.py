@@ -28,7 +28,7 @@ def monitor() -> None:
 
 
 @monitor.command()
-@click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm (deeproad when installed).")
+@click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm, vae-mahalanobis (deeproad when installed).")
 @click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")

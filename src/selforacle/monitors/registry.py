@@ -58,3 +58,5 @@ register("cae", "selforacle.monitors.cae:CAE", description="convolutional autoen
 register("vae", "selforacle.monitors.vae:VAE", description="variational autoencoder with KL term")
 register("lstm", "selforacle.monitors.lstm:LSTM", description="sequence-based: previous k frames predict the current")
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
+register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalanobis",
+         description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
