@@ -72,3 +72,5 @@ register("cae", "selforacle.monitors.cae:CAE", in_study=True, description="convo
 register("vae", "selforacle.monitors.vae:VAE", in_study=True, description="variational autoencoder with KL term")
 register("lstm", "selforacle.monitors.lstm:LSTM", in_study=True, description="sequence-based: previous k frames predict the current")
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", in_study=True, description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
+register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalanobis",
+         description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
