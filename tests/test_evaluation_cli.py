@@ -14,6 +14,13 @@ from selforacle.evaluation.metrics import METRIC_KEYS, evaluate_scores
 
 KEYS = ["tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc", "anomalous_windows",
         "normal_windows"]
+#: What evaluate adds after today's keys (issue 11).
+EXTRA = ["f3", "protocol", "protocols"]
+
+
+def metric_part(got: dict) -> dict:
+    """Today's keys of an evaluate JSON (those `evaluate_scores` returns)."""
+    return {k: got[k] for k in KEYS}
 
 
 def scores_frame(n: int = 400) -> pd.DataFrame:
@@ -43,9 +50,12 @@ def test_evaluate_writes_exact_keys_and_matches_the_api(scores_csv, tmp_path):
     res = run(str(scores_csv), "--threshold", "1.0", "--json", str(out), "--windows", str(win))
     assert res.exit_code == 0, res.output
     got = json.loads(out.read_text())
-    assert list(got) == KEYS == list(METRIC_KEYS)
+    assert list(got) == KEYS + EXTRA and KEYS == list(METRIC_KEYS)
     want, _ = evaluate_scores(scores_frame(), 1.0)
-    assert got == want
+    assert metric_part(got) == want and got["protocol"] == "strict"
+    assert list(got["protocols"]) == ["strict", "paper", "nominal"] and got["protocols"]["nominal"] is None
+    assert got["protocols"]["strict"] == {"auc_roc": want["auc_roc"], "auc_prc": want["auc_prc"]}
+    assert "nominal protocol unavailable" in res.output
     assert (got["tp"], got["fn"], got["anomalous_windows"]) == (1, 0, 1)
     windows = pd.read_csv(win)
     assert list(windows.columns) == ["run", "kind", "first_frame", "last_frame", "first_pos", "last_pos", "score",
@@ -61,7 +71,7 @@ def test_parameters_change_the_labelling(scores_csv, tmp_path):
                "--filter-k", "3", "--json", str(out)).exit_code == 0
     got = json.loads(out.read_text())
     want, _ = evaluate_scores(scores_frame(), 1.0, window=10, reaction=20, healing=5, filter_k=3)
-    assert got == want and got["normal_windows"] > 5
+    assert metric_part(got) == want and got["normal_windows"] > 5
 
 
 def test_null_metrics_are_json_null(tmp_path):
@@ -72,7 +82,7 @@ def test_null_metrics_are_json_null(tmp_path):
     text = out.read_text()
     got = json.loads(text)
     assert got["tpr"] is None and got["auc_roc"] is None and got["precision"] is None and got["f1"] is None
-    assert got["fpr"] == 0.0 and got["tn"] == 4 and "NaN" not in text
+    assert got["fpr"] == 0.0 and got["tn"] == 4 and "NaN" not in text and got["f3"] is None
 
 
 @pytest.mark.parametrize(
@@ -200,6 +210,42 @@ def test_monitor_score_output_feeds_evaluate(tmp_path):
               "10", "--healing", "10", "--json", str(out))
     assert res.exit_code == 0, res.output
     got = json.loads(out.read_text())
-    assert list(got) == KEYS
+    assert list(got) == KEYS + EXTRA
     assert got["anomalous_windows"] == 1 and got["tp"] + got["fn"] == 1  # window [70,79] before frame 90
     assert got["normal_windows"] == 7  # frames 0..69 -> [0,9] .. [60,69]; 103..119 are healing or the tail
+
+
+def nominal_frame(n: int = 300) -> pd.DataFrame:
+    rng = np.random.default_rng(5)
+    loss = rng.random(n) * 0.3
+    loss[40:70] = 1.5  # a false alarm streak on nominal driving
+    return pd.DataFrame({"run": "nom", "frame": np.arange(n), "misbehaviour": 0, "loss": loss})
+
+
+def test_protocols_paper_and_nominal(scores_csv, tmp_path):
+    from selforacle.evaluation.labelling import label_scores
+    from selforacle.evaluation.protocols import protocol_metrics, protocol_table
+
+    nominal_csv = tmp_path / "NOMINAL.csv"
+    nominal_frame().to_csv(nominal_csv, index=False)
+    out, win = tmp_path / "m.json", tmp_path / "w.csv"
+    # the nominal protocol without nominal runs: exit 2, nothing written
+    res = run(str(scores_csv), "--threshold", "1", "--protocol", "nominal", "--json", str(out))
+    assert res.exit_code == 2 and "--nominal" in res.output and not out.exists()
+    unexpected, nominal = label_scores(scores_frame()), label_scores(nominal_frame())
+    for protocol in ("strict", "paper", "nominal"):
+        res = run(str(scores_csv), "--threshold", "1", "--protocol", protocol, "--nominal", str(nominal_csv),
+                  "--json", str(out), "--windows", str(win))
+        assert res.exit_code == 0, res.output
+        got = json.loads(out.read_text())
+        want = protocol_metrics(protocol, protocol_table(protocol, unexpected, nominal), 1.0)
+        assert list(got) == KEYS + EXTRA and got["protocol"] == protocol
+        assert {k: got[k] for k in KEYS + ["f3"]} == want
+        assert all(got["protocols"][p] is not None for p in ("strict", "paper", "nominal"))
+        assert got["protocols"][protocol] == {"auc_roc": want["auc_roc"], "auc_prc": want["auc_prc"]}
+        windows = pd.read_csv(win)
+        counted = windows["counted_as"].value_counts()
+        assert counted.get("fp", 0) == got["fp"] and counted.get("tn", 0) == got["tn"]
+        if protocol == "nominal":
+            assert (windows["run"] == "nominal/nom").sum() == got["normal_windows"] and got["fp"] >= 1
+            assert "suppressed" not in set(windows["counted_as"])

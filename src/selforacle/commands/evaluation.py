@@ -59,26 +59,51 @@ def resolve_threshold(
 @click.option("--json", "json_out", required=True, type=click.Path(dir_okay=False), help="Metrics JSON to write.")
 @click.option("--windows", "windows_out", type=click.Path(dir_okay=False), default=None,
               help="Also write every window (run, kind, frames, score, alarm, counted as) to this CSV.")
+@click.option("--protocol", type=click.Choice(["strict", "paper", "nominal"]), default="strict", show_default=True,
+              help="Which protocol the metrics follow: strict (all windows), paper (the 2020 scripts' sweep and "
+                   "suppression), nominal (negatives from the --nominal runs); see docs/evaluation.md.")
+@click.option("--nominal", "nominal_csv", type=click.Path(dir_okay=False), default=None,
+              help="SCORES.csv of the same model's nominal runs: enables the nominal protocol.")
 @exits_cleanly
 def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, healing, filter_k, json_out,
-             windows_out) -> None:
+             windows_out, protocol, nominal_csv) -> None:
     """Label SCORES.csv (run, frame, misbehaviour, loss) into windows and compute TP/FP/TN/FN, rates and AUCs."""
-    from selforacle.evaluation.metrics import evaluate_scores
+    from selforacle.evaluation.labelling import label_scores
+    from selforacle.evaluation.metrics import annotate
+    from selforacle.evaluation.protocols import (
+        PROTOCOLS,
+        protocol_aucs,
+        protocol_metrics,
+        protocol_previous,
+        protocol_table,
+    )
     from selforacle.evaluation.scores_io import read_scores
     from selforacle.fileio import atomic_write_csv, atomic_write_json
 
+    if protocol == "nominal" and nominal_csv is None:
+        raise click.UsageError("--protocol nominal needs --nominal SCORES.csv (the nominal runs)")
     theta, k = resolve_threshold(threshold, epsilon, monitor_file, filter_k)
-    scores = read_scores(scores_csv)
-    metrics, windows = evaluate_scores(scores, theta, window=window, reaction=reaction, healing=healing,
-                                       filter_k=k)
+    params = {"window": window, "reaction": reaction, "healing": healing, "filter_k": k}
+    unexpected = label_scores(read_scores(scores_csv), **params)
+    nominal = label_scores(read_scores(nominal_csv), **params) if nominal_csv is not None else None
+    tables = {name: protocol_table(name, unexpected, nominal) for name in PROTOCOLS
+              if name != "nominal" or nominal is not None}
+    chosen = tables[protocol]
+    metrics = protocol_metrics(protocol, chosen, theta)
+    metrics["protocol"] = protocol
+    metrics["protocols"] = {name: dict(zip(("auc_roc", "auc_prc"), protocol_aucs(name, tables[name]), strict=True))
+                            if name in tables else None for name in PROTOCOLS}
     if windows_out is not None:
+        windows = annotate(chosen, theta, protocol_previous(protocol, chosen))
         table = windows.assign(alarm=windows["alarm"].astype(int))[list(WINDOW_CSV_COLUMNS)]
         atomic_write_csv(windows_out, table)
     atomic_write_json(json_out, metrics)
     rate = ", ".join(f"{key}={_fmt(metrics[key])}" for key in ("tpr", "fpr", "f1", "auc_roc", "auc_prc"))
-    click.echo(f"theta={theta:.6g} k={k}: {metrics['anomalous_windows']} anomalous / {metrics['normal_windows']} "
-               f"normal windows; TP={metrics['tp']} FP={metrics['fp']} TN={metrics['tn']} FN={metrics['fn']}; "
-               f"{rate}; wrote {json_out}")
+    click.echo(f"{protocol} protocol, theta={theta:.6g} k={k}: {metrics['anomalous_windows']} anomalous / "
+               f"{metrics['normal_windows']} normal windows; TP={metrics['tp']} FP={metrics['fp']} TN={metrics['tn']} "
+               f"FN={metrics['fn']}; {rate}; wrote {json_out}")
+    if nominal is None:
+        click.echo("nominal protocol unavailable: give --nominal SCORES.csv with the nominal runs")
 
 
 def _fmt(value: float | None) -> str:

@@ -12,7 +12,7 @@ reaction period and the filter k, labelling each run once per reaction and filte
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -61,13 +61,18 @@ def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
     return out
 
 
-def annotate(windows: pd.DataFrame, theta: float) -> pd.DataFrame:
-    """Copy of a window table with `alarm` (score >= theta) and `counted_as` (tp, fn, tn, fp or suppressed)."""
+def annotate(windows: pd.DataFrame, theta: float, previous: np.ndarray | None = None) -> pd.DataFrame:
+    """Copy of a window table with `alarm` (score >= theta) and `counted_as` (tp, fn, tn, fp or suppressed).
+
+    `previous` (per window: the score whose alarm suppresses it, NaN for none) defaults to
+    `previous_normal_scores`; the paper protocol passes its own rule, the nominal protocol all NaN.
+    """
     out = windows.copy()
     score = out["score"].to_numpy(dtype=np.float64)
     alarm = score >= theta
     anomalous = (out["kind"] == ANOMALOUS).to_numpy()
-    suppressed = ~anomalous & alarm & (previous_normal_scores(out) >= theta)
+    prev = previous_normal_scores(out) if previous is None else np.asarray(previous, dtype=np.float64)
+    suppressed = ~anomalous & alarm & (prev >= theta)
     counted = np.where(anomalous, np.where(alarm, "tp", "fn"), np.where(alarm, "fp", "tn")).astype(object)
     counted[suppressed] = "suppressed"
     out["alarm"] = alarm
@@ -79,14 +84,25 @@ def _count_ge(sorted_scores: np.ndarray, thetas: np.ndarray) -> np.ndarray:
     return len(sorted_scores) - np.searchsorted(sorted_scores, thetas, side="left")
 
 
-def counts_at(windows: pd.DataFrame, thetas: float | Sequence[float] | np.ndarray) -> dict[str, np.ndarray]:
-    """TP, FP, TN, FN and suppressed counts for each theta (arrays shaped like `thetas`), vectorised."""
+def counts_at(
+    windows: pd.DataFrame, thetas: float | Sequence[float] | np.ndarray, previous: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """TP, FP, TN, FN and suppressed counts for each theta (arrays shaped like `thetas`), vectorised.
+
+    A normal window is suppressed when it and its `previous` score (default `previous_normal_scores`) are both
+    >= theta; see `annotate`.
+    """
     t = np.asarray(thetas, dtype=np.float64)
     score = windows["score"].to_numpy(dtype=np.float64)
     anomalous = (windows["kind"] == ANOMALOUS).to_numpy()
+    prev = previous_normal_scores(windows) if previous is None else np.asarray(previous, dtype=np.float64)
+    return counts_sorted(score, anomalous, prev, t)
+
+
+def counts_sorted(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray, t: np.ndarray) -> dict[str, np.ndarray]:
+    """`counts_at` on arrays (scores, anomalous flags, suppressing scores), one sort per class."""
     anom = np.sort(score[anomalous])
     norm = np.sort(score[~anomalous])
-    prev = previous_normal_scores(windows)
     has_prev = ~anomalous & ~np.isnan(prev)
     pair = np.sort(np.minimum(score[has_prev], prev[has_prev]))  # suppressed iff both >= theta
     tp = _count_ge(anom, t)
@@ -102,30 +118,39 @@ def _ratio(num: int, den: int) -> float | None:
     return num / den if den > 0 else None
 
 
+def f_beta(precision: float | None, recall: float | None, beta: float = 1.0) -> float | None:
+    """F-beta = (1+b^2)PR / (b^2 P + R), recall weighted b times: 0 when P = R = 0, None when either is None."""
+    if precision is None or recall is None:
+        return None
+    b2 = beta * beta
+    den = b2 * precision + recall
+    return 0.0 if den == 0 else (1 + b2) * precision * recall / den
+
+
 def rates(tp: int, fp: int, tn: int, fn: int) -> dict[str, float | None]:
     """TPR, FPR, precision (None when the denominator is 0) and F1 (0 when precision = TPR = 0, None if either is)."""
     tpr, fpr, precision = _ratio(tp, tp + fn), _ratio(fp, fp + tn), _ratio(tp, tp + fp)
-    if tpr is None or precision is None:
-        f1 = None
-    elif precision + tpr == 0:
-        f1 = 0.0
-    else:
-        f1 = 2 * precision * tpr / (precision + tpr)
-    return {"tpr": tpr, "fpr": fpr, "precision": precision, "f1": f1}
+    return {"tpr": tpr, "fpr": fpr, "precision": precision, "f1": f_beta(precision, tpr)}
 
 
 def auc_scores(windows: pd.DataFrame) -> tuple[float | None, float | None]:
     """(AUC-ROC, AUC-PRC) of the window scores, anomalous = 1, over all windows; None when a class is missing."""
+    return auc_arrays((windows["kind"] == ANOMALOUS).to_numpy(), windows["score"].to_numpy(dtype=np.float64))
+
+
+def auc_arrays(anomalous: np.ndarray, score: np.ndarray) -> tuple[float | None, float | None]:
+    """`auc_scores` on arrays: scikit-learn's roc_auc_score and average_precision_score, anomalous = 1."""
     from sklearn.metrics import average_precision_score, roc_auc_score
 
-    y = (windows["kind"] == ANOMALOUS).to_numpy().astype(int)
+    y = np.asarray(anomalous, dtype=bool).astype(int)
     if len(y) == 0 or y.min() == y.max():
         return None, None
-    score = windows["score"].to_numpy(dtype=np.float64)
+    score = np.asarray(score, dtype=np.float64)
     return float(roc_auc_score(y, score)), float(average_precision_score(y, score))
 
 
-def _assemble(counts: dict[str, int], aucs: tuple[float | None, float | None], n_anom: int, n_norm: int) -> dict:
+def assemble(counts: dict[str, int], aucs: tuple[float | None, float | None], n_anom: int, n_norm: int) -> dict:
+    """The metrics dict (`METRIC_KEYS`) from counts at one theta, the two AUCs and the window totals."""
     tp, fp, tn, fn = (int(counts[k]) for k in ("tp", "fp", "tn", "fn"))
     return {
         "tp": tp, "fp": fp, "tn": tn, "fn": fn, **rates(tp, fp, tn, fn),
@@ -144,7 +169,7 @@ def metrics_sweep(windows: pd.DataFrame, thetas: Iterable[float]) -> pd.DataFram
     n_anom = int((windows["kind"] == ANOMALOUS).sum())
     n_norm = len(windows) - n_anom
     rows = [
-        {"theta": float(theta), **_assemble({k: v[i] for k, v in counts.items()}, aucs, n_anom, n_norm)}
+        {"theta": float(theta), **assemble({k: v[i] for k, v in counts.items()}, aucs, n_anom, n_norm)}
         for i, theta in enumerate(t)
     ]
     return pd.DataFrame(rows, columns=["theta", *METRIC_KEYS])
@@ -184,7 +209,7 @@ def _check_theta(theta: float) -> float:
 def _metrics_dict(windows: pd.DataFrame, theta: float) -> dict[str, int | float | None]:
     counts = {k: int(v) for k, v in counts_at(windows, theta).items()}
     n_anom = int((windows["kind"] == ANOMALOUS).sum())
-    return _assemble(counts, auc_scores(windows), n_anom, len(windows) - n_anom)
+    return assemble(counts, auc_scores(windows), n_anom, len(windows) - n_anom)
 
 
 def evaluate_grid(
@@ -202,6 +227,27 @@ def evaluate_grid(
     so a grid of thousands of points costs little more than one evaluation.
     """
     t = [_check_theta(x) for x in thetas]
+    out = []
+    for k, r, windows in grid_windows(df, reactions=reactions, filter_ks=filter_ks, window=window, healing=healing):
+        sweep = metrics_sweep(windows, t)
+        sweep.insert(0, "reaction", r)
+        sweep.insert(0, "filter_k", k)
+        out.append(sweep)
+    if not out:
+        return pd.DataFrame(columns=["filter_k", "reaction", "theta", *METRIC_KEYS])
+    return pd.concat(out, ignore_index=True)
+
+
+def grid_windows(
+    df: pd.DataFrame,
+    *,
+    reactions: Iterable[int] = (50,),
+    filter_ks: Iterable[int] = (1,),
+    window: int = 30,
+    healing: int = 60,
+) -> Iterator[tuple[int, int, pd.DataFrame]]:
+    """(filter_k, reaction, window table) for every k and reaction, k outermost; each run labelled once per
+    reaction and filtered once per k."""
     reactions, filter_ks = [int(r) for r in reactions], [int(k) for k in filter_ks]
     for r in reactions:
         for k in filter_ks:
@@ -212,7 +258,6 @@ def evaluate_grid(
         for run, rows in runs
         for r in reactions
     }
-    out = []
     for k in filter_ks:
         filtered = {run: causal_mean(rows["loss"].to_numpy(), k) for run, rows in runs}
         for r in reactions:
@@ -221,28 +266,39 @@ def evaluate_grid(
                               rows["frame"].to_numpy())
                 for run, rows in runs
             ]
-            windows = pd.concat(parts, ignore_index=True) if parts else empty_windows()
-            sweep = metrics_sweep(windows, t)
-            sweep.insert(0, "reaction", r)
-            sweep.insert(0, "filter_k", k)
-            out.append(sweep)
-    if not out:
-        return pd.DataFrame(columns=["filter_k", "reaction", "theta", *METRIC_KEYS])
-    return pd.concat(out, ignore_index=True)
+            yield k, r, pd.concat(parts, ignore_index=True) if parts else empty_windows()
+
+
+def _nominal_alarms(df: pd.DataFrame, theta: float, filter_k: int) -> Iterator[tuple[str, int, np.ndarray, np.ndarray]]:
+    """Per run of a scores table: (run, frames, alarm flags (score >= theta), flags of a defined filtered score)."""
+    theta = _check_theta(theta)
+    check_params(1, 0, 0, filter_k)
+    for run, rows in split_runs(check_scores(df)):
+        s = causal_mean(rows["loss"].to_numpy(), filter_k)
+        yield run, len(s), np.where(np.isnan(s), False, s >= theta), ~np.isnan(s)
 
 
 def frame_alarm_rate(df: pd.DataFrame, theta: float, *, filter_k: int = 1) -> float | None:
     """Fraction of frames with a defined filtered score whose score >= theta (the direct check of epsilon on
     nominal runs); None when no frame has a defined score."""
-    theta = _check_theta(theta)
-    check_params(1, 0, 0, filter_k)
     alarms = defined = 0
-    for _, rows in split_runs(check_scores(df)):
-        s = causal_mean(rows["loss"].to_numpy(), filter_k)
-        ok = ~np.isnan(s)
+    for _, _, alarm, ok in _nominal_alarms(df, theta, filter_k):
         defined += int(ok.sum())
-        alarms += int((s[ok] >= theta).sum())
+        alarms += int(alarm.sum())
     return alarms / defined if defined else None
+
+
+def false_alarms_per_minute(
+    df: pd.DataFrame, theta: float, fps: float | Mapping[str, float], *, filter_k: int = 1
+) -> float | None:
+    """Alarms per minute of driving on (nominal) runs: an alarm is the start of a streak of frames with filtered
+    score >= theta (a frame without a defined score ends a streak); minutes = frames / fps / 60, with `fps` one
+    rate or one per run name. None when the runs have no frames."""
+    alarms, minutes = 0, 0.0
+    for run, n, alarm, _ in _nominal_alarms(df, theta, filter_k):
+        alarms += int(alarm[0]) + int(np.count_nonzero(alarm[1:] & ~alarm[:-1])) if n else 0
+        minutes += n / float(fps[run] if isinstance(fps, Mapping) else fps) / 60.0
+    return alarms / minutes if minutes > 0 else None
 
 
 def curves(windows: pd.DataFrame) -> tuple[pd.DataFrame, pd.DataFrame]:
