@@ -50,7 +50,7 @@ def test_evaluate_writes_exact_keys_and_matches_the_api(scores_csv, tmp_path):
     res = run(str(scores_csv), "--threshold", "1.0", "--json", str(out), "--windows", str(win))
     assert res.exit_code == 0, res.output
     got = json.loads(out.read_text())
-    assert list(got) == KEYS + EXTRA and KEYS == list(METRIC_KEYS)
+    assert list(got) == KEYS + EXTRA and list(METRIC_KEYS) == KEYS
     want, _ = evaluate_scores(scores_frame(), 1.0)
     assert metric_part(got) == want and got["protocol"] == "strict"
     assert list(got["protocols"]) == ["strict", "paper", "nominal"] and got["protocols"]["nominal"] is None

@@ -139,14 +139,22 @@ def auc_scores(windows: pd.DataFrame) -> tuple[float | None, float | None]:
 
 
 def auc_arrays(anomalous: np.ndarray, score: np.ndarray) -> tuple[float | None, float | None]:
-    """`auc_scores` on arrays: scikit-learn's roc_auc_score and average_precision_score, anomalous = 1."""
-    from sklearn.metrics import average_precision_score, roc_auc_score
-
-    y = np.asarray(anomalous, dtype=bool).astype(int)
-    if len(y) == 0 or y.min() == y.max():
+    """`auc_scores` on arrays: the values of scikit-learn's roc_auc_score and average_precision_score (anomalous
+    = 1; tested equal to 1e-9), computed from one sort so that a bootstrap can afford hundreds of them."""
+    y = np.asarray(anomalous, dtype=bool)
+    n_pos = int(y.sum())
+    if len(y) == 0 or n_pos in (0, len(y)):
         return None, None
     score = np.asarray(score, dtype=np.float64)
-    return float(roc_auc_score(y, score)), float(average_precision_score(y, score))
+    order = np.argsort(-score)  # ties need no order: only the last window of each distinct score is used
+    s, hits = score[order], y[order]
+    last = np.flatnonzero(np.concatenate([s[1:] != s[:-1], [True]]))  # the last window of each distinct score
+    tps = np.cumsum(hits)[last].astype(np.float64)
+    fps = (last + 1) - tps
+    tp0, fp0 = np.concatenate([[0.0], tps[:-1]]), np.concatenate([[0.0], fps[:-1]])
+    roc = float(np.sum((fps - fp0) * (tps + tp0)) / 2 / (n_pos * (len(y) - n_pos)))
+    prc = float(np.sum((tps - tp0) / n_pos * tps / (tps + fps)))
+    return roc, prc
 
 
 def assemble(counts: dict[str, int], aucs: tuple[float | None, float | None], n_anom: int, n_norm: int) -> dict:

@@ -25,14 +25,18 @@ def save(fig, path: Path) -> str:
 
 
 def rq2_plot(rq2: pd.DataFrame, path: Path) -> str:
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, part in rq2.groupby("monitor", sort=False):
-        ax.plot(part["reaction_s"], part["auc_prc"], marker="o", label=name)
-    ax.set_xlabel("reaction period [s]")
-    ax.set_ylabel("AUC-PRC")
-    ax.set_title("Misbehaviour prediction capability over time (unexpected conditions)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    """AUC-PRC against the reaction period, one panel per protocol (a table without `protocol`: one panel)."""
+    parts = list(rq2.groupby("protocol", sort=False)) if "protocol" in rq2 else [("", rq2)]
+    fig, axes = plt.subplots(1, len(parts), figsize=(5 * len(parts), 4), squeeze=False)
+    for ax, (protocol, part) in zip(axes[0], parts, strict=True):
+        for name, rows in part.groupby("monitor", sort=False):
+            ax.plot(rows["reaction_s"], rows["auc_prc"].astype(float), marker="o", label=name)
+        ax.set_xlabel("reaction period [s]")
+        ax.set_ylabel("AUC-PRC")
+        ax.set_title(f"{protocol} protocol" if protocol else "unexpected conditions")
+        ax.grid(alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle("Misbehaviour prediction capability over time")
     return save(fig, path)
 
 

@@ -73,32 +73,32 @@ def _rate(num: np.ndarray, den: np.ndarray) -> np.ndarray:
 
 
 def _trapezoid(x: np.ndarray, y: np.ndarray) -> float:
-    """`sklearn.metrics.auc` over the points stably sorted by x (as `_calc_auc` of the scripts, but stable)."""
-    from sklearn.metrics import auc
-
+    """The trapezoid area over the points stably sorted by x, as the scripts' `_calc_auc` (but stable). It is
+    what `sklearn.metrics.auc` returns on sorted x (np.trapezoid, tested), without its ~5 ms of argument checks."""
     order = np.argsort(x, kind="stable")
-    return float(auc(x[order], y[order]))
+    return float(np.trapezoid(y[order], x[order]))
+
+
+def _paper_points(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray) -> dict[str, np.ndarray]:
+    t = paper_thresholds(score)
+    c = counts_sorted(score, anomalous, prev, t)
+    return {"theta": t, **{k: c[k] for k in ("tp", "fp", "tn", "fn")},
+            "tpr": _rate(c["tp"], c["tp"] + c["fn"]), "fpr": _rate(c["fp"], c["fp"] + c["tn"]),
+            "precision": _rate(c["tp"], c["tp"] + c["fp"])}
 
 
 def paper_curve(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray) -> pd.DataFrame:
     """The paper sweep on arrays: one row per threshold with theta, tp, fp, tn, fn, tpr, fpr, precision."""
-    t = paper_thresholds(score)
-    c = counts_sorted(score, anomalous, prev, t)
-    return pd.DataFrame({
-        "theta": t, "tp": c["tp"], "fp": c["fp"], "tn": c["tn"], "fn": c["fn"],
-        "tpr": _rate(c["tp"], c["tp"] + c["fn"]), "fpr": _rate(c["fp"], c["fp"] + c["tn"]),
-        "precision": _rate(c["tp"], c["tp"] + c["fp"]),
-    })
+    return pd.DataFrame(_paper_points(score, np.asarray(anomalous, dtype=bool), prev))
 
 
 def paper_auc_arrays(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray) -> tuple[float | None, float | None]:
     """(AUC-ROC, AUC-PRC) under the paper protocol; None when a class is missing or there are < 2 thresholds."""
     anomalous = np.asarray(anomalous, dtype=bool)
-    if len(score) == 0 or anomalous.all() or not anomalous.any() or len(paper_thresholds(score)) < 2:
+    if len(score) <= PAPER_SAMPLING or anomalous.all() or not anomalous.any():
         return None, None
-    c = paper_curve(score, anomalous, prev)
-    tpr, fpr, precision = (c[k].to_numpy() for k in ("tpr", "fpr", "precision"))
-    return _trapezoid(fpr, tpr), _trapezoid(tpr, precision)
+    c = _paper_points(score, anomalous, prev)
+    return _trapezoid(c["fpr"], c["tpr"]), _trapezoid(c["tpr"], c["precision"])
 
 
 def paper_aucs(windows: pd.DataFrame) -> tuple[float | None, float | None]:

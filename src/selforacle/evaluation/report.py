@@ -14,7 +14,25 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.labelling import label_scores
-from selforacle.evaluation.metrics import annotate, evaluate_grid, frame_alarm_rate, metrics_at
+from selforacle.evaluation.metrics import (
+    annotate,
+    evaluate_grid,
+    false_alarms_per_minute,
+    frame_alarm_rate,
+    grid_windows,
+    metrics_at,
+)
+from selforacle.evaluation.protocol_tables import (
+    TITLES,
+    fmt,
+    paper_left_out_share,
+    protocol_cells,
+    protocol_table_markdown,
+    rq2_rows,
+    why_they_differ,
+    with_ci,
+)
+from selforacle.evaluation.protocols import PROTOCOLS
 from selforacle.evaluation.scores_io import check_scores
 from selforacle.fileio import atomic_write_csv, atomic_write_text
 
@@ -24,14 +42,6 @@ if TYPE_CHECKING:
 EPSILONS = (0.05, 0.01)
 K_SWEEP = (1, 2, 4, 6, 8, 12, 16, 24)
 TABLE_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "f1", "precision")
-
-
-def _fmt(value: Any) -> str:
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n.a."
-    if isinstance(value, float):
-        return f"{value:.3f}"
-    return f"{int(value):,}"
 
 
 class Evaluation:
@@ -52,6 +62,14 @@ class Evaluation:
                        for kind in monitors}
         self.windows: dict[str, pd.DataFrame] = {}
         self.fps = float(np.median([s.get("fps", 12.0) for s in settings["info"]])) if len(settings) else 12.0
+        self.setting_fps = {int(i): float(info.get("fps", 12.0)) for i, info in
+                            zip(settings.get("id", ()), settings.get("info", ()), strict=True)}
+        self.left_out: dict[str, float | None] = {}
+
+    def run_fps(self, scores: pd.DataFrame) -> dict[str, float]:
+        """Frames per second of each run of a scores table, from the settings (12 where none is stored)."""
+        return {run: self.setting_fps.get(int(sid), 12.0) for run, sid in zip(scores["run"], scores["setting_id"],
+                                                                               strict=True)}
 
     def subset(self, kind: str, *, model: str | None, nominal: bool) -> pd.DataFrame:
         df = self.scores[kind]
@@ -95,11 +113,17 @@ class Evaluation:
                     row[f"nominal_fpr@{eps}"] = n.get("fpr")
                     row[f"frame_alarm_rate@{eps}"] = (frame_alarm_rate(nominal, theta, filter_k=params["filter_k"])
                                                       if len(nominal) else None)
+                    row[f"false_alarms_per_min@{eps}"] = (
+                        false_alarms_per_minute(nominal, theta, self.run_fps(nominal), filter_k=params["filter_k"])
+                        if len(nominal) else None)
                     if scope is None and eps == EPSILONS[0] and unexpected_windows is not None \
                             and len(unexpected_windows):
                         windows = annotate(unexpected_windows, theta)
                         self._store_windows(name, unexpected, windows, params)
                         self.windows[name] = windows
+                        self.left_out[name] = paper_left_out_share(unexpected_windows)
+                row.update(protocol_cells(unexpected_windows, nominal_windows,
+                                          {eps: monitor.threshold(eps) for eps in EPSILONS}, seed=self.cfg.seed))
                 rows.append(row)
         return rows
 
@@ -109,18 +133,19 @@ class Evaluation:
             self.store.put_windows(int(ids[run]), name, part, **params)
 
     def rq2(self) -> pd.DataFrame:
-        """AUC-PRC of every monitor against reaction periods of 1..10 s (total, unexpected conditions)."""
+        """AUC-PRC of every monitor against reaction periods of 1..10 s under each protocol (total)."""
         rows = []
         reactions = sorted({max(1, round(s * self.fps)) for s in range(1, 11)})
         for kind, monitor in self.monitors.items():
             df = self.subset(kind, model=None, nominal=False)
             if not len(df):
                 continue
-            grid = evaluate_grid(df, [monitor.threshold(0.05)], reactions=reactions,
-                                 filter_ks=[monitor.filter_k_], window=self.cfg.window, healing=self.cfg.healing)
-            for r in grid.itertuples(index=False):
-                rows.append({"monitor": self.names[kind], "reaction_frames": r.reaction,
-                             "reaction_s": r.reaction / self.fps, "auc_prc": r.auc_prc, "tpr": r.tpr})
+            nominal = self.subset(kind, model=None, nominal=True)
+            grid = {"reactions": reactions, "filter_ks": [monitor.filter_k_], "window": self.cfg.window,
+                    "healing": self.cfg.healing}
+            unexpected = [(r, w) for _, r, w in grid_windows(df, **grid)]
+            nominal_windows = {r: w for _, r, w in grid_windows(nominal, **grid)} if len(nominal) else {}
+            rows += rq2_rows(self.names[kind], unexpected, nominal_windows, monitor.threshold(0.05), self.fps)
         return pd.DataFrame(rows)
 
     def k_sweep(self) -> pd.DataFrame:
@@ -135,24 +160,6 @@ class Evaluation:
                 rows.append({"monitor": self.names[kind], "filter_k": r.filter_k, "auc_prc": r.auc_prc,
                              "auc_roc": r.auc_roc, "f1": r.f1, "fpr": r.fpr, "tpr": r.tpr})
         return pd.DataFrame(rows)
-
-
-def table1_markdown(rows: list[dict[str, Any]]) -> str:
-    head = ["monitor", "AUC-PRC", "AUC-ROC"]
-    for eps in EPSILONS:
-        head += [f"{k.upper() if len(k) <= 3 else k.capitalize()} ({eps})" for k in TABLE_COUNTS]
-        head += [f"nominal FPR ({eps})"]
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    scope = None
-    for row in rows:
-        if row["scope"] != scope:
-            scope = row["scope"]
-            lines.append(f"| **{scope}** |" + " |" * (len(head) - 1))
-        cells = [row["monitor"], _fmt(row["auc_prc"]), _fmt(row["auc_roc"])]
-        for eps in EPSILONS:
-            cells += [_fmt(row[f"{k}@{eps}"]) for k in TABLE_COUNTS] + [_fmt(row[f"nominal_fpr@{eps}"])]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 def datasheet_markdown(grid: pd.DataFrame) -> str:
@@ -241,27 +248,37 @@ def _paper_key(name: str) -> str:
 
 
 def comparison_markdown(rows: list[dict[str, Any]], rq2: pd.DataFrame) -> list[str]:
-    """Where this study agrees or disagrees with the paper, decided from the numbers."""
+    """Where this study agrees or disagrees with the paper, decided from the numbers: the paper-protocol totals
+    (the metric the paper's Table 1 used) beside the paper's, monitor by monitor."""
     total = [r for r in rows if r["scope"] == "total"]
     lines = ["## Agreement with the paper", ""]
     if not total:
         return lines + ["No results."]
-    ranked = sorted(total, key=lambda r: -(r["auc_prc"] if r["auc_prc"] is not None else -1))
-    lines.append("| monitor | AUC-PRC here | paper | AUC-ROC here | paper | nominal FPR 0.05 here | paper |")
-    lines.append("|---|---|---|---|---|---|---|")
+
+    def prc(r: dict[str, Any]) -> float:
+        value = r.get("paper/auc_prc")
+        return -1.0 if value is None or math.isnan(value) else value
+
+    ranked = sorted(total, key=lambda r: -prc(r))
+    lines += ["AUCs under the paper protocol (the 2020 scripts' sweep, which the paper's Table 1 reports) with 95% "
+              "bootstrap intervals over runs, beside the paper's Table 1 totals; the strict AUCs for reference.", "",
+              "| monitor | AUC-PRC paper protocol | paper | AUC-ROC paper protocol | paper | AUC-PRC strict | "
+              "AUC-ROC strict | nominal FPR 0.05 here | paper |", "|---|---|---|---|---|---|---|---|---|"]
     for r in ranked:
         p = PAPER_TOTALS.get(_paper_key(r["monitor"]))
-        paper = [_fmt(v) for v in p] if p else ["n.a."] * 4
-        lines.append(f"| {r['monitor']} | {_fmt(r['auc_prc'])} | {paper[0]} | {_fmt(r['auc_roc'])} | {paper[1]} | "
-                     f"{_fmt(r['nominal_fpr@0.05'])} | {paper[2]} |")
+        paper = [fmt(v) for v in p] if p else ["n.a."] * 4
+        lines.append(f"| {r['monitor']} | {with_ci(r, 'paper', 'auc_prc')} | {paper[0]} | "
+                     f"{with_ci(r, 'paper', 'auc_roc')} | {paper[1]} | {fmt(r.get('strict/auc_prc'))} | "
+                     f"{fmt(r.get('strict/auc_roc'))} | {fmt(r.get('nominal_fpr@0.05'))} | {paper[2]} |")
     lines.append("")
-    if ranked[0]["auc_prc"] is None:
+    if prc(ranked[0]) < 0:
         lines.append("- **RQ1 (effectiveness).** No AUC: the unexpected-condition runs have no anomalous window "
-                     "(no misbehaviour far enough into a run), so nothing can be compared with the paper.")
+                     "(no misbehaviour far enough into a run), or too few windows for the paper's sweep, so nothing "
+                     "can be compared with the paper.")
     else:
-        lines.append(f"- **RQ1 (effectiveness).** Best AUC-PRC here: {ranked[0]['monitor']}. In the paper LSTM "
-                     f"(0.329) and VAE (0.320) were best and CAE the weakest autoencoder; here the order is "
-                     f"{', '.join(r['monitor'] for r in ranked)}.")
+        lines.append(f"- **RQ1 (effectiveness).** Best AUC-PRC under the paper protocol here: "
+                     f"{ranked[0]['monitor']}. In the paper LSTM (0.329) and VAE (0.320) were best and CAE the weakest "
+                     f"autoencoder; here the order is {', '.join(r['monitor'] for r in ranked)}.")
     checks = []
     for r in total:
         for eps in EPSILONS:
@@ -273,21 +290,23 @@ def comparison_markdown(rows: list[dict[str, Any]], rq2: pd.DataFrame) -> list[s
                  "rate (a window alarms when any of its 30 frames does), see the per-frame alarm rates above.")
     if len(rq2):
         trend = []
-        for name, part in rq2.groupby("monitor", sort=False):
+        paper_rq2 = rq2[rq2["protocol"] == "paper"] if "protocol" in rq2 else rq2
+        for name, part in paper_rq2.groupby("monitor", sort=False):
             vals = part["auc_prc"].dropna().to_numpy()
             if len(vals) >= 2:
                 trend.append(f"{name} {vals[0]:.3f} at {part['reaction_s'].iloc[0]:.0f} s -> {vals[-1]:.3f} at "
                              f"{part['reaction_s'].iloc[-1]:.0f} s")
-        lines.append("- **RQ2 (prediction over time).** " + ("; ".join(trend) or "no AUC-PRC defined") +
-                     ". The paper reports AUC-PRC "
-                     "decreasing as the reaction period grows, with useful prediction several seconds ahead.")
+        lines.append("- **RQ2 (prediction over time, paper protocol).** " + ("; ".join(trend) or "no AUC-PRC defined")
+                     + ". The paper reports AUC-PRC decreasing as the reaction period grows, with useful prediction "
+                     "several seconds ahead.")
     deeproad = [r for r in total if r["monitor"].startswith("DeepRoad")]
     if deeproad:
         d = deeproad[0]
-        others = [r["auc_prc"] for r in total if not r["monitor"].startswith("DeepRoad") and r["auc_prc"] is not None]
-        verdict = ("below" if others and d["auc_prc"] is not None and d["auc_prc"] < max(others) else "not below")
-        lines.append(f"- **RQ3 (DeepRoad).** {d['monitor']}: AUC-PRC {_fmt(d['auc_prc'])}, {verdict} the best "
-                     "autoencoder; the paper found DeepRoad clearly worse (0.159 vs 0.329) and far more expensive. "
+        others = [prc(r) for r in total if not r["monitor"].startswith("DeepRoad") and prc(r) >= 0]
+        verdict = "below" if others and prc(d) >= 0 and prc(d) < max(others) else "not below"
+        lines.append(f"- **RQ3 (DeepRoad).** {d['monitor']}: AUC-PRC {with_ci(d, 'paper', 'auc_prc')} (paper "
+                     f"protocol), {verdict} the best autoencoder; the paper found DeepRoad clearly worse (0.159 vs "
+                     "0.329) and far more expensive. "
                      + ("This row used a stand-in, not ImageNet VGG19: it is not DeepRoad."
                         if "stand-in" in d["monitor"] else ""))
     else:
@@ -344,21 +363,33 @@ def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figure
         lines += ["", f"DeepRoad rows: {deeproad[0]}; settings "
                   f"{ {k: m.get_params()[k] for k in ('input_size', 'score_stride', 'pca_frames') if k in m.get_params()} }."]
     lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", markdown_table(grid).strip(), "",
-              "## Table 1", "", "AUCs and counts over the unexpected-condition runs; nominal FPR over the nominal runs.",
-              "", table1_markdown(rows), "", "## Per-frame alarm rate on nominal runs beside epsilon", "",
-              "| monitor | epsilon 0.05 | epsilon 0.01 |", "|---|---|---|"]
+              "## Table 1", "",
+              "The same windows under the three protocols (docs/evaluation.md): AUCs with 95% bootstrap intervals "
+              "(resampling runs), counts at each epsilon over the unexpected-condition runs; strict also gives the "
+              "nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
+    for protocol in PROTOCOLS:
+        lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol, EPSILONS), ""]
+    lines += ["## Nominal runs: per-frame alarm rate and false alarms per minute beside epsilon", "",
+              "Per-frame rate: frames with filtered score >= theta among the scored frames of the nominal runs. False "
+              "alarms per minute: starts of alarm streaks on the filtered scores per minute of nominal driving (each "
+              "run's stored fps).", "",
+              "| monitor | frame rate 0.05 | frame rate 0.01 | alarms/min 0.05 | alarms/min 0.01 |",
+              "|---|---|---|---|---|"]
     for r in rows:
         if r["scope"] == "total":
-            lines.append(f"| {r['monitor']} | {_fmt(r['frame_alarm_rate@0.05'])} | {_fmt(r['frame_alarm_rate@0.01'])} |")
+            lines.append(f"| {r['monitor']} | {fmt(r['frame_alarm_rate@0.05'])} | {fmt(r['frame_alarm_rate@0.01'])} | "
+                         f"{fmt(r['false_alarms_per_min@0.05'])} | {fmt(r['false_alarms_per_min@0.01'])} |")
     if "rq2" in figures:
-        lines += ["", "## RQ2: prediction capability as the reaction period grows", "", f"![RQ2]({figures['rq2']})"]
+        lines += ["", "## RQ2: prediction capability as the reaction period grows", "",
+                  "AUC-PRC against the reaction period under each protocol (`report/rq2.csv`).", "",
+                  f"![RQ2]({figures['rq2']})"]
     if "k" in figures:
         lines += ["", "## Filter k sweep", "", f"![k sweep]({figures['k']})"]
     if "curves" in figures:
         lines += ["", "## ROC and precision-recall curves (windows, total)", "", f"![curves]({figures['curves']})"]
     if timelines:
         lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in timelines]
-    lines += [""] + comparison_markdown(rows, rq2)
+    lines += [""] + why_they_differ(rows, ev.left_out) + comparison_markdown(rows, rq2)
     lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md), `scores/<kind>.csv` (for `selforacle "
               "evaluate`), `report/table1.csv`, `report/rq2.csv`, `report/k_sweep.csv`, `datasheet.md`."]
     return "\n".join(lines) + "\n"
