@@ -80,3 +80,35 @@ def test_false_alarms_per_minute_counts_streak_starts():
     assert false_alarms_per_minute(b, 5.0, 12.0) == 0.0
     # with k = 2 the filtered score of a is [0, 1, 2, 1, 1, 2, 2]: one streak from frame 1
     assert false_alarms_per_minute(a, theta, 7.0, filter_k=2) == pytest.approx(60.0)
+
+
+def test_protocol_cells_and_tables_of_the_report():
+    from selforacle.evaluation.labelling import WINDOW_COLUMNS
+    from selforacle.evaluation.metrics import metrics_at
+    from selforacle.evaluation.protocol_tables import protocol_cells, protocol_table_markdown, why_they_differ
+    from selforacle.evaluation.report import comparison_markdown
+
+    rng = np.random.default_rng(0)
+
+    def windows(prefix, runs, p_anom):
+        rows = []
+        for r in range(runs):
+            for i in range(30):
+                kind = "anomalous" if rng.random() < p_anom else "normal"
+                rows.append((f"{prefix}{r}", kind, 3 * i, 3 * i + 2, 3 * i, 3 * i + 2,
+                             rng.random() + i / 30 + (kind == "anomalous")))
+        return pd.DataFrame(rows, columns=list(WINDOW_COLUMNS))
+
+    u, n = windows("fog", 6, 0.1), windows("nom", 3, 0.0)
+    cells = protocol_cells(u, n, {0.05: 1.2, 0.01: 1.6})
+    strict = metrics_at(u, 1.2)
+    assert cells["strict/auc_roc"] == strict["auc_roc"] and cells["strict/fp@0.05"] == strict["fp"]
+    for p in ("strict", "paper", "nominal"):
+        for key in ("auc_roc", "auc_prc"):
+            assert 0.0 <= cells[f"{p}/{key}_lo"] <= cells[f"{p}/{key}_hi"] <= 1.0
+    assert "nominal/auc_roc" not in protocol_cells(u, None, {0.05: 1.2})  # unavailable without nominal runs
+    rows = [{"scope": "total", "monitor": "SAE", "nominal_fpr@0.05": 0.1, "nominal_fpr@0.01": 0.0, **cells}]
+    table = protocol_table_markdown(rows, "paper", (0.05, 0.01))
+    assert f"{cells['paper/auc_prc']:.3f} [{cells['paper/auc_prc_lo']:.2f}, {cells['paper/auc_prc_hi']:.2f}]" in table
+    text = "\n".join(comparison_markdown(rows, pd.DataFrame()) + why_they_differ(rows, {"SAE": 0.5}))
+    assert "| SAE |" in text and "0.312" in text and "SAE 50%" in text
