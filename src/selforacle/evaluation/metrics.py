@@ -42,6 +42,15 @@ COUNTED_AS: tuple[str, ...] = ("tp", "fn", "tn", "fp", "suppressed")
 def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
     """Per window: the score of the normal window right before it if both are normal, in the same run and
     adjacent (it ends on the frame just before this one starts); NaN otherwise."""
+    return predecessor_scores(windows, sequence=False)
+
+
+def predecessor_scores(windows: pd.DataFrame, *, sequence: bool) -> np.ndarray:
+    """Per normal window, the score of the window whose alarm suppresses its own; NaN where none does.
+
+    sequence=False (strict, rule 7): the previous normal window of the run, if adjacent. sequence=True (the 2020
+    scripts): the previous window of the run's sequence, whatever frames lie between, if it is normal.
+    """
     n = len(windows)
     out = np.full(n, np.nan)
     if n < 2:
@@ -52,12 +61,13 @@ def previous_normal_scores(windows: pd.DataFrame) -> np.ndarray:
     last = windows["last_pos"].to_numpy()
     score = windows["score"].to_numpy(dtype=np.float64)
     order = np.lexsort((first, run))  # by run, then position, whatever order the table came in
-    idx = order[normal[order]]  # normal windows only: the previous *normal* window is the candidate
+    idx = order if sequence else order[normal[order]]  # strict: the previous *normal* window is the candidate
     if len(idx) < 2:
         return out
     cur, prev = idx[1:], idx[:-1]
-    adjacent = (run[cur] == run[prev]) & (last[prev] + 1 == first[cur])
-    out[cur[adjacent]] = score[prev[adjacent]]
+    ok = run[cur] == run[prev]
+    ok &= (normal[cur] & normal[prev]) if sequence else (last[prev] + 1 == first[cur])
+    out[cur[ok]] = score[prev[ok]]
     return out
 
 

@@ -27,6 +27,7 @@ from selforacle.evaluation.metrics import (
     counts_sorted,
     f_beta,
     metrics_at,
+    predecessor_scores,
 )
 
 #: Protocol names, strict (the default) first.
@@ -47,18 +48,7 @@ def paper_previous_scores(windows: pd.DataFrame) -> np.ndarray:
     """Per window: the score of the window just before it in its run's sequence (ordered by position, whatever
     frames lie between) when both are normal; NaN otherwise. An alarming window is suppressed at theta when this
     score is >= theta too."""
-    n = len(windows)
-    out = np.full(n, np.nan)
-    if n < 2:
-        return out
-    run = pd.factorize(windows["run"].to_numpy(dtype=object))[0]
-    normal = (windows["kind"] == NORMAL).to_numpy()
-    score = windows["score"].to_numpy(dtype=np.float64)
-    order = np.lexsort((windows["first_pos"].to_numpy(), run))
-    cur, prev = order[1:], order[:-1]
-    follows = (run[cur] == run[prev]) & normal[cur] & normal[prev]
-    out[cur[follows]] = score[prev[follows]]
-    return out
+    return predecessor_scores(windows, sequence=True)
 
 
 def paper_thresholds(score: np.ndarray) -> np.ndarray:
