@@ -14,18 +14,21 @@ import argparse
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks.common import results_path  # noqa: E402
 from selforacle.sdc.agent import Agent, load_agent
 from selforacle.sdc.models import MODELS, build_model, count_parameters
 from selforacle.sdc.preprocessing import DrivingPreprocessing
 from selforacle.sdc.weights import default_weights_path
 
-RESULTS = Path(__file__).with_name("results-sdc.md")
+RESULTS = results_path("sdc")
 
 
 def _agent(name: str) -> Agent:

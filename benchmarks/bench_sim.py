@@ -18,6 +18,9 @@ from pathlib import Path
 
 from selforacle.sim import ExpertDriver, Simulator
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks.common import results_path  # noqa: E402
+
 
 def measure(track: str, condition: str, cameras: tuple[str, ...], frames: int, repeats: int) -> list[tuple[float, float]]:
     """(wall fps, cpu fps) of `repeats` blocks of `frames` render+step calls, after a 30-frame warm-up."""
@@ -44,7 +47,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--tracks", default="lake,jungle,mountain")
     parser.add_argument("--conditions", default="nominal,daynight+rain,fog")
-    parser.add_argument("--out", default=str(Path(__file__).with_name("results-sim.md")))
+    parser.add_argument("--out", default=str(results_path("sim")))
     args = parser.parse_args()
     rows = []
     load_before = os.getloadavg()[0]

@@ -10,6 +10,13 @@ from pathlib import Path
 import torch
 
 HERE = Path(__file__).resolve().parent
+#: Where results-*.md go; `run_all --quick` points it at a scratch folder so recorded figures stay as they are.
+RESULTS_ENV = "SELFORACLE_BENCH_RESULTS"
+
+
+def results_path(name: str) -> Path:
+    """benchmarks/results-<name>.md, or the same name under $SELFORACLE_BENCH_RESULTS when that is set."""
+    return Path(os.environ.get(RESULTS_ENV) or HERE) / f"results-{name}.md"
 
 
 def machine() -> str:
@@ -21,7 +28,7 @@ def write_results(name: str, title: str, command: str, body: str) -> Path:
     """Write benchmarks/results-<name>.md (atomically) with the command that produced it."""
     from selforacle.fileio import atomic_write_text
 
-    path = HERE / f"results-{name}.md"
+    path = results_path(name)
     text = f"# {title}\n\nMeasured on: {machine()}\n\nCommand: `{command}`\n\n{body.strip()}\n"
     atomic_write_text(path, text)
     return path

@@ -87,7 +87,8 @@ def _fmt(value: float | None) -> str:
 
 @click.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
-@click.option("--models", default="dave2,epoch,chauffeur", show_default=True, help="Driving models.")
+@click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
+              help="Driving models: names, plugin agents, module:factory or model/TorchScript files (comma-separated).")
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
 @click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
 @click.option("--monitors", default="sae,dae,cae,vae,lstm,deeproad", show_default=True, help="Monitor kinds.")
@@ -108,12 +109,13 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
           address, quick, seed) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
-    from selforacle.sdc.models import MODELS
+    from selforacle.monitors import kinds
+    from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
-    options = {"models": parse_list(models, tuple(MODELS), "driving model"),
-               "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
+    options = {"models": parse_agent_list(models),
+               "monitors": parse_list(monitors, tuple(dict.fromkeys((*MONITOR_KINDS, *kinds()))), "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")

@@ -64,8 +64,8 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
 @sdc.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (resumable).")
 @click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True)
-@click.option("--models", default=",".join(MODEL_NAMES), show_default=True,
-              help="Comma-separated models or model files.")
+@click.option("--models", "--agent", "models", default=",".join(MODEL_NAMES), show_default=True,
+              help="Comma-separated models, model or TorchScript files, plugin agents or module:factory specs.")
 @click.option("--tracks", default="lake,jungle,mountain", show_default=True, help="Comma-separated tracks.")
 @click.option("--conditions", default="all", show_default=True, help="Comma-separated conditions, or 'all'.")
 @click.option("--directions", default="normal", show_default=True, help="Comma-separated: normal, reverse.")

@@ -49,7 +49,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--track", required=True, help=TRACK_HELP)
 @click.option("--condition", default="nominal", show_default=True, help=CONDITION_HELP)
 @click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True)
-@click.option("--agent", required=True, help="expert, constant:STEERING, or a driving-model name or file")
+@click.option("--agent", required=True, help="expert, constant:STEERING, a driving-model name or file, a TorchScript file, a plugin agent or module:factory")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="recording folder to write")
 @click.option("--direction", type=click.Choice(["normal", "reverse"]), default="normal", show_default=True)
 @click.option("--speed-limit", type=click.FloatRange(min=1.0, max=30.0), default=30.0, show_default=True,

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,6 +26,28 @@ class MonitorSpec:
 
 
 REGISTRY: dict[str, MonitorSpec] = {}
+#: Entry-point group through which other packages add monitor kinds: ``name = "module:Class"``.
+ENTRY_POINT_GROUP = "selforacle.monitors"
+_plugins_loaded = False
+
+
+def load_plugins() -> None:
+    """Register the kinds that installed packages declare in the `selforacle.monitors` entry-point group, once.
+
+    Nothing is imported until a kind is used; a plugin never replaces a kind registered by SelfOracle itself.
+    """
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in REGISTRY:
+            if REGISTRY[ep.name].entry_point != ep.value:
+                warnings.warn(f"monitor plugin {ep.name!r} ({ep.value}) ignored: the kind is already registered",
+                              stacklevel=2)
+            continue
+        dist = getattr(ep, "dist", None)
+        register(ep.name, ep.value, description=f"plugin from {dist.name if dist else ep.value}")
 
 
 def register(id: str, entry_point: str, *, description: str = "", **kwargs: Any) -> None:
@@ -36,10 +60,13 @@ def register(id: str, entry_point: str, *, description: str = "", **kwargs: Any)
 
 
 def kinds() -> tuple[str, ...]:
+    load_plugins()
     return tuple(REGISTRY)
 
 
 def spec(id: str) -> MonitorSpec:
+    if id not in REGISTRY:
+        load_plugins()
     try:
         return REGISTRY[id]
     except KeyError:

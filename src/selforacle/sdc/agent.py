@@ -90,12 +90,15 @@ class Agent:
         return f"Agent({self.name!r}, speed_limit={self.speed_limit})"
 
 
-def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Agent:
-    """An Agent from a model name (shipped default weights) or a model file written by `sdc train`.
+def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Any:
+    """An Agent from a model name (shipped default weights) or a model file written by `sdc train`; or an agent
+    from a plugin name, 'module:factory' or a TorchScript file (see `selforacle.sdc.plugins`).
 
     Raises UnknownIdError for a name that is neither a model nor an existing file, DataError for a missing or
     invalid file (a path-like spec: one with a separator or a .pt suffix).
     """
+    from selforacle.sdc import plugins
+
     text = str(spec)
     if text in MODELS:
         path = default_weights_path(text)
@@ -105,8 +108,13 @@ def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> 
     else:
         path = Path(text)
         if not path.is_file():
+            agent = plugins.plugin_or_factory_agent(text, speed_limit)
+            if agent is not None:
+                return agent
             if os.sep in text or "/" in text or path.suffix == ".pt":
                 raise DataError(f"driving-model file not found: {path}")
-            raise UnknownIdError("agent", text, (*MODELS, "PATH.pt"))
+            raise UnknownIdError("agent", text, (*plugins.agent_names(), "module:factory", "PATH.pt"))
+        if plugins.is_torchscript(path):
+            return plugins.torchscript_agent(path, speed_limit)
     model, prep, meta = load_model(path)
     return Agent(model, meta["model"], prep, speed_limit=speed_limit, metadata=meta)

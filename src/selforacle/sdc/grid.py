@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import shutil
 import time
 from collections.abc import Callable, Sequence
@@ -46,7 +47,8 @@ class GridRun:
     @property
     def name(self) -> str:
         suffix = "" if self.direction == "normal" else f"-{self.direction}"
-        return f"{self.model}-{self.track}-{self.condition}{suffix}"
+        model = re.sub(r"[^\w.+-]", "_", self.model)  # a file path or module:factory spec: one folder name
+        return f"{model}-{self.track}-{self.condition}{suffix}"
 
 
 def count_episodes(log: pd.DataFrame) -> tuple[int, int]:

@@ -1,0 +1,83 @@
+"""Run every benchmark module, one after the other: `make bench` (full) or `make bench ARGS=--quick`.
+
+    .venv/bin/python -m benchmarks.run_all [--quick] [--only sim,sdc] [--results DIR]
+
+Full runs rewrite benchmarks/results-*.md. `--quick` runs each benchmark with small arguments (a smoke test of
+every script, a few minutes on 2 cores) and writes its results under a scratch folder (or --results DIR) so the
+recorded figures stay as they are. Benchmarks whose optional dependency is missing (ray, the [udacity] extra) are
+skipped with a line saying so; those that need a study folder or the real Udacity data are not run here (see
+their docstrings).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from benchmarks.common import RESULTS_ENV
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: name -> (module, full arguments, quick arguments, an import it needs or None)
+BENCHMARKS: dict[str, tuple[str, list[str], list[str], str | None]] = {
+    "sim": ("benchmarks.bench_sim", [], ["--frames", "20", "--repeats", "1", "--tracks", "lake",
+                                         "--conditions", "nominal"], None),
+    "sdc": ("benchmarks.bench_sdc", [], ["--frames", "20"], None),
+    "monitors": ("benchmarks.bench_monitors", [], ["--frames", "120", "--epochs", "1"], None),
+    "evaluation": ("benchmarks.bench_evaluation", [], ["--runs", "4", "--frames", "300"], None),
+    "export": ("benchmarks.bench_export", [], ["--frames", "30"], "onnxruntime"),
+    "deeproad": ("benchmarks.bench_deeproad", [], ["--train-224", "", "--train-120", "", "--score-frames", "8"], None),
+    "bridge": ("benchmarks.bench_bridge", [], ["--frames", "30", "--warmup", "5", "--malformed", "50",
+                                               "--repeats", "1"], "socketio"),
+    "ray": ("benchmarks.bench_ray", [], ["--conditions", "nominal", "--seconds", "3"], "ray"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="small arguments; results to a scratch folder")
+    parser.add_argument("--only", default="", help=f"comma-separated subset of {','.join(BENCHMARKS)}")
+    parser.add_argument("--results", type=Path, default=None, help="folder for results-*.md (default: "
+                        "benchmarks/ for full runs, a temporary folder for --quick)")
+    args = parser.parse_args(argv)
+    names = [n for n in args.only.split(",") if n] or list(BENCHMARKS)
+    unknown = sorted(set(names) - set(BENCHMARKS))
+    if unknown:
+        parser.error(f"unknown benchmark(s) {', '.join(unknown)}; choose from {', '.join(BENCHMARKS)}")
+    scratch = tempfile.TemporaryDirectory(prefix="selforacle-bench-") if args.quick and args.results is None else None
+    env = dict(os.environ)
+    results = args.results or (Path(scratch.name) if scratch else None)
+    if results is not None:
+        results.mkdir(parents=True, exist_ok=True)
+        env[RESULTS_ENV] = str(results)
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    failed = []
+    try:
+        for name in names:
+            module, full, quick, needs = BENCHMARKS[name]
+            if needs and importlib.util.find_spec(needs) is None:
+                print(f"[{name}] skipped: {needs} is not installed", flush=True)
+                continue
+            cmd = [sys.executable, "-m", module, *(quick if args.quick else full)]
+            print(f"[{name}] {' '.join(cmd[1:])}", flush=True)
+            start = time.perf_counter()
+            rc = subprocess.run(cmd, cwd=ROOT, env=env).returncode
+            print(f"[{name}] exit {rc} after {time.perf_counter() - start:.0f} s", flush=True)
+            if rc:
+                failed.append(name)
+    finally:
+        if scratch is not None:
+            scratch.cleanup()
+    if failed:
+        print(f"failed: {', '.join(failed)}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
