@@ -48,11 +48,11 @@ def resolve_device(device: str | None):
 
 def place_on(monitor: Any, dev) -> None:
     """Run a reconstructor's network on `dev` (batches are moved there, errors come back to the CPU)."""
-    from selforacle.monitors.reconstructor import ReconstructorMonitor
+    from selforacle.monitors.export import single_image_reconstructor
 
     if dev.type == "cpu":
         return
-    if not isinstance(monitor, ReconstructorMonitor) or type(monitor)._score is not ReconstructorMonitor._score:
+    if not single_image_reconstructor(monitor):
         raise DataError(f"device {dev} is supported for single-image reconstructors (sae, dae, cae, vae and "
                         f"plugins built on them); kind {monitor.kind!r} runs on the CPU only: use device='cpu'")
     build, reconstruct = monitor.build_network, monitor.reconstruct

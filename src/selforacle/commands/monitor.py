@@ -1,4 +1,4 @@
-"""`selforacle monitor train|score|info` and `selforacle threshold`: argument parsing only."""
+"""`selforacle monitor train|score|info|export` and `selforacle threshold`: argument parsing only."""
 
 from __future__ import annotations
 
@@ -133,6 +133,24 @@ def info(monitor_file, as_json) -> None:
     for eps, theta in details["thresholds"].items():
         click.echo(f"  epsilon={eps:g}: theta={theta:.6g}")
     click.echo(f"filter k: {details['filter_k']}")
+
+
+@monitor.command("export")
+@click.option("--monitor", "monitor_file", required=True, type=click.Path(dir_okay=False), help="Monitor file.")
+@click.option("--format", "fmt", required=True, type=click.Choice(["torchscript", "onnx"]),
+              help="TorchScript (torch.jit.load) or ONNX (onnxruntime).")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="Exported file to write.")
+@exits_cleanly
+def export(monitor_file, fmt, out) -> None:
+    """Export a single-image reconstructor's error graph, with theta per epsilon and filter k as metadata."""
+    from selforacle.monitors import load_monitor
+    from selforacle.monitors.export import export_monitor
+
+    if Path(out).resolve() == Path(monitor_file).resolve():
+        raise DataError("--out must differ from --monitor (the monitor file is the input)")
+    meta = export_monitor(load_monitor(monitor_file), out, fmt)
+    click.echo(f"wrote {out} ({fmt}): kind {meta['kind']}, filter k={meta['filter_k']}, "
+               f"theta at epsilon " + ", ".join(f"{e}={t:.6g}" for e, t in meta["thresholds"].items()))
 
 
 @click.command()

@@ -1,0 +1,144 @@
+"""Export a fitted reconstructor for deployment: TorchScript or ONNX, with theta per epsilon and k as metadata.
+
+The exported graph maps prepared frames as a float tensor (N, 3, H, W), RGB in [0, 1] (the monitor's
+preprocessing, then /255, channels first) to the per-frame error (N,). The metadata (JSON) carries what a
+deployment needs besides the graph: the kind, the preprocessing, theta for every stored epsilon, the gamma fit
+and the filter k. TorchScript keeps it as the extra file `selforacle.json`; ONNX as the metadata property
+`selforacle`. Sequence (LSTM) and feature-based (DeepRoad) monitors are not exported.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from selforacle.errors import DataError
+from selforacle.fileio import replacing
+
+FORMATS = ("torchscript", "onnx")
+METADATA_KEY = "selforacle"
+EXTRA_FILE = "selforacle.json"
+
+
+class ErrorModel(nn.Module):
+    """A reconstructor's network and its error: x -> mean squared pixel error per frame."""
+
+    def __init__(self, net: nn.Module) -> None:
+        super().__init__()
+        self.net = net
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (self.net(x).view_as(x) - x).pow(2).flatten(1).mean(dim=1)
+
+
+def single_image_reconstructor(monitor: Any) -> bool:
+    """True for reconstructors scored one frame at a time by the common code (not LSTM, not DeepRoad)."""
+    from selforacle.monitors.reconstructor import ReconstructorMonitor
+
+    return isinstance(monitor, ReconstructorMonitor) and type(monitor)._score is ReconstructorMonitor._score
+
+
+def error_model(monitor: Any) -> ErrorModel:
+    """The exportable module of a fitted single-image reconstructor; DataError for other kinds."""
+    from selforacle.monitors.reconstructor import to_tensor
+
+    if not single_image_reconstructor(monitor):
+        raise DataError(f"kind {monitor.kind!r} cannot be exported: only single-image reconstructors "
+                        "(sae, dae, cae, vae and plugins built on them) have a one-frame error graph")
+    model = ErrorModel(monitor.net_).eval()
+    c, h, w = monitor.image_shape
+    frames = np.random.default_rng(0).integers(0, 256, (2, h, w, c), dtype=np.uint8)
+    with torch.inference_mode():
+        got = model(to_tensor(frames)).double()
+    expected = torch.from_numpy(monitor.score(frames))
+    if not torch.allclose(got, expected, rtol=1e-4, atol=1e-7):
+        raise DataError(f"kind {monitor.kind!r}: its error is not the reconstruction MSE; it cannot be exported")
+    return model
+
+
+def export_metadata(monitor: Any) -> dict[str, Any]:
+    """What travels with the exported graph: kind, input, preprocessing, thresholds, gamma, filter k."""
+    return {
+        "format": "selforacle-export", "format_version": 1, "kind": monitor.kind,
+        "input": {"shape": ["N", *monitor.image_shape], "dtype": "float32", "range": [0.0, 1.0],
+                  "layout": "NCHW, RGB; prepared frame / 255"},
+        "output": "per-frame error (N,)",
+        "preprocessing": monitor.preprocessing.to_dict(),
+        "thresholds": {repr(float(e)): float(t) for e, t in monitor.thresholds_.items()},
+        "filter_k": int(monitor.filter_k_),
+        "gamma": monitor.gamma_.to_dict(),
+    }
+
+
+def export_monitor(monitor: Any, path: str | os.PathLike, fmt: str) -> dict[str, Any]:
+    """Write `monitor` to `path` as `fmt` ('torchscript' or 'onnx'), atomically; returns the metadata."""
+    if fmt not in FORMATS:
+        raise DataError(f"unknown export format {fmt!r}; choose from {', '.join(FORMATS)}")
+    model = error_model(monitor)
+    meta = export_metadata(monitor)
+    text = json.dumps(meta, sort_keys=True)
+    example = torch.rand(1, *monitor.image_shape)
+    if fmt == "torchscript":
+        traced = torch.jit.trace(model, example)
+        with replacing(path, suffix=".pt") as tmp:
+            traced.save(str(tmp), _extra_files={EXTRA_FILE: text})
+        return meta
+    try:
+        import onnx
+    except ImportError:
+        raise DataError("ONNX export needs the onnx package: pip install 'selforacle[export]'") from None
+    with replacing(path, suffix=".onnx") as tmp:
+        torch.onnx.export(model, (example,), str(tmp), dynamo=False, input_names=["frames"],
+                          output_names=["error"], dynamic_axes={"frames": {0: "n"}, "error": {0: "n"}})
+        graph = onnx.load(str(tmp))
+        prop = graph.metadata_props.add()
+        prop.key, prop.value = METADATA_KEY, text
+        onnx.save(graph, str(tmp))
+    return meta
+
+
+def read_export_metadata(path: str | os.PathLike) -> dict[str, Any]:
+    """The metadata of an exported monitor file (TorchScript or ONNX), read without running the graph."""
+    path = Path(path)
+    if not path.is_file():
+        raise DataError(f"exported monitor not found: {path}")
+    if path.suffix == ".onnx":
+        import onnx
+
+        props = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
+        if METADATA_KEY not in props:
+            raise DataError(f"{path} has no {METADATA_KEY!r} metadata: not exported by selforacle")
+        return json.loads(props[METADATA_KEY])
+    extra = {EXTRA_FILE: ""}
+    try:
+        torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+    except RuntimeError as exc:
+        raise DataError(f"{path}: not a TorchScript file ({str(exc).splitlines()[0]})") from None
+    if not extra[EXTRA_FILE]:
+        raise DataError(f"{path} has no {EXTRA_FILE}: not exported by selforacle")
+    return json.loads(extra[EXTRA_FILE])
+
+
+class OnnxErrors:
+    """Per-frame errors of prepared uint8 frames with onnxruntime (one thread by default), like `monitor.score`."""
+
+    def __init__(self, path: str | os.PathLike, *, threads: int = 1) -> None:
+        try:
+            import onnxruntime as ort
+        except ImportError:
+            raise DataError("onnxruntime is not installed: pip install 'selforacle[export]'") from None
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.metadata = read_export_metadata(path)
+
+    def __call__(self, frames: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(np.asarray(frames).transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
+        return self.session.run(None, {"frames": x})[0].astype(np.float64)
