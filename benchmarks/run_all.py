@@ -24,15 +24,16 @@ from benchmarks.common import RESULTS_ENV
 
 ROOT = Path(__file__).resolve().parent.parent
 
-#: name -> (module, full arguments, quick arguments, an import it needs or None)
-BENCHMARKS: dict[str, tuple[str, list[str], list[str], str | None]] = {
+#: name -> (module, full arguments, quick arguments (None: no quick mode), an import it needs or None)
+BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
     "sim": ("benchmarks.bench_sim", [], ["--frames", "20", "--repeats", "1", "--tracks", "lake",
                                          "--conditions", "nominal"], None),
     "sdc": ("benchmarks.bench_sdc", [], ["--frames", "20"], None),
     "monitors": ("benchmarks.bench_monitors", [], ["--frames", "120", "--epochs", "1"], None),
     "evaluation": ("benchmarks.bench_evaluation", [], ["--runs", "4", "--frames", "300"], None),
     "export": ("benchmarks.bench_export", [], ["--frames", "30"], "onnxruntime"),
-    "deeproad": ("benchmarks.bench_deeproad", [], ["--train-224", "", "--train-120", "", "--score-frames", "8"], None),
+    # its SAE/VAE reference rows train on 1,000 frames with default epochs: tens of minutes, no quick mode
+    "deeproad": ("benchmarks.bench_deeproad", [], None, None),
     "bridge": ("benchmarks.bench_bridge", [], ["--frames", "30", "--warmup", "5", "--malformed", "50",
                                                "--repeats", "1"], "socketio"),
     "ray": ("benchmarks.bench_ray", [], ["--conditions", "nominal", "--seconds", "3"], "ray"),
@@ -61,10 +62,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for name in names:
             module, full, quick, needs = BENCHMARKS[name]
+            if args.quick and quick is None:
+                print(f"[{name}] skipped: no quick mode (run it without --quick)", flush=True)
+                continue
             if needs and importlib.util.find_spec(needs) is None:
                 print(f"[{name}] skipped: {needs} is not installed", flush=True)
                 continue
-            cmd = [sys.executable, "-m", module, *(quick if args.quick else full)]
+            cmd = [sys.executable, "-m", module, *(quick if args.quick and quick is not None else full)]
             print(f"[{name}] {' '.join(cmd[1:])}", flush=True)
             start = time.perf_counter()
             rc = subprocess.run(cmd, cwd=ROOT, env=env).returncode
