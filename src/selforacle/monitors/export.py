@@ -5,12 +5,17 @@ preprocessing, then /255, channels first) to the per-frame error (N,). The metad
 deployment needs besides the graph: the kind, the preprocessing, theta for every stored epsilon, the gamma fit
 and the filter k. TorchScript keeps it as the extra file `selforacle.json`; ONNX as the metadata property
 `selforacle`. Sequence (LSTM) and feature-based (DeepRoad) monitors are not exported.
+
+torch 2.13 marks TorchScript and its ONNX exporter deprecated (their warnings are silenced here); the newer
+dynamo exporter needs onnxscript and took 48 s instead of 12 s for an SAE on this machine, so the TorchScript-based
+one is used while torch still ships it.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -85,22 +90,34 @@ def export_monitor(monitor: Any, path: str | os.PathLike, fmt: str) -> dict[str,
     text = json.dumps(meta, sort_keys=True)
     example = torch.rand(1, *monitor.image_shape)
     if fmt == "torchscript":
-        traced = torch.jit.trace(model, example)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            traced = torch.jit.trace(model, example)
         with replacing(path, suffix=".pt") as tmp:
             traced.save(str(tmp), _extra_files={EXTRA_FILE: text})
         return meta
-    try:
-        import onnx
-    except ImportError:
-        raise DataError("ONNX export needs the onnx package: pip install 'selforacle[export]'") from None
     with replacing(path, suffix=".onnx") as tmp:
-        torch.onnx.export(model, (example,), str(tmp), dynamo=False, input_names=["frames"],
-                          output_names=["error"], dynamic_axes={"frames": {0: "n"}, "error": {0: "n"}})
+        onnx = export_onnx(model, example, tmp, input_name="frames", output_name="error")
         graph = onnx.load(str(tmp))
         prop = graph.metadata_props.add()
         prop.key, prop.value = METADATA_KEY, text
         onnx.save(graph, str(tmp))
     return meta
+
+
+def export_onnx(model: nn.Module, example: torch.Tensor, path: str | os.PathLike, *, input_name: str,
+                output_name: str):
+    """torch.onnx.export with a dynamic batch axis (the TorchScript-based exporter); returns the onnx module."""
+    try:
+        import onnx
+    except ImportError:
+        raise DataError("ONNX export needs the onnx package: pip install 'selforacle[export]'") from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        torch.onnx.export(model, (example,), str(path), dynamo=False, input_names=[input_name],
+                          output_names=[output_name], dynamic_axes={input_name: {0: "n"}, output_name: {0: "n"}})
+    return onnx
 
 
 def read_export_metadata(path: str | os.PathLike) -> dict[str, Any]:
@@ -117,7 +134,9 @@ def read_export_metadata(path: str | os.PathLike) -> dict[str, Any]:
         return json.loads(props[METADATA_KEY])
     extra = {EXTRA_FILE: ""}
     try:
-        torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except RuntimeError as exc:
         raise DataError(f"{path}: not a TorchScript file ({str(exc).splitlines()[0]})") from None
     if not extra[EXTRA_FILE]:

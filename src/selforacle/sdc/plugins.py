@@ -18,6 +18,7 @@ import importlib
 import importlib.metadata
 import inspect
 import re
+import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -99,7 +100,9 @@ def torchscript_agent(path: Path, speed_limit: float):
     from selforacle.sdc.preprocessing import DrivingPreprocessing
 
     try:
-        model = torch.jit.load(str(path), map_location="cpu")
+        with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; the files still load
+            warnings.simplefilter("ignore", DeprecationWarning)
+            model = torch.jit.load(str(path), map_location="cpu")
     except RuntimeError as exc:
         raise DataError(f"{path}: not a loadable TorchScript file ({str(exc).splitlines()[0]})") from None
     return Agent(model, "torchscript", DrivingPreprocessing(), speed_limit=speed_limit,
