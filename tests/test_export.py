@@ -77,3 +77,19 @@ def test_export_refuses_sequence_models_and_own_input(tmp_path, monitor_file):
     result = CliRunner().invoke(main, ["monitor", "export", "--monitor", str(path), "--format", "tflite",
                                        "--out", str(tmp_path / "x")])
     assert result.exit_code == 2
+
+
+def test_online_oracle_on_onnxruntime_matches_torch(monitor_file):
+    pytest.importorskip("onnxruntime")
+    from selforacle.monitors import load_monitor
+    from selforacle.oracle import OnlineOracle
+
+    path, _, _ = monitor_file
+    m = load_monitor(path)
+    raw = road_frames(12, seed=9)
+    raw[6:] //= 4  # darker: the score rises
+    a, b = OnlineOracle(m, 0.05), OnlineOracle(m, 0.05, runtime="onnx")
+    for frame in raw:
+        sa, sb = a.step(frame), b.step(frame)
+        assert sb.loss == pytest.approx(sa.loss, rel=1e-4) and sa.state == sb.state
+    assert b.theta == a.theta

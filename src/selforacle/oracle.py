@@ -54,6 +54,7 @@ class OnlineOracle:
     filter_k : moving-average length (default: the monitor's stored k).
     healing_frames : an alarm episode ends once the score stayed below theta this many frames (paper: 60).
     on_alarm : called once per alarm episode with the OracleStep that started it.
+    runtime : 'torch' (default) or 'onnx': per-frame scoring on onnxruntime (single-image reconstructors only).
     """
 
     def __init__(
@@ -65,7 +66,12 @@ class OnlineOracle:
         filter_k: int | None = None,
         healing_frames: int = 60,
         on_alarm: Callable[[OracleStep], None] | None = None,
+        runtime: str = "torch",
     ) -> None:
+        if runtime != "torch":
+            from selforacle.monitors.export import with_runtime
+
+            monitor = with_runtime(monitor, runtime)
         self.monitor = monitor
         self.epsilon = epsilon
         self.warning_epsilon = warning_epsilon if warning_epsilon is not None else min(10 * epsilon, 0.5)

@@ -59,6 +59,8 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--epsilon", type=click.FloatRange(min=0.0, max=1.0, min_open=True, max_open=True), default=0.05,
               show_default=True, help="false-alarm rate of the oracle's threshold")
 @click.option("--healing", type=click.Choice(["none", "slow", "stop"]), default="none", show_default=True)
+@click.option("--oracle-runtime", type=click.Choice(["torch", "onnx"]), default="torch", show_default=True,
+              help="Per-frame scoring of --monitor on torch or onnxruntime (faster on one core; SAE/DAE/CAE/VAE).")
 @click.option("--max-seconds", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="end after this many simulated seconds even if the laps are not done")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -67,7 +69,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--quiet", is_flag=True, help="no progress bar")
 @exits_cleanly
 def run(track: str, condition: str, laps: int, agent: str, out: str, direction: str, speed_limit: float,
-        monitor: str | None, epsilon: float, healing: str, max_seconds: float | None, seed: int, cameras: str,
+        monitor: str | None, epsilon: float, healing: str, oracle_runtime: str, max_seconds: float | None, seed: int, cameras: str,
         as_json: bool, quiet: bool) -> None:
     """Autonomous mode: AGENT drives LAPS laps under CONDITION, every frame recorded."""
     _check_names(track, condition)
@@ -78,7 +80,7 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
         from selforacle.monitors import load_monitor
         from selforacle.oracle import OnlineOracle
 
-        oracle = OnlineOracle(load_monitor(monitor), epsilon=epsilon)
+        oracle = OnlineOracle(load_monitor(monitor), epsilon=epsilon, runtime=oracle_runtime)
     from selforacle.sim.runner import run_simulation
 
     cams = tuple(c.strip() for c in cameras.split(",") if c.strip())

@@ -13,6 +13,7 @@ one is used while torch still ships it.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import warnings
@@ -105,7 +106,7 @@ def export_monitor(monitor: Any, path: str | os.PathLike, fmt: str) -> dict[str,
     return meta
 
 
-def export_onnx(model: nn.Module, example: torch.Tensor, path: str | os.PathLike, *, input_name: str,
+def export_onnx(model: nn.Module, example: torch.Tensor, path: str | os.PathLike | io.BytesIO, *, input_name: str,
                 output_name: str):
     """torch.onnx.export with a dynamic batch axis (the TorchScript-based exporter); returns the onnx module."""
     try:
@@ -115,7 +116,8 @@ def export_onnx(model: nn.Module, example: torch.Tensor, path: str | os.PathLike
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)
         warnings.simplefilter("ignore", FutureWarning)
-        torch.onnx.export(model, (example,), str(path), dynamo=False, input_names=[input_name],
+        target = path if isinstance(path, io.BytesIO) else str(path)
+        torch.onnx.export(model, (example,), target, dynamo=False, input_names=[input_name],
                           output_names=[output_name], dynamic_axes={input_name: {0: "n"}, output_name: {0: "n"}})
     return onnx
 
@@ -145,9 +147,12 @@ def read_export_metadata(path: str | os.PathLike) -> dict[str, Any]:
 
 
 class OnnxErrors:
-    """Per-frame errors of prepared uint8 frames with onnxruntime (one thread by default), like `monitor.score`."""
+    """Per-frame errors of prepared uint8 frames with onnxruntime (one thread by default), like `monitor.score`.
 
-    def __init__(self, path: str | os.PathLike, *, threads: int = 1) -> None:
+    `model` is an exported .onnx file (its metadata is then in `.metadata`) or the bytes of an ONNX graph.
+    """
+
+    def __init__(self, model: str | os.PathLike | bytes, *, threads: int = 1) -> None:
         try:
             import onnxruntime as ort
         except ImportError:
@@ -155,9 +160,54 @@ class OnnxErrors:
         options = ort.SessionOptions()
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-        self.metadata = read_export_metadata(path)
+        source = model if isinstance(model, bytes) else str(model)
+        self.session = ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+        self.metadata = None if isinstance(model, bytes) else read_export_metadata(model)
 
     def __call__(self, frames: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(np.asarray(frames).transpose(0, 3, 1, 2), dtype=np.float32) / np.float32(255.0)
         return self.session.run(None, {"frames": x})[0].astype(np.float64)
+
+
+class OnnxStream:
+    """`FrameStream` twin: one raw frame at a time, scored by onnxruntime."""
+
+    def __init__(self, monitor: Any, errors: OnnxErrors) -> None:
+        self.monitor, self.errors = monitor, errors
+
+    def push(self, frame: np.ndarray) -> float | None:
+        value = float(self.errors(self.monitor.preprocess(frame)[None])[0])
+        return value if np.isfinite(value) else None
+
+
+class OnnxMonitor:
+    """A fitted single-image reconstructor whose online scoring runs on onnxruntime (benchmarks/results-export.md:
+    faster on one core); thresholds, filter k and preprocessing stay the monitor's. What `OnlineOracle` needs."""
+
+    def __init__(self, monitor: Any, *, threads: int = 1) -> None:
+        buffer = io.BytesIO()
+        export_onnx(error_model(monitor), torch.rand(1, *monitor.image_shape), buffer, input_name="frames",
+                    output_name="error")
+        self.monitor = monitor
+        self.errors = OnnxErrors(buffer.getvalue(), threads=threads)
+        self.kind, self.filter_k_, self.preprocess = monitor.kind, monitor.filter_k_, monitor.preprocess
+
+    def threshold(self, epsilon: float) -> float:
+        return self.monitor.threshold(epsilon)
+
+    def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        return self.errors(frames)
+
+    def stream(self) -> OnnxStream:
+        return OnnxStream(self.monitor, self.errors)
+
+
+#: Runtimes of the online oracle's per-frame scoring.
+RUNTIMES = ("torch", "onnx")
+
+
+def with_runtime(monitor: Any, runtime: str) -> Any:
+    """The monitor itself for 'torch', an `OnnxMonitor` around it for 'onnx'."""
+    if runtime not in RUNTIMES:
+        raise DataError(f"unknown runtime {runtime!r}; choose from {', '.join(RUNTIMES)}")
+    return monitor if runtime == "torch" else OnnxMonitor(monitor)
