@@ -9,7 +9,7 @@ $(STAMP): pyproject.toml
 	test -x $(VENV)/bin/python || $(PY) -m venv $(VENV)
 	$(VENV)/bin/pip install --quiet --upgrade pip
 	$(VENV)/bin/pip install --quiet torch==2.13.0
-	$(VENV)/bin/pip install --quiet -e '.[dev,udacity]'
+	$(VENV)/bin/pip install --quiet -e '.[dev,udacity,export]'
 	touch $(STAMP)
 
 setup: $(STAMP)
