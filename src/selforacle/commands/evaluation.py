@@ -116,7 +116,8 @@ def _fmt(value: float | None) -> str:
 
 @click.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
-@click.option("--models", default="dave2,epoch,chauffeur", show_default=True, help="Driving models.")
+@click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
+              help="Driving models: names, plugin agents, module:factory or model/TorchScript files (comma-separated).")
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
 @click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
 @click.option("--monitors", default=None,
@@ -146,11 +147,11 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.evaluation.study import StudyConfig, parse_list, run_study
     from selforacle.monitors.registry import kinds
-    from selforacle.sdc.models import MODELS
+    from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
-    options = {"models": parse_list(models, tuple(MODELS), "driving model"),
+    options = {"models": parse_agent_list(models),
                "monitors": parse_list(monitors, kinds(), "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
