@@ -1,4 +1,5 @@
-"""The time-aware filter: the causal mean of the last k errors, batch (`causal_mean`) and streaming (`CausalMean`).
+"""The time-aware filters: the causal mean of the last k errors, batch (`causal_mean`) and streaming (`CausalMean`),
+and the trend of that mean (`trend` / `Trend`): how much it rose over the last few seconds.
 
 The paper smooths the reconstruction error with an AR model, alpha_0 = 0 and alpha_i = 1/k, which predicts x_t
 from x_{t-1} .. x_{t-k}. Here the filtered score is the causal mean of the last k errors *including* the current
@@ -53,3 +54,52 @@ class CausalMean:
 
     def reset(self) -> None:
         self._window.clear()
+
+
+#: Defaults of the trend filter (issue 12): 10 filtered values now against 10 values 60 frames (5 s) earlier.
+TREND_WINDOW = 10
+TREND_HORIZON = 60
+
+
+def _check_trend(k: int, horizon: int, window: int) -> None:
+    if k < 1 or horizon < 1 or window < 1:
+        raise ValueError(f"trend needs k, horizon and window >= 1, got k={k}, horizon={horizon}, window={window}")
+
+
+def trend(errors: np.ndarray, k: int, horizon: int = TREND_HORIZON, window: int = TREND_WINDOW) -> np.ndarray:
+    """The error's rise: mean of the last `window` causal means minus the mean of `window` values `horizon` earlier.
+
+    f = causal_mean(errors, k); d[t] = mean(f[t-window+1 .. t]) - mean(f[t-horizon-window+1 .. t-horizon]),
+    each over its finite values; NaN until the earlier window holds one (the first `horizon` frames) or where
+    either window holds none. Causal: d[t] uses errors up to t only. Can be negative (a falling error).
+    """
+    _check_trend(k, horizon, window)
+    f = causal_mean(errors, k)
+    now = causal_mean(f, window) if f.size else f
+    earlier = np.full(f.shape, np.nan)
+    earlier[horizon:] = now[:-horizon] if horizon < f.size else np.nan
+    return now - earlier
+
+
+class Trend:
+    """Streaming twin of `trend`: push one error at a time, get the current rise (NaN while undefined)."""
+
+    def __init__(self, k: int, horizon: int = TREND_HORIZON, window: int = TREND_WINDOW) -> None:
+        _check_trend(k, horizon, window)
+        self.k, self.horizon, self.window = k, horizon, window
+        self._mean = CausalMean(k)
+        self._now = CausalMean(window)
+        self._past: deque[float] = deque(maxlen=horizon + 1)
+
+    def push(self, error: float | None) -> float:
+        """Add the newest error (None or NaN: not scored) and return the current trend (NaN if undefined)."""
+        now = self._now.push(self._mean.push(error))
+        self._past.append(now)
+        if len(self._past) <= self.horizon:
+            return math.nan
+        return now - self._past[0]
+
+    def reset(self) -> None:
+        self._mean.reset()
+        self._now.reset()
+        self._past.clear()

@@ -106,3 +106,50 @@ def fit_gamma(errors: Iterable[float]) -> GammaFit:
     ks = stats.kstest(e, "gamma", args=(shape, 0.0, scale))
     return GammaFit(shape=shape, scale=scale, n=int(e.size), ks_statistic=float(ks.statistic),
                     ks_pvalue=float(ks.pvalue))
+
+
+#: How a monitor turns its calibration scores into thresholds.
+THRESHOLD_METHODS: tuple[str, ...] = ("gamma", "conformal")
+
+
+def conformal_rank(n: int, epsilon: float) -> int:
+    """The finite-sample (split-conformal) rank: ceil((n + 1)(1 - epsilon)), 1-based, of n calibration scores."""
+    return int(math.ceil((n + 1) * (1.0 - check_epsilon(epsilon)) - 1e-9))
+
+
+@dataclass(frozen=True)
+class ConformalFit:
+    """Distribution-free thresholds: theta(epsilon) is the ceil((n+1)(1-epsilon))-th smallest calibration score.
+
+    For exchangeable nominal scores P(score > theta) <= epsilon whatever their distribution. Below
+    epsilon = 1/(n+1) that rank exceeds n: no calibration score guarantees the rate, and theta is capped at the
+    largest score (`capped` says so). Scores may be negative (trends).
+    """
+
+    scores: tuple[float, ...]
+
+    @classmethod
+    def fit(cls, scores: Iterable[float]) -> ConformalFit:
+        s = np.asarray(list(scores) if not isinstance(scores, np.ndarray) else scores, dtype=np.float64).ravel()
+        s = s[np.isfinite(s)]
+        if s.size < 2:
+            raise DataError(f"need at least 2 finite calibration scores for a conformal threshold, got {s.size}")
+        return cls(tuple(float(v) for v in np.sort(s)))
+
+    @property
+    def n(self) -> int:
+        return len(self.scores)
+
+    def capped(self, epsilon: float) -> bool:
+        return conformal_rank(self.n, epsilon) > self.n
+
+    def threshold(self, epsilon: float) -> float:
+        rank = min(conformal_rank(self.n, epsilon), self.n)
+        return self.scores[max(rank, 1) - 1]
+
+    def thresholds(self, epsilons: Iterable[float] = DEFAULT_EPSILONS) -> dict[float, float]:
+        return {float(e): self.threshold(e) for e in epsilons}
+
+    def describe(self) -> str:
+        return (f"conformal: empirical quantile with the (n+1) correction on {self.n} calibration scores; "
+                f"epsilon below {1 / (self.n + 1):.2g} is capped at the largest score")
