@@ -20,7 +20,7 @@ def test_train_info_score(trained, test_recording, tmp_path):
     runner = CliRunner()
     info = runner.invoke(main, ["monitor", "info", str(trained)])
     assert info.exit_code == 0
-    for word in ("kind: sae", "format version 1", "calibration split", "KS statistic", "epsilon=0.05", "filter k"):
+    for word in ("kind: sae", "format version 2", "calibration split", "KS statistic", "epsilon=0.05", "filter k"):
         assert word in info.output
     info_json = json.loads(runner.invoke(main, ["monitor", "info", str(trained), "--json"]).output)
     assert info_json["kind"] == "sae" and "0.05" in info_json["thresholds"]

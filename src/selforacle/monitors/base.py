@@ -1,8 +1,14 @@
 """The one interface every monitor implements: fit on nominal frames, score frames, stream, save and load.
 
-Subclasses implement `_fit`, `_score`, `_state_dict`/`_load_state_dict` and optionally `stream`; the base owns
-the calibration split, the gamma fit, the thresholds, the choice of the filter k and the file format (in the
-manner of PyOD's one base class for many detectors). Higher scores mean more anomalous.
+Subclasses implement `_fit`, `_score`, `_state_dict`/`_load_state_dict` and optionally `_stream`; the base owns
+the calibration split, the threshold fit (gamma or conformal), the thresholds, the choice of the filter k, the
+optional trend filter and the file format (in the manner of PyOD's one base class for many detectors). Higher
+scores mean more anomalous.
+
+With `filter="trend"` the monitor's score is the *rise* of its causally filtered raw error
+(`selforacle.filters.trend`), computed per run inside `score` and `stream`; its `filter_k_` is then 1 (the
+trend already smooths) and `smooth_k_` is the k of the mean inside the trend. Trends can be negative, so their
+threshold is conformal by default (a gamma is still fitted, on a scale shifted above 0, for `monitor info`).
 
 Frames passed to `fit` and `score` are *prepared*: the output of `monitor.preprocess` applied to each camera
 frame (use it as the `transform` of `selforacle.data.recordings.load_frames`). `stream().push` takes raw frames.
@@ -10,6 +16,7 @@ frame (use it as the `transform` of `selforacle.data.recordings.load_frames`). `
 
 from __future__ import annotations
 
+import copy
 import inspect
 import math
 import os
@@ -22,10 +29,22 @@ import torch
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
 from selforacle.fileio import load_tagged, replacing
-from selforacle.threshold import DEFAULT_EPSILONS, GammaFit, check_epsilon, fit_gamma
+from selforacle.filters import TREND_HORIZON, TREND_WINDOW, Trend, trend
+from selforacle.threshold import (
+    DEFAULT_EPSILONS,
+    THRESHOLD_METHODS,
+    ConformalFit,
+    GammaFit,
+    check_epsilon,
+    fit_gamma,
+)
 
 FORMAT = "selforacle-monitor"
-FORMAT_VERSION = 1
+#: 2 added threshold_method, filter/trend parameters and the calibration errors (version 1 files still load).
+FORMAT_VERSION = 2
+FILTERS: tuple[str, ...] = ("mean", "trend")
+#: KS statistic above which `info` says the gamma fits poorly.
+POOR_GAMMA_KS = 0.1
 #: Filter k when the calibration errors are too few to estimate their correlation length.
 FALLBACK_FILTER_K = 4
 MAX_FILTER_K = 12
@@ -66,6 +85,36 @@ def calibration_mask(groups: np.ndarray, split: float) -> np.ndarray:
         if n_cal:
             mask[idx[-n_cal:]] = True
     return mask
+
+
+def stride_mask(groups: np.ndarray, stride: int) -> np.ndarray:
+    """True for every `stride`-th frame of each run, from its first (the frames a strided monitor scores)."""
+    groups = np.asarray(groups)
+    mask = np.zeros(len(groups), dtype=bool)
+    for g in np.unique(groups):
+        mask[np.flatnonzero(groups == g)[:: int(stride)]] = True
+    return mask
+
+
+def trend_by_group(errors: np.ndarray, groups: np.ndarray, k: int, horizon: int, window: int) -> np.ndarray:
+    """`selforacle.filters.trend` of each run's errors on its own (a trend never crosses runs)."""
+    out = np.full(len(errors), np.nan)
+    for g in np.unique(groups):
+        idx = np.flatnonzero(groups == g)
+        out[idx] = trend(np.asarray(errors, dtype=np.float64)[idx], k, horizon, window)
+    return out
+
+
+class TrendStream:
+    """Online trend: wraps a monitor's raw stream and turns each raw error into the current trend."""
+
+    def __init__(self, inner: FrameStream, trend_filter: Trend) -> None:
+        self.inner = inner
+        self.trend = trend_filter
+
+    def push(self, frame: np.ndarray) -> float | None:
+        value = self.trend.push(self.inner.push(frame))
+        return value if math.isfinite(value) else None
 
 
 class FrameStream:
@@ -111,6 +160,10 @@ class Monitor(ABC):
         crop_bottom: int = 25,
         height: int = 80,
         width: int = 160,
+        threshold_method: str | None = None,
+        filter: str = "mean",
+        trend_horizon: int = TREND_HORIZON,
+        trend_window: int = TREND_WINDOW,
     ) -> None:
         self.epochs = epochs
         self.samples_per_epoch = samples_per_epoch
@@ -124,6 +177,10 @@ class Monitor(ABC):
         self.crop_bottom = crop_bottom
         self.height = height
         self.width = width
+        self.threshold_method = threshold_method
+        self.filter = filter
+        self.trend_horizon = trend_horizon
+        self.trend_window = trend_window
 
     # -- parameters ---------------------------------------------------------------------------------------
     @classmethod
@@ -167,10 +224,17 @@ class Monitor(ABC):
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore what `_state_dict` returned."""
 
-    def stream(self) -> FrameStream:
-        """A fresh online scorer that takes raw frames one at a time."""
-        self._check_fitted()
+    def _stream(self) -> FrameStream:
+        """A fresh online scorer of the raw error (subclasses with state across frames override this)."""
         return FrameStream(self)
+
+    def stream(self) -> FrameStream | TrendStream:
+        """A fresh online scorer that takes raw frames one at a time (the trend of the raw error with filter=trend)."""
+        self._check_fitted()
+        inner = self._stream()
+        if self.filter == "trend":
+            return TrendStream(inner, Trend(self.smooth_k_, int(self.trend_horizon), int(self.trend_window)))
+        return inner
 
     # -- public API ---------------------------------------------------------------------------------------
     def _check_params(self) -> None:
@@ -183,6 +247,76 @@ class Monitor(ABC):
             raise DataError(f"samples_per_epoch must be >= 1 or None, got {self.samples_per_epoch}")
         if self.filter_k is not None and int(self.filter_k) < 1:
             raise DataError(f"filter_k must be >= 1, got {self.filter_k}")
+        if self.threshold_method is not None and self.threshold_method not in THRESHOLD_METHODS:
+            raise DataError(f"threshold_method must be one of {', '.join(THRESHOLD_METHODS)}, got {self.threshold_method!r}")
+        if self.filter not in FILTERS:
+            raise DataError(f"filter must be one of {', '.join(FILTERS)}, got {self.filter!r}")
+        for name in ("trend_horizon", "trend_window"):
+            if int(getattr(self, name)) < 1:
+                raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
+
+    @property
+    def threshold_method_(self) -> str:
+        """The method in force: the chosen one, else conformal for trends (they can be negative) and gamma otherwise."""
+        return self.threshold_method or ("conformal" if self.filter == "trend" else "gamma")
+
+    def _choose_k(self, errors: np.ndarray, groups: np.ndarray) -> int:
+        """Filter k from the calibration errors, in frames: a strided monitor's k (in scored frames) times its stride."""
+        if self.filter_k:
+            return int(self.filter_k)
+        stride = int(getattr(self, "score_stride", 1) or 1)
+        k = choose_filter_k(errors, groups)
+        return k if stride == 1 else max(stride, min(k * stride, max(MAX_FILTER_K, stride)))
+
+    def _calibrate(self, errors: np.ndarray, groups: np.ndarray, epsilons: tuple[float, ...] = DEFAULT_EPSILONS
+                   ) -> np.ndarray:
+        """Fit the thresholds on raw calibration errors (their trend with filter=trend); returns the finite scores.
+
+        The gamma needs positive values: scores reaching 0 or below are shifted above 0 first (`gamma_shift_`).
+        """
+        self.calibration_errors_ = np.asarray(errors, dtype=np.float64)
+        self.calibration_groups_ = np.asarray(groups, dtype=np.int64)
+        self.smooth_k_ = self._choose_k(self.calibration_errors_, self.calibration_groups_)
+        finite = self._calibration_scores()
+        self.filter_k_ = 1 if self.filter == "trend" else self.smooth_k_
+        low = float(finite.min())
+        self.gamma_shift_ = 0.0 if low > 0 else -low + max(0.01 * float(finite.std()), 1e-12)
+        self.gamma_ = fit_gamma(finite + self.gamma_shift_)
+        self.thresholds_ = {float(e): self._theta(e) for e in epsilons}
+        return finite
+
+    def _calibration_scores(self) -> np.ndarray:
+        """Finite calibration scores under this monitor's filter; also (re)builds the conformal fit."""
+        e = self.calibration_errors_
+        if self.filter == "trend":
+            e = trend_by_group(e, self.calibration_groups_, self.smooth_k_, int(self.trend_horizon),
+                               int(self.trend_window))
+        finite = e[np.isfinite(e)]
+        if finite.size < 2:
+            raise DataError(f"only {finite.size} finite calibration scores (filter {self.filter!r}): give longer "
+                            "calibration runs or a shorter --trend-horizon")
+        self.conformal_ = ConformalFit.fit(finite)
+        return finite
+
+    def _theta(self, epsilon: float) -> float:
+        if self.threshold_method_ == "conformal" and getattr(self, "conformal_", None) is not None:
+            return self.conformal_.threshold(epsilon)
+        return self.gamma_.threshold(epsilon) - getattr(self, "gamma_shift_", 0.0)
+
+    def with_filter(self, filter: str, *, trend_horizon: int | None = None, threshold_method: str | None = None
+                    ) -> Monitor:
+        """A copy (sharing the learned state) with another filter, recalibrated on the stored calibration errors."""
+        self._check_fitted()
+        if getattr(self, "calibration_errors_", None) is None:
+            raise DataError("this monitor file predates stored calibration errors (format 1): retrain it")
+        other = copy.copy(self)
+        other.filter = filter
+        other.threshold_method = threshold_method
+        if trend_horizon is not None:
+            other.trend_horizon = int(trend_horizon)
+        other._check_params()
+        other._calibrate(self.calibration_errors_, self.calibration_groups_, tuple(self.thresholds_))
+        return other
 
     def fit(self, frames: np.ndarray, groups: np.ndarray | None = None, *, progress: bool = False,
             extra_training: np.ndarray | None = None,
@@ -215,10 +349,7 @@ class Monitor(ABC):
         summary = self._fit(train_frames, train_groups, progress)
         cal_idx = np.flatnonzero(cal) if cal.any() else train_idx
         errors = self._score(frames[cal_idx], groups[cal_idx])
-        finite = errors[np.isfinite(errors)]
-        self.gamma_ = fit_gamma(finite)
-        self.thresholds_ = self.gamma_.thresholds(epsilons)
-        self.filter_k_ = int(self.filter_k) if self.filter_k else choose_filter_k(errors, groups[cal_idx])
+        finite = self._calibrate(errors, groups[cal_idx], epsilons)
         self.training_ = {
             "frames": int(len(frames)), "runs": int(len(np.unique(groups))), "training_frames": int(len(train_idx)),
             "calibration_frames": int(cal.sum()), "extra_training_frames": n_extra,
@@ -228,21 +359,29 @@ class Monitor(ABC):
         return self
 
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
-        """Per-frame reconstruction error d(x, x') of prepared frames; NaN where not scored. Never augments."""
+        """Per-frame error of prepared frames (its trend per run with filter=trend); NaN where not scored. Never augments."""
         self._check_fitted()
         frames = np.asarray(frames)
         groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
-        return self._score(frames, groups)
+        return self.apply_filter(self._score(frames, groups), groups)
+
+    def apply_filter(self, errors: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        """Raw per-frame errors -> this monitor's scores: themselves, or their trend per run (filter=trend)."""
+        errors = np.asarray(errors, dtype=np.float64)
+        if self.filter != "trend":
+            return errors
+        groups = np.zeros(len(errors), dtype=np.int64) if groups is None else np.asarray(groups)
+        return trend_by_group(errors, groups, self.smooth_k_, int(self.trend_horizon), int(self.trend_window))
 
     def threshold(self, epsilon: float) -> float:
-        """theta at false-alarm rate epsilon (from the stored table, else computed from the gamma fit)."""
+        """theta at false-alarm rate epsilon (from the stored table, else computed by the threshold method)."""
         if not hasattr(self, "gamma_"):
             raise ThresholdNotInferredError(f"{type(self).__name__} has no fitted gamma: call fit() or load()")
         epsilon = check_epsilon(epsilon)
         for eps, theta in self.thresholds_.items():
             if math.isclose(eps, epsilon, rel_tol=1e-12):
                 return theta
-        return self.gamma_.threshold(epsilon)
+        return self._theta(epsilon)
 
     def _check_fitted(self) -> None:
         if not hasattr(self, "gamma_"):
@@ -259,6 +398,11 @@ class Monitor(ABC):
             "thresholds": [[float(e), float(t)] for e, t in self.thresholds_.items()],
             "filter_k": int(self.filter_k_),
             "training": self.training_,
+            "threshold_method": self.threshold_method_,
+            "gamma_shift": float(self.gamma_shift_),
+            "smooth_k": int(self.smooth_k_),
+            "calibration": {"errors": torch.from_numpy(self.calibration_errors_.copy()),
+                            "groups": torch.from_numpy(self.calibration_groups_.copy())},
             "state": self._state_dict(),
         }
         with replacing(path) as tmp:
@@ -273,15 +417,35 @@ class Monitor(ABC):
         monitor.thresholds_ = {float(e): float(t) for e, t in payload["thresholds"]}
         monitor.filter_k_ = int(payload["filter_k"])
         monitor.training_ = dict(payload["training"])
+        monitor.gamma_shift_ = float(payload.get("gamma_shift", 0.0))
+        monitor.smooth_k_ = int(payload.get("smooth_k", monitor.filter_k_))
+        calibration = payload.get("calibration")
+        monitor.calibration_errors_ = monitor.calibration_groups_ = monitor.conformal_ = None
+        if calibration is not None:  # format 2: the conformal fit is rebuilt from the stored errors
+            monitor.calibration_errors_ = calibration["errors"].double().numpy()
+            monitor.calibration_groups_ = calibration["groups"].long().numpy()
+            monitor._calibration_scores()
         return monitor
 
     def info(self) -> dict[str, Any]:
         """What `selforacle monitor info` prints."""
         self._check_fitted()
+        gamma_fit = self.gamma_.describe()
+        if self.gamma_shift_:
+            gamma_fit += f" (fitted to scores + {self.gamma_shift_:.4g}: they reach 0 or below)"
+        if self.gamma_.ks_statistic >= POOR_GAMMA_KS:
+            gamma_fit += (f"; the gamma fits poorly (KS {self.gamma_.ks_statistic:.3f} >= {POOR_GAMMA_KS}): "
+                          "prefer --threshold-method conformal")
+        conformal = getattr(self, "conformal_", None)
         return {
             "kind": self.kind, "format_version": FORMAT_VERSION, "params": self.get_params(),
             "preprocessing": self.preprocessing.to_dict(), "training": self.training_,
-            "gamma": self.gamma_.to_dict(), "gamma_fit": self.gamma_.describe(),
+            "gamma": self.gamma_.to_dict(), "gamma_fit": gamma_fit,
+            "threshold_method": self.threshold_method_,
+            "conformal": conformal.describe() if conformal is not None else None,
+            "filter": (f"trend: mean of the last {self.trend_window} causal means (k={self.smooth_k_}) minus the "
+                       f"mean of {self.trend_window} values {self.trend_horizon} frames earlier"
+                       if self.filter == "trend" else f"mean of the last {self.filter_k_} errors"),
             "thresholds": self.thresholds_, "filter_k": self.filter_k_,
         }
 

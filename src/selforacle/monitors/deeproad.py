@@ -14,7 +14,8 @@ monitor refuses to fit unless a documented stand-in is asked for (`standin=`, se
 labelled as such in `display_name`, `label`, `info()` and the training summary, never as "DeepRoad".
 
 Cost: `score_stride` N scores only every N-th frame of each run (the others are NaN = not scored); the filter
-then carries a scored frame's error over the unscored ones (k is at least N).
+then carries a scored frame's error over the unscored ones (k is at least N: the base's `_choose_k` converts a k
+chosen on scored frames to frames).
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from sklearn.neighbors import NearestNeighbors
 from tqdm.auto import tqdm
 
 from selforacle.errors import DataError, UnknownIdError
-from selforacle.monitors.base import MAX_FILTER_K, Monitor
+from selforacle.monitors.base import Monitor, stride_mask
 from selforacle.monitors.vgg import VGG19Features, feature_dim, load_vgg19_weights, weights_fingerprint
 
 #: Documented stand-ins for the ImageNet weights: id -> what its outputs are labelled with.
@@ -320,21 +321,9 @@ class DeepRoad(Monitor):
     def _build_index(self) -> None:
         self.index_ = NearestNeighbors(n_neighbors=self.k_, algorithm="kd_tree").fit(self.points_)
 
-    def fit(self, frames: np.ndarray, groups: np.ndarray | None = None, **kwargs: Any) -> DeepRoad:
-        """As the base's fit; a chosen filter k is then converted from scored frames to frames (x score_stride)."""
-        super().fit(frames, groups, **kwargs)
-        stride = int(self.score_stride)
-        if not self.filter_k and stride > 1:
-            self.filter_k_ = max(stride, min(self.filter_k_ * stride, max(MAX_FILTER_K, stride)))
-        return self
-
     def scored_mask(self, groups: np.ndarray) -> np.ndarray:
         """True for the frames `score` scores: every score_stride-th frame of each run, from its first."""
-        groups = np.asarray(groups)
-        mask = np.zeros(len(groups), dtype=bool)
-        for g in np.unique(groups):
-            mask[np.flatnonzero(groups == g)[:: int(self.score_stride)]] = True
-        return mask
+        return stride_mask(groups, int(self.score_stride))
 
     def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
         out = np.full(len(frames), np.nan)

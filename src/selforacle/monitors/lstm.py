@@ -129,6 +129,5 @@ class LSTM(ReconstructorMonitor):
             out[idx] = per_frame_mse(predicted, to_tensor(frames[idx])).double().numpy()
         return out
 
-    def stream(self) -> FrameStream:
-        self._check_fitted()
+    def _stream(self) -> FrameStream:
         return SequenceStream(self)
