@@ -58,3 +58,9 @@ register("cae", "selforacle.monitors.cae:CAE", description="convolutional autoen
 register("vae", "selforacle.monitors.vae:VAE", description="variational autoencoder with KL term")
 register("lstm", "selforacle.monitors.lstm:LSTM", description="sequence-based: previous k frames predict the current")
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
+register("mcdropout", "selforacle.monitors.mcdropout:MCDropout",
+         description="white-box: variance of the driving model's steering over N passes with dropout on")
+register("ensemble", "selforacle.monitors.ensemble:Ensemble",
+         description="white-box: variance of the steering of M driving models trained with different seeds")
+register("attention", "selforacle.monitors.attention:Attention",
+         description="white-box: ThirdEye's SmoothGrad attention map of the steering (score mean or derivative)")
