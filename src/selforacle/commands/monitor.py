@@ -12,6 +12,7 @@ from selforacle.commands import exits_cleanly
 from selforacle.errors import DataError
 
 EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
+WHITE_BOX = ("mcdropout", "ensemble", "attention")
 
 
 def _existing_dirs(dirs: tuple[str, ...]) -> list[Path]:
@@ -28,7 +29,8 @@ def monitor() -> None:
 
 
 @monitor.command()
-@click.option("--kind", required=True, help="Monitor kind: sae, dae, cae, vae, lstm (deeproad when installed).")
+@click.option("--kind", required=True,
+              help="Monitor kind: sae, dae, cae, vae, lstm, deeproad; white-box: mcdropout, ensemble, attention.")
 @click.option("--data", "data", required=True, multiple=True, help="Recording folder(s) of nominal driving.")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
@@ -49,17 +51,40 @@ def monitor() -> None:
 @click.option("--deeproad-input", default=None,
               help="DeepRoad only: VGG19 input, '224' (the paper's re-implementation, default) or '120x90'.")
 @click.option("--score-stride", type=click.IntRange(min=1), default=None,
-              help="DeepRoad only: score every N-th frame (the others are left unscored).")
+              help="DeepRoad and white-box kinds: score every N-th frame (the others are left unscored).")
 @click.option("--pca-frames", type=click.IntRange(min=10), default=None,
               help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
+@click.option("--threshold-method", type=click.Choice(["gamma", "conformal"]), default=None,
+              help="Thresholds from the gamma fit or the conformal quantile (default: gamma; conformal for trends).")
+@click.option("--filter", "filter_", type=click.Choice(["mean", "trend"]), default="mean", show_default=True,
+              help="Score the error itself (then its causal mean) or its trend (its rise over --trend-horizon).")
+@click.option("--trend-horizon", type=click.IntRange(min=1), default=60, show_default=True,
+              help="Trend: frames between the two 10-value means compared.")
+@click.option("--driving-model", default=None,
+              help="White-box kinds: dave2, epoch, chauffeur (shipped weights) or a driving-model file.")
+@click.option("--passes", type=click.IntRange(min=2), default=None, help="mcdropout: stochastic passes (default 32).")
+@click.option("--mc-scope", type=click.Choice(["all", "last"]), default=None,
+              help="mcdropout: sample every dropout layer (default) or only the last.")
+@click.option("--members", type=click.IntRange(min=2), default=None, help="ensemble: members (default 5).")
+@click.option("--member-epochs", type=click.IntRange(min=1), default=None, help="ensemble: epochs per member (default 3).")
+@click.option("--score", "attention_score", type=click.Choice(["mean", "derivative"]), default=None,
+              help="attention: the mean of the map (default) or the mean change between consecutive maps.")
+@click.option("--smoothgrad-samples", type=click.IntRange(min=1), default=None,
+              help="attention: noisy copies per SmoothGrad map (default 16).")
 @exits_cleanly
 def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k, side_cameras, skip_bad,
-          vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames) -> None:
-    """Train a monitor on nominal recordings and fit its gamma threshold."""
+          vgg_weights, deeproad_standin, deeproad_input, score_stride, pca_frames, threshold_method, filter_,
+          trend_horizon, driving_model, passes, mc_scope, members, member_epochs, attention_score,
+          smoothgrad_samples) -> None:
+    """Train a monitor on nominal recordings and fit its threshold."""
     from selforacle.monitors import make
     from selforacle.monitors.pipeline import load_training_frames
 
-    params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k}
+    params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k,
+              "threshold_method": threshold_method, "filter": filter_, "trend_horizon": trend_horizon}
+    params.update(_white_box_params(kind, data, driving_model, score_stride, {
+        "passes": passes, "scope": mc_scope, "members": members, "member_epochs": member_epochs,
+        "map_score": attention_score, "smoothgrad_samples": smoothgrad_samples}))
     if epochs is not None:
         params["epochs"] = epochs
     if batch_size is not None:
@@ -68,6 +93,8 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
         params["samples_per_epoch"] = samples_per_epoch
     deeproad = {"vgg_weights": vgg_weights, "standin": deeproad_standin, "input_size": deeproad_input,
                 "score_stride": score_stride, "pca_frames": pca_frames}
+    if kind in WHITE_BOX:
+        deeproad.pop("score_stride")
     if kind == "deeproad":
         params.update({k: v for k, v in deeproad.items() if v is not None or k in ("vgg_weights", "standin")})
     elif any(v is not None for v in deeproad.values()):
@@ -79,8 +106,35 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
         click.echo(f"{folder}: {report.summary()}", err=True)
     model.fit(loaded.frames, loaded.groups, extra_training=loaded.side, progress=True)
     model.save(out)
-    click.echo(f"wrote {out}: {model.gamma_.describe()}; theta(0.05)={model.threshold(0.05):.6g}, "
-               f"filter k={model.filter_k_}")
+    click.echo(f"wrote {out}: {model.gamma_.describe()}; {model.threshold_method_} theta(0.05)="
+               f"{model.threshold(0.05):.6g}, filter {model.filter}, k={model.filter_k_}")
+
+
+#: Which white-box kind takes which option (the options of the other kinds are refused for it).
+KIND_OPTIONS = {"mcdropout": ("passes", "scope"), "ensemble": ("members", "member_epochs"),
+                "attention": ("map_score", "smoothgrad_samples")}
+
+
+def _white_box_params(kind: str, data: tuple[str, ...], driving_model: str | None, score_stride: int | None,
+                      options: dict) -> dict:
+    """Constructor parameters of a white-box kind; DataError for a white-box option given to another kind."""
+    given = {k for k, v in options.items() if v is not None}
+    if kind not in WHITE_BOX:
+        if given or driving_model is not None:
+            raise DataError("--driving-model, --passes, --mc-scope, --members, --member-epochs, --score and "
+                            "--smoothgrad-samples apply to the white-box kinds (mcdropout, ensemble, attention) only")
+        return {}
+    if driving_model is None:
+        raise DataError(f"--kind {kind} needs --driving-model (dave2, epoch, chauffeur or a model file)")
+    foreign = given - set(KIND_OPTIONS[kind])
+    if foreign:
+        raise DataError(f"--kind {kind} does not take {', '.join(sorted(foreign))}")
+    params = {"driving_model": driving_model, **{k: options[k] for k in given}}
+    if score_stride is not None:
+        params["score_stride"] = score_stride
+    if kind == "ensemble":
+        params["training_data"] = list(data)
+    return params
 
 
 @monitor.command()
@@ -90,14 +144,23 @@ def train(kind, data, out, epochs, samples_per_epoch, batch_size, seed, calibrat
 @click.option("--epsilon", type=EPSILON, default=0.05, show_default=True, help="False-alarm rate of the alarm column.")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None, help="Moving-average length (default: stored).")
 @click.option("--skip-bad", is_flag=True, help="Leave missing or corrupt frames unscored instead of failing.")
+@click.option("--driving-model", default=None,
+              help="White-box monitors: the model that drove the recordings; refused unless it is the monitor's.")
 @exits_cleanly
-def score(monitor_file, data, out, epsilon, filter_k, skip_bad) -> None:
+def score(monitor_file, data, out, epsilon, filter_k, skip_bad, driving_model) -> None:
     """Score every centre frame of the recordings; one CSV row per frame, in recording order."""
     from selforacle.fileio import atomic_write_csv
     from selforacle.monitors import load_monitor
     from selforacle.monitors.pipeline import score_recordings
 
     model = load_monitor(monitor_file)
+    if driving_model is not None:
+        if not hasattr(model, "check_driving_model"):
+            raise DataError(f"--driving-model applies to white-box monitors; {monitor_file} is a {model.kind}")
+        model.check_driving_model(driving_model)
+    for folder in _existing_dirs(data):
+        if hasattr(model, "check_recording"):
+            model.check_recording(folder)
     table, reports = score_recordings(model, _existing_dirs(data), epsilon=epsilon, filter_k=filter_k,
                                       skip_bad=skip_bad)
     for folder, report in reports.items():
@@ -129,9 +192,15 @@ def info(monitor_file, as_json) -> None:
         click.echo(f"loss per epoch: {', '.join(f'{v:.5f}' for v in t['loss_per_epoch'])}")
     click.echo(f"preprocessing: {details['preprocessing']}")
     click.echo(f"parameters: {details['params']}")
+    if "driving_model" in details:
+        click.echo(f"driving model: {details['driving_model']['name']} (weights sha256 {details['driving_model']['sha256']})")
     click.echo(details["gamma_fit"])
+    if details.get("conformal"):
+        click.echo(details["conformal"])
+    click.echo(f"threshold method: {details['threshold_method']}")
     for eps, theta in details["thresholds"].items():
         click.echo(f"  epsilon={eps:g}: theta={theta:.6g}")
+    click.echo(f"filter: {details['filter']}")
     click.echo(f"filter k: {details['filter_k']}")
 
 

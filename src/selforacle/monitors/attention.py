@@ -4,8 +4,8 @@ Stocco et al. (ASE 2022). The map of a frame is Captum's `Saliency` (|d steering
 `NoiseTunnel` "smoothgrad": the mean over `smoothgrad_samples` copies of the input with Gaussian noise of
 standard deviation `noise` x the pixel range (255), averaged over the 3 channels (66x200 values). Two scores:
 
-- `score="mean"`: the mean of the map;
-- `score="derivative"`: the mean absolute difference between the maps of the frame and of the frame before it
+- `map_score="mean"` (`--score mean`): the mean of the map;
+- `map_score="derivative"` (`--score derivative`): the mean absolute difference between the maps of the frame and of the frame before it
   (a sequence score: the first frame of each run is not scored; with a stride each scored frame's predecessor
   is mapped too).
 
@@ -47,16 +47,16 @@ class Attention(WhiteBoxMonitor):
 
     kind = "attention"
 
-    def __init__(self, *, score: str = "mean", smoothgrad_samples: int = 16, noise: float = 0.1,
+    def __init__(self, *, map_score: str = "mean", smoothgrad_samples: int = 16, noise: float = 0.1,
                  **kwargs: Any) -> None:
         super().__init__(**kwargs)
-        self.score = score
+        self.map_score = map_score
         self.smoothgrad_samples = smoothgrad_samples
         self.noise = noise
 
     @property
     def extra_context(self) -> int:  # type: ignore[override]
-        return 1 if self.score == "derivative" else 0
+        return 1 if self.map_score == "derivative" else 0
 
     @property
     def item_batch(self) -> int:  # type: ignore[override]
@@ -64,12 +64,12 @@ class Attention(WhiteBoxMonitor):
 
     @property
     def display_name(self) -> str:
-        return "ATTENTION" if self.score == "mean" else "ATTENTION-DERIVATIVE"
+        return "ATTENTION" if self.map_score == "mean" else "ATTENTION-DERIVATIVE"
 
     def _check_params(self) -> None:
         super()._check_params()
-        if self.score not in SCORES:
-            raise DataError(f"attention score must be one of {', '.join(SCORES)}, got {self.score!r}")
+        if self.map_score not in SCORES:
+            raise DataError(f"attention score must be one of {', '.join(SCORES)}, got {self.map_score!r}")
         if int(self.smoothgrad_samples) < 1 or not float(self.noise) >= 0:
             raise DataError(f"smoothgrad_samples must be >= 1 and noise >= 0, got {self.smoothgrad_samples}, "
                             f"{self.noise}")
@@ -101,7 +101,7 @@ class Attention(WhiteBoxMonitor):
         return attr.detach().mean(dim=1)
 
     def _score_items(self, frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
-        if self.score == "mean":
+        if self.map_score == "mean":
             return self.maps(frames, idx).flatten(1).mean(dim=1).double().numpy()
         both = np.unique(np.concatenate([idx - 1, idx]))
         maps = self.maps(frames, both)

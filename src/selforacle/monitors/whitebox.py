@@ -13,9 +13,12 @@ predecessors, so those first frames of each run are not scored (NaN), as the LST
 from __future__ import annotations
 
 import hashlib
+import json
+import os
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -151,6 +154,19 @@ class WhiteBoxMonitor(Monitor):
         if other.name != mine.name or other.hash != mine.hash:
             raise DataError(f"this {self.kind} monitor was made for driving model {mine.name} (weights "
                             f"{mine.hash[:12]}), not {other.name} (weights {other.hash[:12]}): train one for {spec}")
+
+    def check_recording(self, folder: str | os.PathLike) -> None:
+        """DataError when the recording's run.json names another driving model than this monitor's."""
+        marker = Path(folder) / "run.json"
+        if not marker.is_file():
+            return
+        try:
+            named = json.loads(marker.read_text()).get("model")
+        except (OSError, ValueError):
+            return
+        if isinstance(named, str) and named != self.driver.name:
+            raise DataError(f"{folder} was driven by {named}; this {self.kind} monitor watches {self.driver.name}: "
+                            f"score it with a {self.kind} monitor of {named}")
 
     @property
     def context_frames(self) -> int:  # type: ignore[override]
