@@ -107,13 +107,13 @@ def _fmt(value: float | None) -> str:
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
           address, quick, seed) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
-    from selforacle.evaluation.study import MONITOR_KINDS, StudyConfig, parse_list, run_study
+    from selforacle.evaluation.study import STUDY_MONITORS, StudyConfig, parse_list, run_study
     from selforacle.sdc.models import MODELS
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
     options = {"models": parse_list(models, tuple(MODELS), "driving model"),
-               "monitors": parse_list(monitors, MONITOR_KINDS, "monitor kind"),
+               "monitors": parse_list(monitors, STUDY_MONITORS, "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")

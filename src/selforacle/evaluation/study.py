@@ -31,6 +31,16 @@ from selforacle.evaluation.store import ResultsStore
 MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
 
 
+def _study_choices() -> tuple[str, ...]:
+    from selforacle.evaluation.whitebox_study import TREND_KINDS, WHITEBOX_KINDS
+
+    return (*MONITOR_KINDS, *WHITEBOX_KINDS, *TREND_KINDS)
+
+
+#: Every name `--monitors` accepts: the autoencoders and DeepRoad, the white-box kinds, the trend variants.
+STUDY_MONITORS = _study_choices()
+
+
 @dataclass
 class StudyConfig:
     """What the study runs; `quick()` gives the reduced study of the demo and the smoke test."""
@@ -56,6 +66,8 @@ class StudyConfig:
     window: int = 30
     reaction: int = 50
     healing: int = 60
+    #: Frames between the two means a trend variant (<kind>-trend) compares.
+    trend_horizon: int = 60
     seed: int = 0
     quick: bool = False
 
@@ -148,8 +160,12 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
+        from selforacle.evaluation.whitebox_study import TREND_KINDS, WHITEBOX_KINDS
+
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors:
+            if kind in WHITEBOX_KINDS or kind in TREND_KINDS:
+                continue  # trained per driving model / derived: train_extra_monitors
             params: dict[str, Any] = {"seed": self.cfg.seed}
             if kind == "deeproad":
                 from selforacle.monitors.deeproad import study_params
@@ -190,7 +206,28 @@ class Study:
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
             monitors[kind] = load_monitor(path)
-        return monitors
+        return self.train_extra_monitors(monitors)
+
+    def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
+        """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
+        from selforacle.evaluation.whitebox_study import (
+            TREND_KINDS,
+            TREND_SUFFIX,
+            WHITEBOX_KINDS,
+            check_study_monitors,
+            train_whitebox,
+            trend_variant,
+        )
+
+        check_study_monitors(tuple(self.cfg.monitors))
+        for kind in self.cfg.monitors:
+            if kind in WHITEBOX_KINDS:
+                monitors[kind] = train_whitebox(self, kind)
+        ordered = {k: monitors[k] for k in self.cfg.monitors if k in monitors}
+        for kind in self.cfg.monitors:
+            if kind in TREND_KINDS and kind[: -len(TREND_SUFFIX)] in ordered:
+                ordered[kind] = trend_variant(kind, ordered[kind[: -len(TREND_SUFFIX)]], self.cfg.trend_horizon)
+        return {k: ordered[k] for k in self.cfg.monitors if k in ordered}
 
     def simulate(self) -> pd.DataFrame:
         """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
@@ -225,8 +262,12 @@ class Study:
 
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
         """Every monitor's error on every frame of every run; frames decoded once per preprocessing."""
+        from selforacle.evaluation.whitebox_study import TREND_KINDS, monitor_for_run
         from selforacle.monitors.deeproad import display_name_of
 
+        run_models = {r.name: r.model for r in self.grid_runs()}
+        derived = {k: m for k, m in monitors.items() if k in TREND_KINDS}
+        monitors = {k: m for k, m in monitors.items() if k not in TREND_KINDS}
         names = {kind: display_name_of(m) for kind, m in monitors.items()}
         todo = [(run, sid) for run, sid in ids.items()
                 if any(not self.store.is_done(f"score/{names[k]}/{run}") for k in monitors)]
@@ -241,7 +282,7 @@ class Study:
                 for kind in kinds:
                     loss = np.full(len(rec), np.nan)
                     started = time.perf_counter()
-                    loss[kept] = monitors[kind].score(prepared)
+                    loss[kept] = monitor_for_run(monitors[kind], run_models[run]).score(prepared)
                     score_s = time.perf_counter() - started
                     with self.store.transaction():
                         self._add_seconds(f"cost/score/{names[kind]}", score_s)
@@ -249,6 +290,27 @@ class Study:
                         self.store.put_distances(sid, names[kind], frames, loss)
                         self.store.mark_done(f"score/{names[kind]}/{run}")
                 del prepared
+        self.score_derived(derived, monitors, ids, run_models)
+
+    def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
+                      run_models: dict[str, str]) -> None:
+        """Trend variants: each run's values from its base kind's stored values (no frame is decoded)."""
+        from selforacle.evaluation.whitebox_study import TREND_SUFFIX, derived_losses
+        from selforacle.monitors.deeproad import display_name_of
+
+        for kind, variant in derived.items():
+            base = monitors[kind[: -len(TREND_SUFFIX)]]
+            name, base_name = display_name_of(variant), display_name_of(base)
+            for run, sid in ids.items():
+                if self.store.is_done(f"score/{name}/{run}"):
+                    continue
+                stored = self.store.scores(base_name, [sid])
+                started = time.perf_counter()
+                loss = derived_losses(variant, base, run_models[run], stored["loss"].to_numpy())
+                with self.store.transaction():
+                    self._add_seconds(f"cost/score/{name}", time.perf_counter() - started)
+                    self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)
+                    self.store.mark_done(f"score/{name}/{run}")
 
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""

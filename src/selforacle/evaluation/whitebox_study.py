@@ -1,0 +1,195 @@
+"""The white-box kinds and the trend variants in the study (kept apart from study.py's steps).
+
+- A white-box kind (`mcdropout`, `ensemble`, `attention`, `attention-derivative`) has one monitor file per
+  driving model (monitors/<kind>-<model>.pt), calibrated on the study's collected nominal frames as
+  that model sees them; each run is scored by the monitor of the model that drove it (`ByDrivingModel.for_model`).
+- Each model's scores are put on one common scale before they are stored: z = (s - median) / (theta(0.05) -
+  median) of that model's own calibration scores, so 0 is a typical nominal frame and 1 its own 5% threshold
+  for every model; the kind's thresholds are conformal over the pooled z of all models' calibration scores.
+  (Without this the total AUC would mostly compare the models' variance scales.) z is linear in s, so the
+  causal mean of z is z of the causal mean.
+- A trend variant `<kind>-trend` is not scored from frames: it is the trend (`selforacle.filters.trend`) of
+  the stored raw scores of `<kind>`, recalibrated on that kind's stored calibration errors, so it costs nothing.
+
+Study settings (`STUDY_PARAMS`) bound the cost on ~290k frames: see benchmarks/results-whitebox.md.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from selforacle.errors import DataError
+from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, fit_gamma
+
+WHITEBOX_KINDS = ("mcdropout", "ensemble", "attention", "attention-derivative")
+TREND_SUFFIX = "-trend"
+#: Kinds whose trend the study offers (DeepRoad's labelled name is a property: no trend variant).
+TREND_BASES = ("sae", "dae", "cae", "vae", "lstm", *WHITEBOX_KINDS)
+TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
+REFERENCE_EPSILON = 0.05
+#: Study settings per white-box kind (cost per frame measured in benchmarks/results-whitebox.md).
+STUDY_PARAMS: dict[str, dict[str, Any]] = {
+    "mcdropout": {"passes": 32, "scope": "last", "score_stride": 2},
+    "ensemble": {"members": 5, "member_epochs": 2, "member_samples_per_epoch": 2000, "score_stride": 6},
+    "attention": {"map_score": "mean", "smoothgrad_samples": 8, "score_stride": 12},
+    "attention-derivative": {"map_score": "derivative", "smoothgrad_samples": 8, "score_stride": 12},
+}
+QUICK_PARAMS: dict[str, dict[str, Any]] = {
+    "mcdropout": {"passes": 8, "scope": "last", "score_stride": 2},
+    "ensemble": {"members": 2, "member_epochs": 1, "member_samples_per_epoch": 200, "score_stride": 6},
+    "attention": {"map_score": "mean", "smoothgrad_samples": 2, "score_stride": 12},
+    "attention-derivative": {"map_score": "derivative", "smoothgrad_samples": 2, "score_stride": 12},
+}
+
+
+def base_kind(kind: str) -> str:
+    """'attention-derivative' -> 'attention' (the registry's kind of a study kind)."""
+    return "attention" if kind.startswith("attention") else kind
+
+
+def check_study_monitors(monitors: tuple[str, ...]) -> None:
+    """A trend variant needs its base kind in the same study (its scores are derived from the base's)."""
+    for kind in monitors:
+        if kind.endswith(TREND_SUFFIX) and kind[: -len(TREND_SUFFIX)] not in monitors:
+            raise DataError(f"--monitors {kind} needs {kind[: -len(TREND_SUFFIX)]} too (its trend is derived from it)")
+
+
+class ByDrivingModel:
+    """One study kind over several driving models: each model's monitor, its scores on a common scale."""
+
+    def __init__(self, kind: str, members: dict[str, Any]) -> None:
+        if not members:
+            raise DataError(f"no driving models for {kind}")
+        preps = {m.preprocessing for m in members.values()}
+        if len(preps) > 1:
+            raise DataError(f"{kind}: the driving models' preprocessing differs ({preps}); one decode cannot serve them")
+        self.kind = kind
+        self.display_name = kind.upper()
+        self.members = members
+        self.scale_: dict[str, tuple[float, float]] = {}
+        pooled = []
+        for model, member in members.items():
+            cal = member._calibration_scores()
+            a = float(np.median(cal))
+            b = float(member.threshold(REFERENCE_EPSILON)) - a
+            if not b > 0:
+                b = float(cal.std()) or 1.0
+            self.scale_[model] = (a, b)
+            pooled.append((cal - a) / b)
+        scores = np.concatenate(pooled)
+        self.conformal_ = ConformalFit.fit(scores)
+        self.gamma_shift_ = -float(scores.min()) + max(0.01 * float(scores.std()), 1e-12)
+        self.gamma_ = fit_gamma(scores + self.gamma_shift_)  # shown in the report only; thresholds are conformal
+        self.filter_k_ = max(int(m.filter_k_) for m in members.values())
+        self.thresholds_ = self.conformal_.thresholds(DEFAULT_EPSILONS)
+
+    @property
+    def preprocessing(self):
+        return next(iter(self.members.values())).preprocessing
+
+    def preprocess(self, frame: np.ndarray) -> np.ndarray:
+        return next(iter(self.members.values())).preprocess(frame)
+
+    def threshold(self, epsilon: float) -> float:
+        return self.conformal_.threshold(epsilon)
+
+    def get_params(self) -> dict[str, Any]:
+        return {"members": {m: mon.get_params() for m, mon in self.members.items()},
+                "scale": {m: list(v) for m, v in self.scale_.items()}, "threshold_method": "conformal (pooled z)"}
+
+    def member(self, model: str) -> Any:
+        if model not in self.members:
+            raise DataError(f"{self.kind} has no monitor for driving model {model!r} (has {', '.join(self.members)})")
+        return self.members[model]
+
+    def normalise(self, model: str, raw: np.ndarray) -> np.ndarray:
+        a, b = self.scale_[model]
+        return (np.asarray(raw, dtype=np.float64) - a) / b
+
+    def raw(self, model: str, z: np.ndarray) -> np.ndarray:
+        a, b = self.scale_[model]
+        return np.asarray(z, dtype=np.float64) * b + a
+
+    def for_model(self, model: str) -> _ForModel:
+        """What scores a run driven by `model`: its model's monitor, scores on the common scale."""
+        return _ForModel(self, model)
+
+    def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        raise DataError(f"{self.kind} scores a run with the monitor of the model that drove it: use for_model(model)")
+
+
+class _ForModel:
+    def __init__(self, owner: ByDrivingModel, model: str) -> None:
+        self.owner, self.model = owner, model
+
+    def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        return self.owner.normalise(self.model, self.owner.member(self.model).score(frames, groups))
+
+
+def monitor_for_run(monitor: Any, model: str) -> Any:
+    """The monitor that scores a run driven by `model` (white-box kinds: that model's; others: itself)."""
+    return monitor.for_model(model) if isinstance(monitor, ByDrivingModel) else monitor
+
+
+def whitebox_params(kind: str, model: str, *, seed: int, quick: bool, training_data: list[str]) -> dict[str, Any]:
+    """Constructor parameters of `kind`'s monitor of driving model `model` in the study."""
+    params = {**(QUICK_PARAMS if quick else STUDY_PARAMS)[kind], "driving_model": model, "seed": seed,
+              "calibration_split": 0.5}
+    if base_kind(kind) == "ensemble":
+        params["training_data"] = training_data
+    return params
+
+
+def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
+    """Fit (or reuse) monitors/<kind>-<model>.pt for every driving model of the study; returns the kind.
+
+    Calibration: the last 20% of each collected nominal recording (loaded: its last 40%, calibration split 0.5,
+    so the first half of what is loaded is a no-op "training" part for kinds that do not train).
+    """
+    from selforacle.monitors import load_monitor, make
+    from selforacle.monitors.pipeline import load_training_frames
+
+    cfg = study.cfg
+    members = {}
+    for model in cfg.models:
+        name = f"{kind}-{model}"
+        path = study.out / "monitors" / f"{name}.pt"
+        if not (path.is_file() and study.store.is_done(f"monitor/{name}")):
+            monitor = make(base_kind(kind), **whitebox_params(kind, model, seed=cfg.seed, quick=cfg.quick,
+                                                              training_data=[str(d) for d in study.collect_dirs]))
+            data = load_training_frames(monitor, study.collect_dirs, fraction=(0.6, 1.0))
+            study.log(f"calibrating {name} on {len(data.frames)} nominal frames")
+            started = time.perf_counter()
+            monitor.fit(data.frames, data.groups, progress=True)
+            fit_s = time.perf_counter() - started
+            monitor.save(path)
+            with study.store.transaction():
+                study._add_seconds(f"cost/train/{kind.upper()}", fit_s)
+                study.store.put_monitor(name.upper(), base_kind(kind), file=str(path), params=monitor.get_params(),
+                                        gamma=monitor.gamma_.to_dict(), filter_k=monitor.filter_k_)
+                study.store.mark_done(f"monitor/{name}", name=name.upper())
+        members[model] = load_monitor(path)
+    return ByDrivingModel(kind, members)
+
+
+def trend_variant(kind: str, base: Any, horizon: int) -> Any:
+    """The monitor of `<base>-trend`: the base's trend, recalibrated on its stored calibration errors."""
+    if isinstance(base, ByDrivingModel):
+        return ByDrivingModel(kind, {m: mon.with_filter("trend", trend_horizon=horizon)
+                                     for m, mon in base.members.items()})
+    from selforacle.monitors.deeproad import display_name_of
+
+    variant = base.with_filter("trend", trend_horizon=horizon)
+    variant.display_name = f"{display_name_of(base)}-TREND"
+    return variant
+
+
+def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray) -> np.ndarray:
+    """A trend variant's per-frame values of one run from its base kind's stored values of that run."""
+    if isinstance(variant, ByDrivingModel):
+        raw = base.raw(model, base_losses)
+        return variant.normalise(model, variant.member(model).apply_filter(raw))
+    return variant.apply_filter(base_losses)
