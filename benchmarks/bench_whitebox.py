@@ -8,6 +8,9 @@ over the 2 cores). Online latency: `OnlineOracle.step` on one raw 160x320 frame 
 median over `--online` frames after one warm-up, with the kind's *default* settings and with the study's; 12 fps
 leaves 83 ms per frame. Ensemble members are untrained copies of the architecture (the cost does not depend on
 the weights); the shipped driving-model weights are used otherwise.
+
+Times are CPU time of this process (`time.process_time`, one thread), not wall time: the shared 2-core machine
+runs other jobs, and CPU time per frame is what one idle core would take (it ignores waiting for the core).
 """
 
 from __future__ import annotations
@@ -47,9 +50,9 @@ def build(kind: str, model: str, params: dict[str, Any], prepared: np.ndarray):
 def batch_ms(m, prepared: np.ndarray) -> float:
     groups = np.zeros(len(prepared), dtype=np.int64)
     stride, m.score_stride = m.score_stride, 1
-    started = time.perf_counter()
+    started = time.process_time()
     s = m._score(prepared, groups)
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     m.score_stride = stride
     return 1000.0 * elapsed / max(1, int(np.isfinite(s).sum()))
 
@@ -60,9 +63,9 @@ def online_ms(m, raw: np.ndarray, n: int) -> float:
         oracle.step(f)
     times = []
     for f in raw[m.context_frames + 1: m.context_frames + 1 + n]:
-        started = time.perf_counter()
+        started = time.process_time()
         oracle.step(f)
-        times.append(1000.0 * (time.perf_counter() - started))
+        times.append(1000.0 * (time.process_time() - started))
     return statistics.median(times)
 
 
@@ -93,16 +96,20 @@ def main() -> None:
                 online_rows.append(f"| {kind} | {model} | {label} {params or ''} | {ms:.1f} | "
                                    f"{'yes' if ms <= BUDGET_MS else 'no'} |")
             print(rows[-1], online_rows[-2], online_rows[-1], sep="\n", flush=True)
+            path = write(args, rows, online_rows)  # after every row: a cut-short run still leaves its figures
+    print(f"wrote {path}")
+
+
+def write(args: argparse.Namespace, rows: list[str], online_rows: list[str]):
     body = "\n".join([
         "## Batched scoring (the study's cost), one thread", "",
         "| kind | driving model | study settings | batch ms/scored frame | study ms/frame | study min, 290k frames, 2 cores |",
         "|---|---|---|---|---|---|", *rows, "",
         "## Online latency per frame (OnlineOracle.step, one thread; 12 fps = 83 ms)", "",
         "| kind | driving model | settings | median ms/frame | runs at 12 fps |", "|---|---|---|---|---|", *online_rows])
-    path = write_results("whitebox", "White-box monitors: scoring cost and online latency",
+    return write_results("whitebox", "White-box monitors: scoring cost and online latency",
                          "python -m benchmarks.bench_whitebox " + " ".join(f"--{k} {v}" for k, v in vars(args).items()),
                          body)
-    print(f"wrote {path}")
 
 
 if __name__ == "__main__":

@@ -36,3 +36,25 @@ def test_trend_needs_its_base_and_members_share_a_scale():
         check_study_monitors(("sae", "lstm-trend"))
     with pytest.raises(DataError):
         ByDrivingModel("mcdropout", {})
+
+
+def test_combination_sums_standardised_trends_on_paired_calibration_frames():
+    from selforacle.evaluation.whitebox_study import Combination
+    from selforacle.monitors import make
+
+    raw = road_frames(80, seed=6)
+    sae = make("sae", epochs=1, calibration_split=0.5)
+    sae.fit(np.stack([sae.preprocess(f) for f in raw]))
+    mc = make("mcdropout", driving_model="dave2", passes=4, calibration_split=0.5)
+    frames = np.stack([mc.preprocess(f) for f in raw])
+    mc.fit(frames)
+    wb = ByDrivingModel("mcdropout-trend", {"dave2": mc.with_filter("trend", trend_horizon=4)})
+    ae = sae.with_filter("trend", trend_horizon=4)
+    combo = Combination(wb, ae)
+    assert combo.conformal_.n > 10 and np.isfinite(combo.threshold(0.05))
+    z_wb = wb.for_model("dave2").score(frames)
+    t_ae = ae.score(np.stack([sae.preprocess(f) for f in raw]))
+    values = combo.losses(z_wb, t_ae)
+    np.testing.assert_allclose(values, z_wb + (t_ae - combo.ae_scale_[0]) / combo.ae_scale_[1], equal_nan=True)
+    with pytest.raises(DataError, match="needs mcdropout-trend and lstm-trend"):
+        check_study_monitors(("mcdropout", "combo"))

@@ -32,9 +32,9 @@ MONITOR_KINDS = ("sae", "dae", "cae", "vae", "lstm", "deeproad")
 
 
 def _study_choices() -> tuple[str, ...]:
-    from selforacle.evaluation.whitebox_study import TREND_KINDS, WHITEBOX_KINDS
+    from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
 
-    return (*MONITOR_KINDS, *WHITEBOX_KINDS, *TREND_KINDS)
+    return (*MONITOR_KINDS, *WHITEBOX_KINDS, *DERIVED_KINDS)
 
 
 #: Every name `--monitors` accepts: the autoencoders and DeepRoad, the white-box kinds, the trend variants.
@@ -160,11 +160,11 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
-        from selforacle.evaluation.whitebox_study import TREND_KINDS, WHITEBOX_KINDS
+        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors:
-            if kind in WHITEBOX_KINDS or kind in TREND_KINDS:
+            if kind in WHITEBOX_KINDS or kind in DERIVED_KINDS:
                 continue  # trained per driving model / derived: train_extra_monitors
             params: dict[str, Any] = {"seed": self.cfg.seed}
             if kind == "deeproad":
@@ -211,9 +211,12 @@ class Study:
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
         from selforacle.evaluation.whitebox_study import (
+            COMBO,
+            COMBO_PARTS,
             TREND_KINDS,
             TREND_SUFFIX,
             WHITEBOX_KINDS,
+            Combination,
             check_study_monitors,
             train_whitebox,
             trend_variant,
@@ -227,6 +230,8 @@ class Study:
         for kind in self.cfg.monitors:
             if kind in TREND_KINDS and kind[: -len(TREND_SUFFIX)] in ordered:
                 ordered[kind] = trend_variant(kind, ordered[kind[: -len(TREND_SUFFIX)]], self.cfg.trend_horizon)
+        if COMBO in self.cfg.monitors and all(p in ordered for p in COMBO_PARTS):
+            ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
         return {k: ordered[k] for k in self.cfg.monitors if k in ordered}
 
     def simulate(self) -> pd.DataFrame:
@@ -262,12 +267,12 @@ class Study:
 
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
         """Every monitor's error on every frame of every run; frames decoded once per preprocessing."""
-        from selforacle.evaluation.whitebox_study import TREND_KINDS, monitor_for_run
+        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, monitor_for_run
         from selforacle.monitors.deeproad import display_name_of
 
         run_models = {r.name: r.model for r in self.grid_runs()}
-        derived = {k: m for k, m in monitors.items() if k in TREND_KINDS}
-        monitors = {k: m for k, m in monitors.items() if k not in TREND_KINDS}
+        derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
+        monitors = {k: m for k, m in monitors.items() if k not in DERIVED_KINDS}
         names = {kind: display_name_of(m) for kind, m in monitors.items()}
         todo = [(run, sid) for run, sid in ids.items()
                 if any(not self.store.is_done(f"score/{names[k]}/{run}") for k in monitors)]
@@ -294,19 +299,26 @@ class Study:
 
     def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
                       run_models: dict[str, str]) -> None:
-        """Trend variants: each run's values from its base kind's stored values (no frame is decoded)."""
-        from selforacle.evaluation.whitebox_study import TREND_SUFFIX, derived_losses
+        """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
+        from selforacle.evaluation.whitebox_study import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
         from selforacle.monitors.deeproad import display_name_of
 
-        for kind, variant in derived.items():
-            base = monitors[kind[: -len(TREND_SUFFIX)]]
-            name, base_name = display_name_of(variant), display_name_of(base)
+        everything = {**monitors, **derived}
+        for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
+            name = display_name_of(variant)
+            parts = COMBO_PARTS if kind == COMBO else (kind[: -len(TREND_SUFFIX)],)
+            part_names = [display_name_of(everything[p]) for p in parts]
             for run, sid in ids.items():
                 if self.store.is_done(f"score/{name}/{run}"):
                     continue
-                stored = self.store.scores(base_name, [sid])
+                stored = [self.store.scores(p, [sid]) for p in part_names]
                 started = time.perf_counter()
-                loss = derived_losses(variant, base, run_models[run], stored["loss"].to_numpy())
+                values = [s["loss"].to_numpy() for s in stored]
+                if kind == COMBO:
+                    loss = variant.losses(*values)
+                else:
+                    loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0])
+                stored = stored[0]
                 with self.store.transaction():
                     self._add_seconds(f"cost/score/{name}", time.perf_counter() - started)
                     self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)

@@ -29,6 +29,8 @@ TREND_SUFFIX = "-trend"
 #: Kinds whose trend the study offers (DeepRoad's labelled name is a property: no trend variant).
 TREND_BASES = ("sae", "dae", "cae", "vae", "lstm", *WHITEBOX_KINDS)
 TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
+#: Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination.
+DERIVED_KINDS = (*TREND_KINDS, "combo")
 REFERENCE_EPSILON = 0.05
 #: Study settings per white-box kind (cost per frame measured in benchmarks/results-whitebox.md).
 STUDY_PARAMS: dict[str, dict[str, Any]] = {
@@ -51,7 +53,9 @@ def base_kind(kind: str) -> str:
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
-    """A trend variant needs its base kind in the same study (its scores are derived from the base's)."""
+    """A trend variant needs its base kind in the same study (its scores are derived from the base's); combo its parts."""
+    if COMBO in monitors and not set(COMBO_PARTS) <= set(monitors):
+        raise DataError(f"--monitors {COMBO} needs {' and '.join(COMBO_PARTS)} too (it combines their values)")
     for kind in monitors:
         if kind.endswith(TREND_SUFFIX) and kind[: -len(TREND_SUFFIX)] not in monitors:
             raise DataError(f"--monitors {kind} needs {kind[: -len(TREND_SUFFIX)]} too (its trend is derived from it)")
@@ -193,3 +197,78 @@ def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray)
         raw = base.raw(model, base_losses)
         return variant.normalise(model, variant.member(model).apply_filter(raw))
     return variant.apply_filter(base_losses)
+
+
+#: The combination kind: the standardised sum of these two trend kinds' values (both must be in --monitors).
+COMBO = "combo"
+COMBO_PARTS = ("mcdropout-trend", "lstm-trend")
+
+
+def _filtered_calibration(monitor: Any) -> np.ndarray:
+    """A fitted monitor's per-frame calibration values under its filter, NaN kept (aligned with its groups)."""
+    from selforacle.monitors.base import trend_by_group
+
+    e = monitor.calibration_errors_
+    if monitor.filter != "trend":
+        return e
+    return trend_by_group(e, monitor.calibration_groups_, monitor.smooth_k_, int(monitor.trend_horizon),
+                          int(monitor.trend_window))
+
+
+def _tail_aligned(a: np.ndarray, ga: np.ndarray, b: np.ndarray, gb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Values of two calibration series paired by run and by position from each run's end (both are the last
+    20% of the same nominal recordings, up to rounding)."""
+    xs, ys = [], []
+    for g in np.intersect1d(np.unique(ga), np.unique(gb)):
+        x, y = a[ga == g], b[gb == g]
+        n = min(len(x), len(y))
+        xs.append(x[len(x) - n:])
+        ys.append(y[len(y) - n:])
+    return np.concatenate(xs), np.concatenate(ys)
+
+
+class Combination:
+    """`combo`: z(white-box trend) + z(autoencoder trend), a fixed rule with nothing learned.
+
+    Each part is standardised as `ByDrivingModel` does (0 = median nominal value, 1 = its 5% threshold; the
+    white-box part per driving model); the sum is calibrated on the *same* nominal frames (both parts' stored
+    calibration values, paired by run and position) and thresholded conformally, pooled over the models.
+    """
+
+    kind = COMBO
+    display_name = "COMBO"
+
+    def __init__(self, whitebox: ByDrivingModel, autoencoder: Any) -> None:
+        self.whitebox, self.autoencoder = whitebox, autoencoder
+        cal = autoencoder._calibration_scores()
+        a = float(np.median(cal))
+        b = float(autoencoder.threshold(REFERENCE_EPSILON)) - a
+        self.ae_scale_ = (a, b if b > 0 else (float(cal.std()) or 1.0))
+        ae_values = _filtered_calibration(autoencoder)
+        sums = []
+        for model, member in whitebox.members.items():
+            wb, ae = _tail_aligned(_filtered_calibration(member), member.calibration_groups_, ae_values,
+                                   autoencoder.calibration_groups_)
+            sums.append(whitebox.normalise(model, wb) + self.ae_z(ae))
+        total = np.concatenate(sums)
+        self.conformal_ = ConformalFit.fit(total)  # refuses fewer than 2 finite paired values
+        finite = total[np.isfinite(total)]
+        self.gamma_shift_ = -float(finite.min()) + max(0.01 * float(finite.std()), 1e-12)
+        self.gamma_ = fit_gamma(finite + self.gamma_shift_)  # shown only; thresholds are conformal
+        self.filter_k_ = 1
+        self.thresholds_ = self.conformal_.thresholds(DEFAULT_EPSILONS)
+
+    def ae_z(self, values: np.ndarray) -> np.ndarray:
+        a, b = self.ae_scale_
+        return (np.asarray(values, dtype=np.float64) - a) / b
+
+    def threshold(self, epsilon: float) -> float:
+        return self.conformal_.threshold(epsilon)
+
+    def get_params(self) -> dict[str, Any]:
+        return {"parts": list(COMBO_PARTS), "rule": "z(white-box trend) + z(autoencoder trend)",
+                "autoencoder_scale": list(self.ae_scale_)}
+
+    def losses(self, whitebox_z: np.ndarray, autoencoder_values: np.ndarray) -> np.ndarray:
+        """A run's combo values from its stored white-box trend (already z) and autoencoder trend values."""
+        return np.asarray(whitebox_z, dtype=np.float64) + self.ae_z(autoencoder_values)
