@@ -116,6 +116,9 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log=print) -> None:
         self.cfg = config
+        from selforacle.evaluation.whitebox_study import check_study_monitors
+
+        check_study_monitors(tuple(config.monitors))  # a trend without its base kind: refused before any work
         # built (and its arguments checked) once, before anything is written
         self.executor = make_executor(config.executor, workers=config.workers, address=config.address)
         self.out = Path(config.out)
