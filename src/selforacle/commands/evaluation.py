@@ -145,14 +145,13 @@ def _fmt(value: float | None) -> str:
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
           address, quick, seed, healing_action, healing_monitors, healing_epsilons) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
-    from selforacle.evaluation.study import StudyConfig, parse_list, run_study
-    from selforacle.monitors.registry import kinds
+    from selforacle.evaluation.study import StudyConfig, parse_list, run_study, study_choices
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
 
     options = {"models": parse_agent_list(models),
-               "monitors": parse_list(monitors, kinds(), "monitor kind"),
+               "monitors": parse_list(monitors, study_choices(), "monitor kind"),
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")
@@ -164,7 +163,7 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         raise click.UsageError("--healing-monitors needs --healing slow or stop")
     if healing_action:
         options["closed_loop"] = healing_action
-        options["closed_loop_monitors"] = parse_list(healing_monitors, kinds(), "monitor kind")
+        options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
     check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)

@@ -117,7 +117,7 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     """Drive what is missing of the closed-loop runs, store each finished one; returns `results(study)`."""
     from selforacle.data.recordings import read_log
     from selforacle.evaluation.study import frame_rate
-    from selforacle.monitors.deeproad import display_name_of
+    from selforacle.monitors.registry import display_name_of
     from selforacle.sdc.grid import count_episodes
 
     cfg = study.cfg

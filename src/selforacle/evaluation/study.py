@@ -28,6 +28,15 @@ from selforacle.evaluation.executors import make_executor
 from selforacle.evaluation.store import ResultsStore
 
 
+def study_choices() -> tuple[str, ...]:
+    """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
+    the derived ones (trend variants, combo)."""
+    from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
+    from selforacle.monitors.registry import kinds
+
+    return tuple(dict.fromkeys((*kinds(), *WHITEBOX_KINDS, *DERIVED_KINDS)))
+
+
 @dataclass
 class StudyConfig:
     """What the study runs; `quick()` gives the reduced study of the demo and the smoke test."""
@@ -54,6 +63,8 @@ class StudyConfig:
     window: int = 30
     reaction: int = 50
     healing: int = 60
+    #: Frames between the two means a trend variant (<kind>-trend) compares.
+    trend_horizon: int = 60
     seed: int = 0
     quick: bool = False
     #: Closed-loop step (`selforacle.evaluation.closed_loop`): the healing action ('slow', 'stop'; None: no step),
@@ -121,24 +132,30 @@ def _cached_monitor(path: str) -> Any:
     return cached[1]
 
 
-def _score_run(out_dir: str, run: str, setting_id: int, monitor_files: list[tuple[str, str]]) -> str:
-    """Worker: score one grid recording with the named monitor files and store the losses."""
+def _score_run(out_dir: str, run: str, setting_id: int,
+               monitor_files: list[tuple[str, str, tuple[float, float] | None]]) -> str:
+    """Worker: score one grid recording with the named monitor files and store the losses; a file with a scale
+    (a, b) stores (loss - a) / b (a white-box kind's common scale over driving models)."""
     import torch
 
     torch.set_num_threads(1)
     out = Path(out_dir)
     with ResultsStore(out / "results.sqlite") as store:
         score_run(store, out / "grid" / "recordings" / run, setting_id,
-                  {name: _cached_monitor(path) for name, path in monitor_files})
+                  {name: _cached_monitor(path) for name, path, _ in monitor_files},
+                  scales={name: scale for name, _, scale in monitor_files if scale is not None})
     return run
 
 
-def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: dict[str, Any]) -> None:
+def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: dict[str, Any],
+              scales: dict[str, tuple[float, float]] | None = None) -> None:
     """Score one recording with every monitor not yet done for it and store each one's losses with its cost.
 
     Each frame is decoded once; monitors with the same preprocessing and the same scored frames share one
-    prepared copy, and a strided monitor (DeepRoad) has only the frames it scores prepared.
+    prepared copy, and a strided monitor (DeepRoad) has only the frames it scores prepared. `scales` maps a
+    name to (a, b): its losses are stored as (loss - a) / b.
     """
+    scales = scales or {}
     run = recording.name
     pending = {name: m for name, m in monitors.items() if not store.is_done(f"score/{name}/{run}")}
     if not pending:
@@ -162,6 +179,9 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
             started = time.perf_counter()
             if len(rows):
                 loss[rows] = pending[name].score_selected(batch)
+            if name in scales:
+                a, b = scales[name]
+                loss = (loss - a) / b
             score_s = time.perf_counter() - started
             with store.transaction():
                 store.add_seconds(f"cost/score/{name}", score_s)
@@ -175,6 +195,9 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log=print) -> None:
         self.cfg = config
+        from selforacle.evaluation.whitebox_study import check_study_monitors
+
+        check_study_monitors(config.monitors_or_default())  # a trend without its base kind: refused before any work
         # built (and its arguments checked) once, before anything is written
         self.executor = make_executor(config.executor, workers=config.workers, address=config.address)
         self.out = Path(config.out)
@@ -214,8 +237,12 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
+        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
+
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
+            if kind in WHITEBOX_KINDS or kind in DERIVED_KINDS:
+                continue  # trained per driving model / derived: train_extra_monitors
             params: dict[str, Any] = {"seed": self.cfg.seed}
             if kind == "deeproad":
                 from selforacle.monitors.deeproad import study_params
@@ -256,7 +283,34 @@ class Study:
                                            gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
                     self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
             monitors[kind] = load_monitor(path)
-        return monitors
+        return self.train_extra_monitors(monitors)
+
+    def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
+        """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
+        from selforacle.evaluation.whitebox_study import (
+            COMBO,
+            COMBO_PARTS,
+            TREND_KINDS,
+            TREND_SUFFIX,
+            WHITEBOX_KINDS,
+            Combination,
+            check_study_monitors,
+            train_whitebox,
+            trend_variant,
+        )
+
+        wanted = self.cfg.monitors_or_default()
+        check_study_monitors(wanted)
+        for kind in wanted:
+            if kind in WHITEBOX_KINDS:
+                monitors[kind] = train_whitebox(self, kind)
+        ordered = {k: monitors[k] for k in wanted if k in monitors}
+        for kind in wanted:
+            if kind in TREND_KINDS and kind[: -len(TREND_SUFFIX)] in ordered:
+                ordered[kind] = trend_variant(kind, ordered[kind[: -len(TREND_SUFFIX)]], self.cfg.trend_horizon)
+        if COMBO in wanted and all(p in ordered for p in COMBO_PARTS):
+            ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
+        return {k: ordered[k] for k in wanted if k in ordered}
 
     def simulate(self) -> pd.DataFrame:
         """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
@@ -291,16 +345,59 @@ class Study:
 
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
         """Every monitor's error on every frame of every run, runs in parallel on the executor's workers; each
-        recording is decoded once for all its monitors (see `score_run`)."""
+        recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
+        its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
+        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, ByDrivingModel
         from selforacle.monitors.registry import display_name_of
 
-        files = {display_name_of(m): str(self.out / "monitors" / f"{kind}.pt") for kind, m in monitors.items()}
+        run_models = {r.name: r.model for r in self.grid_runs()}
+        derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
+        framed = {k: m for k, m in monitors.items() if k not in DERIVED_KINDS}
         jobs = []
         for run, sid in ids.items():
-            pending = [(name, path) for name, path in files.items() if not self.store.is_done(f"score/{name}/{run}")]
+            pending = []
+            for kind, monitor in framed.items():
+                name = display_name_of(monitor)
+                if self.store.is_done(f"score/{name}/{run}"):
+                    continue
+                if isinstance(monitor, ByDrivingModel):
+                    model = run_models[run]
+                    monitor.member(model)  # a clear error when the kind has no monitor for this driving model
+                    path, scale = self.out / "monitors" / f"{kind}-{model}.pt", tuple(monitor.scale_[model])
+                else:
+                    path, scale = self.out / "monitors" / f"{kind}.pt", None
+                pending.append((name, str(path), scale))
             if pending:
                 jobs.append((str(self.out), run, sid, pending))
         self._pool(jobs, _score_run, "scoring")
+        self.score_derived(derived, framed, ids, run_models)
+
+    def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
+                      run_models: dict[str, str]) -> None:
+        """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
+        from selforacle.evaluation.whitebox_study import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
+        from selforacle.monitors.registry import display_name_of
+
+        everything = {**monitors, **derived}
+        for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
+            name = display_name_of(variant)
+            parts = COMBO_PARTS if kind == COMBO else (kind[: -len(TREND_SUFFIX)],)
+            part_names = [display_name_of(everything[p]) for p in parts]
+            for run, sid in ids.items():
+                if self.store.is_done(f"score/{name}/{run}"):
+                    continue
+                stored = [self.store.scores(p, [sid]) for p in part_names]
+                started = time.perf_counter()
+                values = [s["loss"].to_numpy() for s in stored]
+                if kind == COMBO:
+                    loss = variant.losses(*values)
+                else:
+                    loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0])
+                stored = stored[0]
+                with self.store.transaction():
+                    self.store.add_seconds(f"cost/score/{name}", time.perf_counter() - started)
+                    self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)
+                    self.store.mark_done(f"score/{name}/{run}")
 
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""

@@ -133,6 +133,5 @@ class LSTM(ReconstructorMonitor):
             predicted = net.predict(codes[torch.from_numpy(window)])
             yield idx, to_tensor(frames[idx]), predicted, codes[torch.from_numpy(idx - first)] if with_latent else None
 
-    def stream(self) -> FrameStream:
-        self._check_fitted()
+    def _stream(self) -> FrameStream:
         return SequenceStream(self)

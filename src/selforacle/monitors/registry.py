@@ -101,3 +101,9 @@ register("lstm", "selforacle.monitors.lstm:LSTM", in_study=True, description="se
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", in_study=True, description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
 register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalanobis",
          description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
+register("mcdropout", "selforacle.monitors.mcdropout:MCDropout",
+         description="white-box: variance of the driving model's steering over N passes with dropout on")
+register("ensemble", "selforacle.monitors.ensemble:Ensemble",
+         description="white-box: variance of the steering of M driving models trained with different seeds")
+register("attention", "selforacle.monitors.attention:Attention",
+         description="white-box: ThirdEye's SmoothGrad attention map of the steering (score mean or derivative)")

@@ -1,0 +1,60 @@
+"""White-box kinds and trend variants in the study: per-driving-model monitors, derived trends, report rows."""
+
+import numpy as np
+import pytest
+
+import selforacle.sdc.grid as grid
+from selforacle.data.synthetic import road_frames, write_recording
+from selforacle.errors import DataError
+from selforacle.evaluation.study import StudyConfig, run_study
+from selforacle.evaluation.whitebox_study import ByDrivingModel, check_study_monitors
+
+
+def test_study_with_whitebox_and_trend_kinds(tmp_path, monkeypatch):
+    write_recording(tmp_path / "data" / "collect-lake", road_frames(200, seed=3))
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")  # drives; dave2's monitor watches
+    cfg = StudyConfig(out=tmp_path, models=("dave2",), tracks=("lake",), conditions=("nominal", "fog"),
+                      monitors=("sae", "sae-trend", "mcdropout", "mcdropout-trend"), laps=1, max_seconds=8.0,
+                      workers=1, monitor_epochs={"sae": 1}, trend_horizon=6, quick=True, samples_per_epoch=None,
+                      side_cameras=False)
+    report = run_study(cfg, log=lambda *_: None).read_text()
+    for name in ("MCDROPOUT", "MCDROPOUT-TREND", "SAE-TREND"):
+        assert f"| {name} |" in report
+    assert (tmp_path / "monitors" / "mcdropout-dave2.pt").is_file()
+    from selforacle.evaluation.store import ResultsStore
+
+    store = ResultsStore(tmp_path / "results.sqlite")
+    mc = store.scores("MCDROPOUT")
+    trend = store.scores("MCDROPOUT-TREND")
+    assert len(mc) == len(trend) > 0
+    assert np.isfinite(mc["loss"]).any() and np.isfinite(trend["loss"]).any()
+    assert np.isnan(trend["loss"].to_numpy()[:6]).all()  # no trend before the horizon
+
+
+def test_trend_needs_its_base_and_members_share_a_scale():
+    with pytest.raises(DataError, match="needs lstm"):
+        check_study_monitors(("sae", "lstm-trend"))
+    with pytest.raises(DataError):
+        ByDrivingModel("mcdropout", {})
+
+
+def test_combination_sums_standardised_trends_on_paired_calibration_frames():
+    from selforacle.evaluation.whitebox_study import Combination
+    from selforacle.monitors import make
+
+    raw = road_frames(80, seed=6)
+    sae = make("sae", epochs=1, calibration_split=0.5)
+    sae.fit(np.stack([sae.preprocess(f) for f in raw]))
+    mc = make("mcdropout", driving_model="dave2", passes=4, calibration_split=0.5)
+    frames = np.stack([mc.preprocess(f) for f in raw])
+    mc.fit(frames)
+    wb = ByDrivingModel("mcdropout-trend", {"dave2": mc.with_filter("trend", trend_horizon=4)})
+    ae = sae.with_filter("trend", trend_horizon=4)
+    combo = Combination(wb, ae)
+    assert combo.conformal_.n > 10 and np.isfinite(combo.threshold(0.05))
+    z_wb = wb.for_model("dave2").score(frames)
+    t_ae = ae.score(np.stack([sae.preprocess(f) for f in raw]))
+    values = combo.losses(z_wb, t_ae)
+    np.testing.assert_allclose(values, z_wb + (t_ae - combo.ae_scale_[0]) / combo.ae_scale_[1], equal_nan=True)
+    with pytest.raises(DataError, match="needs mcdropout-trend and lstm-trend"):
+        check_study_monitors(("mcdropout", "combo"))
