@@ -186,7 +186,7 @@ def trend_variant(kind: str, base: Any, horizon: int) -> Any:
     if isinstance(base, ByDrivingModel):
         return ByDrivingModel(kind, {m: mon.with_filter("trend", trend_horizon=horizon)
                                      for m, mon in base.members.items()})
-    from selforacle.monitors.deeproad import display_name_of
+    from selforacle.monitors.registry import display_name_of
 
     variant = base.with_filter("trend", trend_horizon=horizon)
     variant.display_name = f"{display_name_of(base)}-TREND"
