@@ -358,7 +358,7 @@ class DeepRoad(Monitor):
         from selforacle.filecheck import FileContentError, check_tensors, meta_state_dict
 
         check_tensors(path, "state.vgg", state.get("vgg"), meta_state_dict(lambda: VGG19Features().features))
-        dim = feature_dim(self.height, self.width)
+        dim = feature_dim(*self.preprocessing.shape[:2])
         points = state.get("points")
         n = points.shape[0] if isinstance(points, torch.Tensor) and points.ndim == 2 else 0
         arrays = {k: state.get(k) for k in ("pca_mean", "pca_components", "points")}
