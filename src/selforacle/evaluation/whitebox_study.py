@@ -173,7 +173,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
             fit_s = time.perf_counter() - started
             monitor.save(path)
             with study.store.transaction():
-                study._add_seconds(f"cost/train/{kind.upper()}", fit_s)
+                study.store.add_seconds(f"cost/train/{kind.upper()}", fit_s)
                 study.store.put_monitor(name.upper(), base_kind(kind), file=str(path), params=monitor.get_params(),
                                         gamma=monitor.gamma_.to_dict(), filter_k=monitor.filter_k_)
                 study.store.mark_done(f"monitor/{name}", name=name.upper())

@@ -47,7 +47,7 @@ def single_image_reconstructor(monitor: Any) -> bool:
     """True for reconstructors scored one frame at a time by the common code (not LSTM, not DeepRoad)."""
     from selforacle.monitors.reconstructor import ReconstructorMonitor
 
-    return isinstance(monitor, ReconstructorMonitor) and type(monitor)._score is ReconstructorMonitor._score
+    return isinstance(monitor, ReconstructorMonitor) and int(getattr(monitor, "context_frames", 0)) == 0
 
 
 def error_model(monitor: Any) -> ErrorModel:

@@ -99,8 +99,14 @@ class ReconstructorMonitor(Monitor):
     @property
     def display_name(self) -> str:
         """Report name: the kind in capitals, with the score option when it is not the plain error (SAE-mahalanobis)."""
+        if getattr(self, "_display_name", None):  # a name given by the study (e.g. SAE-TREND for a trend variant)
+            return self._display_name
         suffix = "" if self.scoring == "mse" else f"-{self.scoring}"
         return self.kind.upper() + suffix + ("-2tailed" if self.tails == "both" else "")
+
+    @display_name.setter
+    def display_name(self, value: str) -> None:
+        self._display_name = value
 
     @property
     def input_dim(self) -> int:
