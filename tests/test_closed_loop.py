@@ -88,6 +88,7 @@ def test_default_monitors_are_the_best_two_by_auc_prc_plus_deeproad():
     (["--healing", "slow", "--healing-epsilons", "0"], "not in (0, 1)"),
     (["--healing", "slow", "--healing-epsilons", "x"], "not a number"),
     (["--healing", "slow", "--healing-monitors", "sea"], "unknown monitor kind 'sea'"),
+    (["--healing", "slow", "--healing-monitors", "lstm,combo"], "not white-box or derived kinds"),
     (["--healing", "swerve"], "Invalid value for '--healing'"),
 ])
 def test_study_cli_checks_the_closed_loop_options(tmp_path, args, message):

@@ -164,6 +164,12 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     if healing_action:
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
+        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
+
+        unloopable = [k for k in options["closed_loop_monitors"] or () if k in (*WHITEBOX_KINDS, *DERIVED_KINDS)]
+        if unloopable:
+            raise click.UsageError(f"--healing-monitors {','.join(unloopable)}: the closed loop runs single-file "
+                                   "monitors (autoencoders, DeepRoad), not white-box or derived kinds yet")
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
     check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)

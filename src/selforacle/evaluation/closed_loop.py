@@ -122,11 +122,14 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
-    kinds = tuple(cfg.closed_loop_monitors or chosen_monitors(study, monitors))
-    missing = [k for k in kinds if k not in monitors]
+    # the loop runs a monitor file online: white-box kinds (one file per driving model) and derived kinds
+    # (trends, combo: no file) cannot close it yet
+    loopable = {k: m for k, m in monitors.items() if (study.out / "monitors" / f"{k}.pt").is_file()}
+    kinds = tuple(cfg.closed_loop_monitors or chosen_monitors(study, loopable))
+    missing = [k for k in kinds if k not in loopable]
     if missing:
-        raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not among the study's monitors "
-                              f"({','.join(monitors)})")
+        raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not a single-file monitor of this study "
+                              f"(the closed loop takes {','.join(loopable)})")
     study.log(f"closed loop ({action}): monitors {', '.join(kinds)} at epsilon "
               f"{', '.join(f'{e:g}' for e in cfg.closed_loop_epsilons)}")
     todo = [(kind, eps, run) for kind in kinds for eps in cfg.closed_loop_epsilons for run in study.grid_runs()
