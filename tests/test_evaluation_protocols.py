@@ -10,6 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from naive_auc import ref_auc
 from selforacle.evaluation.labelling import WINDOW_COLUMNS
 from selforacle.evaluation.metrics import METRIC_KEYS
 from selforacle.evaluation.protocols import (
@@ -74,19 +75,6 @@ def naive_paper(rows):
         points.append((t, tp, fp, tn, fn, minus_one(tp, tp + fn), minus_one(fp, fp + tn), minus_one(tp, tp + fp)))
     tpr, fpr, prec = ([p[i] for p in points] for i in (5, 6, 7))
     return points, trapezoid_sorted_by(fpr, tpr), trapezoid_sorted_by(tpr, prec)
-
-
-def naive_aucs(pos, neg):
-    """AUC-ROC as the Mann-Whitney probability (ties 1/2) and average precision as sum (R_n - R_n-1) P_n."""
-    roc = sum((p > q) + 0.5 * (p == q) for p in pos for q in neg) / (len(pos) * len(neg))
-    ap, recall_before = 0.0, 0.0
-    for t in sorted(set(pos) | set(neg), reverse=True):
-        tp = sum(p >= t for p in pos)
-        fp = sum(q >= t for q in neg)
-        recall = tp / len(pos)
-        ap += (recall - recall_before) * tp / (tp + fp)
-        recall_before = recall
-    return roc, ap
 
 
 # -- random window tables ----------------------------------------------------------------------------------------
@@ -172,7 +160,7 @@ def test_strict_aucs_match_the_naive_definitions(rows):
         return
     pos = [r[3] for r in rows if r[1] == "anomalous"]
     neg = [r[3] for r in rows if r[1] == "normal"]
-    want_roc, want_prc = naive_aucs(pos, neg)
+    want_roc, want_prc = ref_auc(pos, neg)
     assert close(roc, want_roc) and close(prc, want_prc)
 
 
@@ -190,7 +178,7 @@ def test_nominal_protocol_matches_the_naive_rules(unexpected, nominal, theta):
     assert (got["tp"], got["fp"], got["tn"], got["fn"]) == (tp, fp, tn, fn)
     assert (got["anomalous_windows"], got["normal_windows"]) == (len(pos), len(neg))
     if pos and neg:
-        want_roc, want_prc = naive_aucs(pos, neg)
+        want_roc, want_prc = ref_auc(pos, neg)
         assert close(got["auc_roc"], want_roc) and close(got["auc_prc"], want_prc)
     else:
         assert got["auc_roc"] is None and got["auc_prc"] is None

@@ -9,6 +9,7 @@ import pandas as pd
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from naive_auc import ref_auc
 from selforacle.evaluation.metrics import METRIC_KEYS, evaluate_grid, evaluate_scores
 
 
@@ -81,21 +82,6 @@ def ref_counts(runs_windows, theta):
                     c["fp"] += 1
             prev = (kind, f, last, score)
     return c
-
-
-def ref_auc(pos, neg):
-    if not pos or not neg:
-        return None, None
-    wins = sum(1.0 if p > q else 0.5 if p == q else 0.0 for p in pos for q in neg)
-    roc = wins / (len(pos) * len(neg))
-    ap, prev_recall = 0.0, 0.0
-    for th in sorted(set(pos) | set(neg), reverse=True):
-        tp = sum(p >= th for p in pos)
-        fp = sum(q >= th for q in neg)
-        recall = tp / len(pos)
-        ap += (recall - prev_recall) * tp / (tp + fp)
-        prev_recall = recall
-    return roc, ap
 
 
 def ref_metrics(runs, theta, a, r, h, k):
