@@ -4,16 +4,19 @@
 and hands control back once the episode has ended. The policy is keyed on the oracle's episode state
 (`OracleStep.healing`, see `selforacle.alarms`), so healing starts at the first alarm and ends exactly
 `healing_frames` calm frames later, whatever the score does in between. The embedded simulator's runner, the
-Udacity bridge and the closed-loop study all apply it through `HealingPolicy.control`; nothing else edits
-throttle or brake for healing.
+Udacity bridge and the closed-loop study all apply it through `HealingPolicy.control` (called by the one control
+step, `selforacle.control.Controller.step`); nothing else edits throttle or brake for healing.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from selforacle.errors import UnknownIdError
+
+if TYPE_CHECKING:
+    from selforacle.oracle import OracleStep
 
 #: Self-healing actions during an alarm episode.
 HEALING: tuple[str, ...] = ("none", "slow", "stop")
@@ -50,11 +53,11 @@ class HealingPolicy:
     def __post_init__(self) -> None:
         check_action(self.action)
 
-    def active(self, step: Any) -> bool:
+    def active(self, step: OracleStep | None) -> bool:
         """True when `step` (an `OracleStep`, or None without an oracle) is in an episode and healing acts."""
         return self.action != "none" and step is not None and bool(getattr(step, "healing", False))
 
-    def control(self, throttle: float, speed: float, step: Any, *, speed_limit: float | None = None
+    def control(self, throttle: float, speed: float, step: OracleStep | None, *, speed_limit: float | None = None
                 ) -> tuple[float, float]:
         """(throttle >= 0, brake in [0, 1]) for this frame: the model's signed `throttle` under `speed_limit`
         (None: none), changed by the policy while the oracle's episode lasts."""

@@ -152,6 +152,12 @@ class Command:
     loss: float = 0.0
 
 
+def wire_throttle(throttle: float, brake: float) -> float:
+    """The throttle to send for (throttle >= 0, brake >= 0): -brake while braking, as the stock simulator brakes
+    on a negative throttle (the modified one reads `brake` as well)."""
+    return throttle if brake == 0.0 else -brake
+
+
 #: The safe answer to a packet that cannot be served: steering 0, throttle 0.
 SAFE_COMMAND = Command()
 

@@ -1,7 +1,8 @@
 """The drive server: what the Udacity simulator connects to (socket.io over Engine.IO 3, port 4567).
 
-`Bridge` holds the logic and no I/O: it turns one `telemetry` packet into one reply (decode, driving model,
-online oracle, self-healing, recording). `make_app` wraps it in a python-socketio 4.x server and `serve` runs
+`Bridge` is an adapter without I/O: it decodes one `telemetry` packet, runs the control step that the embedded
+simulator's runner runs too (`selforacle.control.Controller`: online oracle, driving model, self-healing),
+encodes the reply and records the frame. `make_app` wraps it in a python-socketio 4.x server and `serve` runs
 that on eventlet's WSGI server. Eventlet is used *without* `eventlet.monkey_patch()`: only the listening socket
 and the WSGI server are eventlet's, so nothing else in the process (PyTorch, files, threads) is patched. The
 model runs inside the request's green thread; one simulator is served at a time, so nothing waits on it.
@@ -20,7 +21,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from selforacle.bridge.protocol import (
     FRAME_SHAPE,
@@ -28,12 +29,19 @@ from selforacle.bridge.protocol import (
     BridgeError,
     Command,
     PacketError,
+    Telemetry,
     decode_telemetry,
     encode_steer,
     is_manual,
+    wire_throttle,
 )
+from selforacle.control import Agent, Controller, Oracle, reset
 from selforacle.errors import DataError
-from selforacle.healing import SLOW_MPH, HealingPolicy, check_action  # noqa: F401  (SLOW_MPH: old import)
+from selforacle.healing import SLOW_MPH, HealingPolicy, check_action  # noqa: F401  (old imports)
+
+if TYPE_CHECKING:
+    from selforacle.bridge.recorder import BridgeRecorder
+    from selforacle.monitors.base import Monitor
 
 log = logging.getLogger("selforacle.bridge")
 
@@ -43,8 +51,6 @@ LOG_INTERVAL_S = 1.0
 
 #: Largest socket.io message accepted over HTTP polling [bytes] (a telemetry packet is ~20-40 kB).
 MAX_MESSAGE_BYTES = 4_000_000
-
-Agent = Callable[[Any, dict[str, Any]], tuple[float, float]]
 
 
 @dataclass
@@ -112,9 +118,10 @@ class Bridge:
 
     Parameters
     ----------
-    agent : callable ``agent(frame (160, 320, 3) uint8 RGB, telemetry {'speed': mph, ...}) -> (steering,
-        throttle)``, optionally with ``reset()`` (see `selforacle.sdc.agent.load_agent`).
-    oracle : an `selforacle.oracle.OnlineOracle`, or None to drive without a monitor (confidence always 1).
+    agent : an `selforacle.control.Agent`: ``agent(frame (160, 320, 3) uint8 RGB, telemetry {'speed': mph,
+        ...}) -> (steering, throttle)``, optionally with ``reset()`` (see `selforacle.sdc.agent.load_agent`).
+    oracle : an `selforacle.control.Oracle` (`selforacle.oracle.OnlineOracle`), or None to drive without a
+        monitor (confidence always 1).
     healing : the healing policy's action (`selforacle.healing`): 'none', 'slow' (speed limit `SLOW_MPH`) or
         'stop' (full brake), for as long as the oracle's alarm episode lasts; `confidence` is -1 on every frame
         it acts on.
@@ -124,15 +131,14 @@ class Bridge:
         reply has gone out, so disk time is not in the round trip); False writes it inside `on_telemetry`.
     """
 
-    def __init__(self, agent: Agent, oracle: Any = None, *, healing: str = "none", recorder: Any = None,
-                 max_laps: int | None = None, shape: tuple[int, int, int] = FRAME_SHAPE,
-                 defer_record: bool = False) -> None:
-        self.policy = HealingPolicy(healing)
-        if healing != "none" and oracle is None:
-            raise ValueError("self-healing needs an oracle (a monitor)")
+    def __init__(self, agent: Agent, oracle: Oracle | None = None, *, healing: str = "none",
+                 recorder: BridgeRecorder | None = None, max_laps: int | None = None,
+                 shape: tuple[int, int, int] = FRAME_SHAPE, defer_record: bool = False) -> None:
+        self.controller = Controller(agent, oracle, healing=healing)
         self.agent = agent
         self.oracle = oracle
         self.healing = healing
+        self.policy = self.controller.policy
         self.recorder = recorder
         self.max_laps = max_laps
         self.shape = shape
@@ -144,10 +150,8 @@ class Bridge:
 
     def reset(self) -> None:
         """Start a new stream: forget the agent's history, the oracle's window and its alarm episode."""
-        for part in (self.agent, self.oracle, getattr(self.recorder, "tracker", None)):
-            reset = getattr(part, "reset", None)
-            if callable(reset):
-                reset()
+        self.controller.reset()
+        reset(getattr(self.recorder, "tracker", None))
 
     def on_connect(self) -> dict[str, str]:
         """A simulator connected: reset, and return the first `steer` (all zeros)."""
@@ -187,26 +191,18 @@ class Bridge:
         self._log_malformed(logging.WARNING, "malformed telemetry #%d answered with steering 0, throttle 0: %s",
                             self.stats.malformed, reason)
 
-    def _drive(self, telemetry: Any) -> Command:
-        step = self.oracle.step(telemetry.image) if self.oracle is not None else None
-        if step is not None and step.alarm:
-            self.stats.alarms += 1
+    def _drive(self, telemetry: Telemetry) -> Command:
         info = {"speed": telemetry.speed, "steering": telemetry.steering, "throttle": telemetry.throttle,
                 **telemetry.extra}
-        steering, throttle = (float(v) for v in self.agent(telemetry.image, info))
-        if not (math.isfinite(steering) and math.isfinite(throttle)):
-            raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
-        steering, throttle = min(1.0, max(-1.0, steering)), min(1.0, max(-1.0, throttle))
-        throttle, brake = self.policy.control(throttle, telemetry.speed, step)
-        throttle = throttle if brake == 0.0 else -brake  # the stock simulator brakes on a negative throttle
-        confidence = -1 if self.policy.active(step) else (step.confidence if step is not None else 1)
-        loss = step.loss if step is not None and step.loss is not None else 0.0
+        control = self.controller.step(telemetry.image, info)
+        self.stats.alarms += int(control.alarm)
+        throttle = wire_throttle(control.throttle, control.brake)
         if self.recorder is not None:
             self.flush_record()  # a row still pending from the previous frame goes first
-            self._pending = (telemetry, steering, throttle, brake, confidence, step)
+            self._pending = (telemetry, control.steering, throttle, control.brake, control.confidence, control.step)
             if not self.defer_record:
                 self.flush_record()
-        return Command(steering, throttle, brake, confidence, loss)
+        return Command(control.steering, throttle, control.brake, control.confidence, control.loss)
 
     @property
     def has_pending_record(self) -> bool:
@@ -298,7 +294,7 @@ def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
         listener.close()
 
 
-def build_bridge(agent: str | Agent, monitor: str | Any = None, *, epsilon: float = 0.05, record: str | None = None,
+def build_bridge(agent: str | Agent, monitor: str | os.PathLike | Monitor | None = None, *, epsilon: float = 0.05, record: str | None = None,
                  speed_limit: float = 30.0, healing: str = "none", max_laps: int | None = None,
                  threads: int | None = None) -> Bridge:
     """A Bridge from specs: `agent` a model name/file (see `load_agent`) or a callable, `monitor` a monitor

@@ -1,8 +1,9 @@
 """The agent that drives the simulator (and the real Udacity simulator through the bridge) with a driving model.
 
-Contract (called by `selforacle.sim` and `selforacle.bridge`)::
+`ModelAgent` follows `selforacle.control.Agent` (called by `selforacle.sim` and `selforacle.bridge`)::
 
     agent = load_agent("dave2" | "epoch" | "chauffeur" | "path/to/model.pt", speed_limit=30.0)
+    agent = module_agent(my_torch_module)          # any nn.Module taking DAVE-2's preprocessed batch
     steering, throttle = agent(frame, telemetry)   # frame: (160, 320, 3) uint8 RGB; telemetry["speed"] in mph
     agent.reset()                                  # after every simulator restart: forgets the frame history
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import os
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -35,13 +37,14 @@ def throttle_rule(steering: float, speed: float, speed_limit: float = SPEED_LIMI
     return float(min(1.0, max(-1.0, value)))
 
 
-class Agent:
-    """A driving model with its preprocessing and the throttle rule, callable once per frame.
+class ModelAgent:
+    """A driving model with its preprocessing and the throttle rule, callable once per frame (an `Agent`).
 
     Parameters
     ----------
-    model : a driving model in eval mode (see `selforacle.sdc.models`).
-    name : the model's name ('dave2', 'epoch', 'chauffeur').
+    model : a driving model (put in eval mode): a `torch.nn.Module` taking the preprocessed batch
+        (N, 3, H, W) float32 and returning the steering, shape (N,) or (N, 1) (see `selforacle.sdc.models`).
+    name : the model's name ('dave2', 'epoch', 'chauffeur'; 'chauffeur' feeds its LSTM a window of frames).
     preprocessing : the crop/resize/YUV step the model was trained with.
     speed_limit : limit of the throttle rule [mph].
     metadata : what the model file says about itself (params, training summary).
@@ -79,7 +82,7 @@ class Agent:
                 steering = float(self.model(x)[0])
         return float(min(1.0, max(-1.0, steering)))
 
-    def __call__(self, frame: np.ndarray, telemetry: dict[str, Any]) -> tuple[float, float]:
+    def __call__(self, frame: np.ndarray, telemetry: Mapping[str, Any]) -> tuple[float, float]:
         """(steering, throttle) for one frame and its telemetry (uses telemetry['speed'] in mph)."""
         steering = self.predict(frame)
         self.last_steering = steering
@@ -88,6 +91,21 @@ class Agent:
 
     def __repr__(self) -> str:
         return f"Agent({self.name!r}, speed_limit={self.speed_limit})"
+
+
+#: The old name of `ModelAgent` (the agent protocol is `selforacle.control.Agent`).
+Agent = ModelAgent
+
+
+def module_agent(module: nn.Module, *, preprocessing: DrivingPreprocessing | None = None,
+                 speed_limit: float = SPEED_LIMIT, name: str | None = None) -> ModelAgent:
+    """A user's driving network as an agent: `module` takes the batch that `preprocessing` (default: DAVE-2's
+    crop, resize to 66x200 and YUV, as (N, 3, 66, 200) float32) makes of a frame and returns the steering."""
+    if not isinstance(module, nn.Module):
+        raise TypeError(f"expected a torch.nn.Module, got {type(module).__name__}")
+    label = name or f"module:{type(module).__name__}"
+    return ModelAgent(module, label, preprocessing or DrivingPreprocessing(), speed_limit=speed_limit,
+                      metadata={"model": label})
 
 
 def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Any:
@@ -117,4 +135,4 @@ def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> 
         if plugins.is_torchscript(path):
             return plugins.torchscript_agent(path, speed_limit)
     model, prep, meta = load_model(path)
-    return Agent(model, meta["model"], prep, speed_limit=speed_limit, metadata=meta)
+    return ModelAgent(model, meta["model"], prep, speed_limit=speed_limit, metadata=meta)

@@ -96,8 +96,7 @@ def torchscript_agent(path: Path, speed_limit: float):
     """An Agent around a TorchScript driving network (DAVE-2's preprocessing and the throttle rule)."""
     import torch
 
-    from selforacle.sdc.agent import Agent
-    from selforacle.sdc.preprocessing import DrivingPreprocessing
+    from selforacle.sdc.agent import module_agent
 
     try:
         with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; the files still load
@@ -105,8 +104,9 @@ def torchscript_agent(path: Path, speed_limit: float):
             model = torch.jit.load(str(path), map_location="cpu")
     except RuntimeError as exc:
         raise DataError(f"{path}: not a loadable TorchScript file ({str(exc).splitlines()[0]})") from None
-    return Agent(model, "torchscript", DrivingPreprocessing(), speed_limit=speed_limit,
-                 metadata={"model": "torchscript", "file": str(path)})
+    agent = module_agent(model, speed_limit=speed_limit, name="torchscript")
+    agent.metadata["file"] = str(path)
+    return agent
 
 
 def agent_names() -> tuple[str, ...]:

@@ -1,23 +1,24 @@
 """Agent specs for `sim run --agent`: 'expert', 'constant:STEERING', or a driving model (delegated to sdc).
 
-An agent is any callable ``agent(frame, telemetry) -> (steering, throttle)``: frame is the centre camera,
-uint8 (160, 320, 3) RGB (None when rendering is off), telemetry the simulator's dict (speed in mph);
-steering in [-1, 1] (positive = right), throttle in [-1, 1] (negative = brake). An optional ``reset()`` is
-called after every automatic restart.
+An agent follows `selforacle.control.Agent`: ``agent(frame, telemetry) -> (steering, throttle)``, with an
+optional ``reset()`` called after every automatic restart. A `torch.nn.Module` is wrapped with the built-in
+models' preprocessing and throttle rule (`selforacle.sdc.agent.module_agent`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import sys
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
+from selforacle.control import Agent
 from selforacle.errors import SelfOracleError
 from selforacle.sim.expert import ExpertDriver
 from selforacle.sim.tracks import Track
 
-Agent = Callable[[np.ndarray | None, dict[str, Any]], tuple[float, float]]
+__all__ = ["Agent", "ConstantAgent", "is_torch_module", "make_agent"]
 
 
 class ConstantAgent:
@@ -29,20 +30,31 @@ class ConstantAgent:
         self.steering = float(steering)
         self.speed_limit = speed_limit
 
-    def __call__(self, frame: np.ndarray | None, telemetry: dict[str, Any]) -> tuple[float, float]:
+    def __call__(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> tuple[float, float]:
         return self.steering, 1.0 if float(telemetry["speed"]) < self.speed_limit else 0.0
 
     def __repr__(self) -> str:
         return f"ConstantAgent({self.steering})"
 
 
-def make_agent(spec: str | Agent, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
-               fps: float = 12.0, training: bool = False) -> Agent:
-    """Turn an agent spec into a callable; a callable is returned as it is.
+def is_torch_module(obj: object) -> bool:
+    """True for a `torch.nn.Module` (without importing torch: a module cannot exist before torch is imported)."""
+    torch = sys.modules.get("torch")
+    return torch is not None and isinstance(obj, torch.nn.Module)
 
-    'expert' is the pure-pursuit driver (with edge recoveries only in training mode); 'constant:S' steers S;
-    anything else goes to `selforacle.sdc.agent.load_agent(spec, speed_limit=...)`.
+
+def make_agent(spec: str | Agent | Any, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
+               fps: float = 12.0, training: bool = False) -> Agent:
+    """Turn an agent spec into an `Agent`; an agent (any callable) is returned as it is.
+
+    A `torch.nn.Module` is a driving network taking the built-in models' preprocessed batch (see
+    `selforacle.sdc.agent.module_agent`); 'expert' is the pure-pursuit driver (with edge recoveries only in
+    training mode); 'constant:S' steers S; anything else goes to `selforacle.sdc.agent.load_agent`.
     """
+    if is_torch_module(spec):
+        from selforacle.sdc.agent import module_agent
+
+        return module_agent(spec, speed_limit=speed_limit)
     if callable(spec):
         return spec
     text = str(spec)

@@ -14,9 +14,10 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from selforacle.control import Agent, Controller, Oracle
 from selforacle.errors import UnknownIdError
 from selforacle.healing import SLOW_MPH, HealingPolicy, check_action, limit_speed  # noqa: F401  (old imports)
-from selforacle.sim.agents import Agent, make_agent
+from selforacle.sim.agents import make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
 from selforacle.sim.tracks import lap_seconds
@@ -57,35 +58,30 @@ def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
     return tqdm(total=total, desc=desc, unit="lap", bar_format="{l_bar}{bar}| {n:.2f}/{total} laps {postfix}")
 
 
-def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None, oracle: Any = None,
-          healing: str = "none", speed_limit: float = 30.0, max_seconds: float | None = None,
-          progress: Any = None) -> dict[str, int]:
-    """Drive `sim` with `agent` from its current state; returns counts of frames, misbehaviour frames, alarm
-    frames, frames in an alarm episode (`healing_frames`) and episodes started."""
-    policy = HealingPolicy(healing)
+def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None,
+          oracle: Oracle | None = None, healing: str = "none", speed_limit: float | None = 30.0,
+          max_seconds: float | None = None, progress: Any = None) -> dict[str, int]:
+    """Drive `sim` with `agent` from its current state, one `Controller.step` per frame (the control step the
+    bridge serves too); returns counts of frames, misbehaviour frames, alarm frames, frames in an alarm episode
+    (`healing_frames`) and episodes started. A restart of the car resets the agent and the oracle."""
+    controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit)
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress
     frames, tel = sim.observe(), sim.telemetry
     counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0, "healing_frames": 0, "episodes": 0}
-    reset_agent = getattr(agent, "reset", None)
     while True:
-        step = oracle.step(frames.get("center")) if oracle is not None else None
-        if step is not None:
-            counts["alarms"] += int(step.alarm)
-            counts["healing_frames"] += int(step.healing)
-            counts["episodes"] += int(step.episode_start)
-        steering, throttle = agent(frames.get("center"), tel)
-        throttle, brake = policy.control(float(throttle), float(tel["speed"]), step, speed_limit=speed_limit)
+        control = controller.step(frames.get("center"), tel)
+        if control.step is not None:
+            counts["alarms"] += int(control.step.alarm)
+            counts["healing_frames"] += int(control.step.healing)
+            counts["episodes"] += int(control.step.episode_start)
         if recorder is not None:
-            recorder.write(frames, tel, steering, throttle, brake, step)
+            recorder.write(frames, tel, control.steering, control.throttle, control.brake, control.step)
         counts["frames"] += 1
         counts["misbehaviour_frames"] += int(tel["misbehaviour"])
-        frames, tel = sim.step(steering, throttle, brake)
+        frames, tel = sim.step(control.steering, control.throttle, control.brake)
         if tel["restarted"]:
-            if oracle is not None:
-                oracle.reset()  # ends the alarm episode
-            if callable(reset_agent):
-                reset_agent()
+            controller.reset()  # ends the alarm episode, forgets the agent's frame history
         done_laps = (sim.progress - start_progress) / sim.track.length
         if progress is not None and sim.frame % 12 == 0:
             progress.n = round(min(max(done_laps, 0.0), laps), 2)
@@ -96,7 +92,7 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
 
 
 def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, out_dir: str | os.PathLike | None,
-                   *, direction: str = "normal", speed_limit: float = 30.0, oracle: Any = None,
+                   *, direction: str = "normal", speed_limit: float | None = 30.0, oracle: Oracle | None = None,
                    healing: str = "none", max_seconds: float | None = None, seed: int = 0,
                    cameras: tuple[str, ...] = ("center",), progress: bool = True, render: bool = True,
                    fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0) -> RunSummary:

@@ -1,0 +1,131 @@
+"""What drives the car, frame by frame: the `Agent` and `Oracle` protocols and the one control step.
+
+An agent is any callable ``agent(frame, telemetry) -> (steering, throttle)``: `frame` the centre camera, uint8
+(160, 320, 3) RGB (None when the simulator does not render), `telemetry` a mapping with at least ``speed``
+[mph]; steering in [-1, 1] (positive = right), throttle in [-1, 1] (negative = brake). An agent may have a
+``reset()``, called when the car restarts or a new simulator connects (a driving model forgets its frame
+history). An oracle scores each frame before the agent acts (`selforacle.oracle.OnlineOracle` is the one
+SelfOracle ships) and is reset at the same moments.
+
+`Controller.step` is the control step that both the embedded simulator's runner (`selforacle.sim.runner.drive`)
+and the Udacity bridge (`selforacle.bridge.server.Bridge`) call: oracle, agent, then the healing policy
+(`selforacle.healing`, the one owner of how healing changes throttle and brake).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from selforacle.healing import HealingPolicy
+from selforacle.oracle import OracleStep
+
+__all__ = ["Agent", "Control", "Controller", "Oracle", "Resettable", "reset"]
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """A driver: ``agent(frame, telemetry) -> (steering, throttle)``; an optional ``reset()`` (see `Resettable`)."""
+
+    def __call__(self, frame: np.ndarray | None, telemetry: Mapping[str, Any], /) -> tuple[float, float]: ...
+
+
+@runtime_checkable
+class Oracle(Protocol):
+    """What the runner and the bridge call on an online oracle: score one frame, start a new stream."""
+
+    def step(self, frame: np.ndarray, /) -> OracleStep: ...
+
+    def reset(self) -> None: ...
+
+
+@runtime_checkable
+class Resettable(Protocol):
+    """Anything with a ``reset()``: an agent with a frame history, an oracle, a misbehaviour tracker."""
+
+    def reset(self) -> None: ...
+
+
+def reset(*parts: object) -> None:
+    """Call ``reset()`` on each of `parts` that has one (None and parts without one are skipped)."""
+    for part in parts:
+        if isinstance(part, Resettable):
+            part.reset()
+
+
+@dataclass(frozen=True)
+class Control:
+    """One frame's command and what the oracle said about the frame.
+
+    steering in [-1, 1], throttle >= 0 and brake in [0, 1] (Udacity's recording convention), `step` the
+    oracle's step (None without an oracle) and `healing` whether the healing policy acted on this frame.
+    """
+
+    steering: float
+    throttle: float
+    brake: float
+    step: OracleStep | None = None
+    healing: bool = False
+
+    @property
+    def alarm(self) -> bool:
+        return self.step is not None and self.step.alarm
+
+    @property
+    def confidence(self) -> int:
+        """What the modified Udacity simulator is told: -1 on every frame healing acts on, else the oracle's
+        confidence (1 normal, 0 warning, -1 alarm), 1 without an oracle."""
+        if self.healing:
+            return -1
+        return self.step.confidence if self.step is not None else 1
+
+    @property
+    def loss(self) -> float:
+        """The oracle's raw error of the frame (0 while undefined or without an oracle)."""
+        return self.step.loss if self.step is not None and self.step.loss is not None else 0.0
+
+
+def _clip(value: float) -> float:
+    return min(1.0, max(-1.0, value))
+
+
+class Controller:
+    """An agent, an optional oracle and a healing policy, stepped once per frame.
+
+    Parameters
+    ----------
+    agent : an `Agent`.
+    oracle : an `Oracle`, or None to drive without a monitor.
+    healing : the healing action ('none', 'slow', 'stop'), for as long as the oracle's alarm episode lasts.
+    speed_limit : [mph] above which the command brakes (None: the agent's throttle is applied as it is).
+    """
+
+    def __init__(self, agent: Agent, oracle: Oracle | None = None, *, healing: str = "none",
+                 speed_limit: float | None = None) -> None:
+        self.policy = HealingPolicy(healing)
+        if healing != "none" and oracle is None:
+            raise ValueError("self-healing needs an oracle (a monitor)")
+        self.agent = agent
+        self.oracle = oracle
+        self.healing = healing
+        self.speed_limit = speed_limit
+
+    def step(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> Control:
+        """Score `frame` (oracle), ask the agent, apply the healing policy; ValueError if the agent's command is
+        not finite (steering and throttle are clipped to [-1, 1])."""
+        step = self.oracle.step(frame) if self.oracle is not None else None
+        steering, throttle = (float(v) for v in self.agent(frame, telemetry))
+        if not (math.isfinite(steering) and math.isfinite(throttle)):
+            raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
+        throttle, brake = self.policy.control(_clip(throttle), float(telemetry["speed"]), step,
+                                              speed_limit=self.speed_limit)
+        return Control(_clip(steering), throttle, brake, step, self.policy.active(step))
+
+    def reset(self) -> None:
+        """A new stream (the car restarted, a simulator connected): the agent's history and the oracle's window
+        and alarm episode are forgotten."""
+        reset(self.agent, self.oracle)
