@@ -1,24 +1,32 @@
 """The simulator's side of the protocol: a python-socketio 4.x client, and the embedded simulator driven through it.
 
 `UdacityClient` behaves like the Udacity simulator on the wire (send `telemetry`, wait for `steer` or `manual`)
-and times each round trip. `drive_simulator` makes the embedded simulator (`selforacle.sim.Simulator`) the
-client of a drive server: render a frame, send it with the modified simulator's fields, apply the reply, for
-`laps` laps or `max_seconds` simulated seconds. The client uses real threads, not eventlet.
+and times each round trip. `RemoteAgent` is an `selforacle.control.Agent` whose commands come from a drive
+server: each frame goes out with the modified simulator's fields, the reply is the command. `drive_simulator`
+(`selforacle sim connect`) is the embedded simulator's own runner (`selforacle.sim.runner.run_simulation`) driven
+by a RemoteAgent, for `laps` laps or `max_seconds` simulated seconds. The client uses real threads, not eventlet.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import queue
 import threading
 import time
 import warnings
-from dataclasses import asdict, dataclass, field
-from typing import Any
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from selforacle.bridge.protocol import BridgeError, encode_telemetry
 
-__all__ = ["BridgeError", "ConnectSummary", "UdacityClient", "drive_simulator", "parse_steer", "sim_telemetry"]
+if TYPE_CHECKING:
+    from selforacle.sim.runner import RunSummary
+
+__all__ = ["BridgeError", "RemoteAgent", "UdacityClient", "connect_dict", "drive_simulator", "parse_steer",
+           "sim_telemetry"]
 
 
 def _socketio() -> Any:
@@ -148,27 +156,6 @@ def parse_steer(data: Any) -> tuple[float, float, float]:
     return out[0], out[1], out[2]
 
 
-@dataclass
-class ConnectSummary:
-    """What a `sim connect` run did, and the round-trip times the client saw [ms]."""
-
-    track: str
-    condition: str
-    direction: str
-    frames: int
-    laps: int
-    obes: int
-    crashes: int
-    alarm_frames: int
-    manual_replies: int
-    sim_seconds: float
-    wall_seconds: float
-    rtt_ms: dict[str, float] = field(default_factory=dict)
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-
 def rtt_summary(seconds: list[float]) -> dict[str, float]:
     """Mean, median, p95 and max of round trips, in milliseconds."""
     if not seconds:
@@ -178,37 +165,79 @@ def rtt_summary(seconds: list[float]) -> dict[str, float]:
     return {"mean": sum(ms) / n, "median": ms[n // 2], "p95": ms[min(n - 1, int(0.95 * n))], "max": ms[-1]}
 
 
+class RemoteAgent:
+    """An `Agent` served by the drive server at `url`: each call sends the frame and telemetry as the modified
+    simulator does and returns the reply's (steering, signed throttle: -brake while braking).
+
+    A `manual` reply (the server has nothing to say) is (0, 0). `alarm_frames` counts replies with confidence
+    -1 (the server's oracle alarmed or its healing acted), `manual_replies` the manual ones; the round trips are
+    in `client.rtt_seconds`. Use it as a context manager (connect on enter, disconnect on exit).
+    """
+
+    def __init__(self, url: str, *, reply_timeout: float = 10.0, connect_timeout: float = 30.0,
+                 transports: tuple[str, ...] = ("websocket",)) -> None:
+        self.url = url
+        self.reply_timeout = reply_timeout
+        self.connect_timeout = connect_timeout
+        self.client = UdacityClient(url, transports=transports)
+        self.alarm_frames = 0
+        self.manual_replies = 0
+
+    def connect(self) -> RemoteAgent:
+        """Connect (BridgeError when the server cannot be reached or sends no first `steer`)."""
+        self.client.connect(self.connect_timeout)
+        return self
+
+    def __call__(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> tuple[float, float]:
+        if frame is None:
+            raise BridgeError("a drive server needs rendered frames")
+        event, data = self.client.request(sim_telemetry(frame, telemetry), self.reply_timeout)
+        if event != "steer":
+            self.manual_replies += 1
+            return 0.0, 0.0
+        self.alarm_frames += int(isinstance(data, dict) and str(data.get("confidence", "1")).strip() == "-1")
+        steering, throttle, brake = parse_steer(data)
+        return steering, -brake if brake > 0 else throttle
+
+    def close(self) -> None:
+        self.client.close()
+
+    def __enter__(self) -> RemoteAgent:
+        return self.connect()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"RemoteAgent({self.url!r})"
+
+
 def drive_simulator(url: str, track: str, condition: str = "nominal", laps: int = 1, *, direction: str = "normal",
                     seed: int = 0, fps: float = 12.0, max_seconds: float | None = None,
-                    reply_timeout: float = 10.0, connect_timeout: float = 30.0) -> ConnectSummary:
-    """Drive the embedded simulator through the drive server at `url` for `laps` laps (or `max_seconds`).
+                    reply_timeout: float = 10.0, connect_timeout: float = 30.0) -> RunSummary:
+    """Drive the embedded simulator with the commands of the drive server at `url` for `laps` laps (or
+    `max_seconds`): the simulator's runner with a `RemoteAgent` (the server's command applied as it is, no
+    speed limit of our own). `alarms` counts the frames the server answered with confidence -1; `extra` adds
+    url, manual_replies and rtt_ms (mean, median, p95, max).
 
     Raises BridgeError when the server cannot be reached or a reply does not come within `reply_timeout` s.
     """
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps}")
-    from selforacle.sim.simulator import Simulator
-    from selforacle.sim.tracks import lap_seconds
+    from selforacle.sim.runner import run_simulation
 
     start = time.perf_counter()
-    sim = Simulator(track, condition, direction, seed=seed, fps=fps, cameras=("center",))
-    limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
-    alarms = manual = 0
-    try:
-        frames, tel = sim.observe(), sim.telemetry
-        with UdacityClient(url) as client:
-            client.connect(connect_timeout)
-            for _ in range(max(1, math.ceil(limit_s * sim.fps - 1e-9))):
-                event, data = client.request(sim_telemetry(frames["center"], tel), reply_timeout)
-                if event == "manual":
-                    manual += 1
-                alarms += int(isinstance(data, dict) and str(data.get("confidence", "1")).strip() == "-1")
-                steering, throttle, brake = parse_steer(data) if event == "steer" else (0.0, 0.0, 0.0)
-                frames, tel = sim.step(steering, throttle, brake)
-                if sim.progress / sim.track.length >= laps:
-                    break
-            rtt = rtt_summary(client.rtt_seconds)
-    finally:
-        sim.close()
-    return ConnectSummary(sim.track_name, condition, direction, sim.frame, sim.laps_completed, sim.obes,
-                          sim.crashes, alarms, manual, sim.time_s, time.perf_counter() - start, rtt)
+    with RemoteAgent(url, reply_timeout=reply_timeout, connect_timeout=connect_timeout) as agent:
+        summary = run_simulation(track, condition, laps, agent, None, direction=direction, speed_limit=None,
+                                 max_seconds=max_seconds, seed=seed, fps=fps, progress=False)
+        rtt = rtt_summary(agent.client.rtt_seconds)
+    extra = {**summary.extra, "url": url, "manual_replies": agent.manual_replies, "rtt_ms": rtt}
+    return dataclasses.replace(summary, alarms=agent.alarm_frames, wall_seconds=time.perf_counter() - start,
+                               extra=extra)
+
+
+def connect_dict(summary: RunSummary) -> dict[str, Any]:
+    """`summary.to_dict()` plus the keys `sim connect --json` printed before it was the simulator's runner:
+    alarm_frames (= alarms), manual_replies and rtt_ms."""
+    return {**summary.to_dict(), "alarm_frames": summary.alarms,
+            "manual_replies": summary.extra.get("manual_replies", 0), "rtt_ms": summary.extra.get("rtt_ms", {})}

@@ -133,10 +133,10 @@ def connect(url: str, track: str, condition: str, laps: int, direction: str, max
             as_json: bool) -> None:
     """Act as the Udacity simulator: drive LAPS laps with the commands of the drive server at URL."""
     _check_names(track, condition)
-    from selforacle.bridge.client import drive_simulator
+    from selforacle.bridge.client import connect_dict, drive_simulator
 
     s = drive_simulator(url, track, condition, laps, direction=direction, seed=seed, max_seconds=max_seconds)
-    click.echo(json.dumps(s.to_dict()) if as_json else
+    click.echo(json.dumps(connect_dict(s), default=str) if as_json else
                f"{s.track}/{s.condition}/{s.direction}: {s.frames} frames, {s.laps} laps, {s.obes} OBEs, "
-               f"{s.crashes} crashes, {s.alarm_frames} alarm frames; round trip "
-               f"{s.rtt_ms.get('median', float('nan')):.1f} ms median")
+               f"{s.crashes} crashes, {s.alarms} alarm frames; round trip "
+               f"{s.extra['rtt_ms'].get('median', float('nan')):.1f} ms median")
