@@ -126,6 +126,8 @@ def test_embedded_simulator_drives_through_the_server_and_the_recording_evaluate
         summary = json.loads(res.output)
     assert srv.returncode == 0 and "served 96 frames" in "".join(srv.stdout)
     assert summary["frames"] == 96 and summary["rtt_ms"]["median"] > 0
+    assert summary["manual_replies"] == 0 and summary["alarm_frames"] == summary["alarms"]  # the old keys
+    assert summary["extra"]["agent"] == f"RemoteAgent({srv.url!r})"  # the simulator's runner drove it
     log = read_recording(record).log
     assert len(log) == 96 and list(log["frame"]) == list(range(96))
     assert set(log["track"]) == {"lake"} and log["speed"].max() > 1.0  # the car moved on the server's commands
