@@ -14,6 +14,7 @@ from typing import Any
 
 from selforacle.bridge.protocol import Telemetry
 from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
+from selforacle.oracle import OracleStep
 
 #: Columns the bridge adds after `SIM_COLUMNS` (+ `MONITOR_COLUMNS`): the simulator's counters and what we sent.
 BRIDGE_COLUMNS: tuple[str, ...] = ("tot_obes", "tot_crashes", "waypoint", "confidence")
@@ -68,7 +69,7 @@ class BridgeRecorder:
         return self.writer.count
 
     def write(self, telemetry: Telemetry, steering: float, throttle: float, brake: float, confidence: int,
-              oracle_step: Any = None) -> None:
+              oracle_step: OracleStep | None = None) -> None:
         """Append one frame (throttle >= 0 and brake >= 0 as Udacity writes them)."""
         extra = telemetry.extra
         if self._t0 is None:

@@ -24,6 +24,7 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
+from selforacle.control import Agent, Oracle
 from selforacle.data.recordings import read_log
 from selforacle.fileio import atomic_write_csv, atomic_write_json, atomic_write_text
 from selforacle.sdc.agent import load_agent
@@ -72,8 +73,8 @@ def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
     return obes, crashes
 
 
-def drive(agent: Any, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
-          max_seconds: float | None = None, seed: int = 0, oracle: Any = None, healing: str = "none"
+def drive(agent: Agent, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
+          max_seconds: float | None = None, seed: int = 0, oracle: Oracle | None = None, healing: str = "none"
           ) -> dict[str, Any]:
     """Drive `laps` laps with `agent` and record them into `out_dir` (the simulator's `run_simulation`); with
     an `oracle` and a `healing` action, the closed loop of `selforacle.evaluation.closed_loop`."""

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
+from selforacle.oracle import OracleStep
 
 
 class SimRecorder:
@@ -20,7 +21,7 @@ class SimRecorder:
         self.root = self.writer.root
 
     def write(self, frames: dict[str, np.ndarray], telemetry: dict[str, Any], steering: float, throttle: float,
-              brake: float, oracle_step: Any = None) -> None:
+              brake: float, oracle_step: OracleStep | None = None) -> None:
         """Append the frame's images and row (throttle >= 0 and brake >= 0, as Udacity writes them)."""
         fields: dict[str, object] = {
             "steering": float(steering), "throttle": float(max(throttle, 0.0)), "brake": float(brake),
