@@ -21,7 +21,7 @@ from benchmarks.common import write_results
 
 
 def run_grid_with(executor: str, out: Path, conditions: tuple[str, ...], seconds: float) -> tuple[pd.DataFrame, float]:
-    from selforacle.evaluation.study import Study, StudyConfig
+    from selforacle.study import Study, StudyConfig
 
     cfg = StudyConfig(out=out, models=("dave2",), tracks=("lake",), conditions=conditions, laps=1,
                       max_seconds=seconds, workers=2, executor=executor)

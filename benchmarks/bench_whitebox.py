@@ -25,10 +25,10 @@ import torch
 
 from benchmarks.common import write_results
 from selforacle.data.synthetic import road_frames
-from selforacle.evaluation.whitebox_study import STUDY_PARAMS, base_kind
 from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
 from selforacle.sdc.models import build_model
+from selforacle.study.whitebox import STUDY_PARAMS, base_kind
 
 BUDGET_MS = 1000.0 / 12
 STUDY_FRAMES = 290_000

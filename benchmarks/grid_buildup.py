@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from selforacle.data.recordings import frame_rate
 from selforacle.evaluation.labelling import episodes
-from selforacle.evaluation.study import frame_rate
 
 
 def episode_rows(recordings: Path, before_s: float) -> pd.DataFrame:

@@ -18,9 +18,9 @@ from pathlib import Path
 
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.evaluation.store import ResultsStore
-from selforacle.evaluation.study import preprocessing_groups
 from selforacle.monitors import load_monitor
 from selforacle.monitors.registry import display_name_of
+from selforacle.study.orchestrator import preprocessing_groups
 
 
 def main() -> None:

@@ -5,13 +5,14 @@ import json
 import pandas as pd
 import pytest
 
-import selforacle.sdc.grid as grid
-from selforacle.data.recordings import read_log
+import selforacle.study.grid as grid
+from selforacle.data.recordings import frame_rate, read_log
 from selforacle.data.synthetic import road_frames, write_recording
-from selforacle.evaluation.closed_loop import distance_m, pick_monitors, results, run_dir, step_key
 from selforacle.evaluation.closed_loop_report import summarise
+from selforacle.evaluation.closed_loop_results import results
 from selforacle.evaluation.store import ResultsStore
-from selforacle.evaluation.study import StudyConfig, frame_rate, run_study
+from selforacle.study import StudyConfig, run_study
+from selforacle.study.closed_loop import distance_m, pick_monitors, run_dir, step_key
 
 
 def config(out, **overrides):

@@ -6,7 +6,7 @@ import pytest
 
 from fake_ray import FakeRay
 from selforacle.errors import SelfOracleError
-from selforacle.evaluation.executors import LocalExecutor, RayExecutor, make_executor
+from selforacle.study.executors import LocalExecutor, RayExecutor, make_executor
 
 JOBS = [(2, 3), (4, 5), (6, 7)]
 

@@ -156,8 +156,8 @@ def test_files_record_provenance_and_info_shows_it(tmp_path):
 
 
 def test_registry_is_the_only_list_of_study_kinds():
-    from selforacle.evaluation.study import StudyConfig
     from selforacle.monitors.registry import display_name_of, study_kinds
+    from selforacle.study import StudyConfig
 
     assert study_kinds() == ("sae", "dae", "cae", "vae", "lstm", "deeproad")
     assert StudyConfig(out="x").monitors_or_default() == study_kinds()

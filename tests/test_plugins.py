@@ -110,7 +110,7 @@ def test_unknown_agent_lists_plugins(plugin, tmp_path):
 
 @pytest.mark.slow
 def test_study_quick_uses_plugin_monitor_and_agent(plugin, tmp_path, monkeypatch):
-    from selforacle.evaluation.study import StudyConfig
+    from selforacle.study import StudyConfig
 
     quick = StudyConfig.quick_config.__func__
     monkeypatch.setattr(StudyConfig, "quick_config",  # 10 simulated seconds instead of 45: CPU for the suite

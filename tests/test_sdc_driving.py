@@ -7,8 +7,8 @@ import pandas as pd
 import pytest
 
 from selforacle.sdc.agent import load_agent
-from selforacle.sdc.grid import count_episodes, markdown_table, plan, run_grid
 from selforacle.sim.tracks import TRACKS
+from selforacle.study.grid import count_episodes, markdown_table, plan, run_grid
 
 pytest.importorskip("panda3d")
 

@@ -7,10 +7,10 @@ import sys
 import pandas as pd
 import pytest
 
-import selforacle.sdc.grid as grid
+import selforacle.study.grid as grid
 from selforacle.data.synthetic import road_frames, write_recording
 from selforacle.errors import UnknownIdError
-from selforacle.evaluation.study import StudyConfig, parse_list, run_study
+from selforacle.study import StudyConfig, parse_list, run_study
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
 
     monkeypatch.setattr("selforacle.monitors.reconstructor.ReconstructorMonitor._fit", refuse)
     monkeypatch.setattr(grid, "drive", refuse)
-    monkeypatch.setattr("selforacle.evaluation.study.load_frames_shared", refuse)
+    monkeypatch.setattr("selforacle.study.orchestrator.load_frames_shared", refuse)
     assert run_study(config(study_out), log=notices.append) == report
     info = json.loads((study_out / "grid" / "recordings" / "dave2-lake-fog" / "run.json").read_text())
     assert info["frames"] == 120  # 10 s at 12 fps
@@ -95,7 +95,7 @@ def test_study_simulations_on_ray_match_local_processes(tmp_path, monkeypatch):
     """The same grid through the Ray executor (a stand-in Ray running the tasks in this process) gives the
     same recordings and the same table as local workers."""
     from fake_ray import FakeRay
-    from selforacle.evaluation.study import Study
+    from selforacle.study.orchestrator import Study
 
     monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
     fake = FakeRay()
@@ -118,8 +118,8 @@ def test_score_run_shares_one_decode_and_matches_each_monitor(tmp_path):
 
     from selforacle.data.recordings import load_frames, read_recording
     from selforacle.evaluation.store import ResultsStore
-    from selforacle.evaluation.study import score_run
     from selforacle.monitors import make
+    from selforacle.study.orchestrator import score_run
 
     frames = road_frames(40, seed=5)
     write_recording(tmp_path / "rec", frames)

@@ -31,7 +31,7 @@ def demo(out: str, workers: int, monitor_only: bool) -> None:
         return
     from pathlib import Path
 
-    from selforacle.evaluation.study import StudyConfig, run_study
+    from selforacle.study import StudyConfig, run_study
 
     report = run_study(StudyConfig.quick_config(Path(out), workers=workers),
                        log=lambda text: click.echo(text, err=True))

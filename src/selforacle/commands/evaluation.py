@@ -145,10 +145,10 @@ def _fmt(value: float | None) -> str:
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
           address, quick, seed, healing_action, healing_monitors, healing_epsilons) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
-    from selforacle.evaluation.study import StudyConfig, parse_list, run_study, study_choices
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
     from selforacle.sim.tracks import TRACKS
+    from selforacle.study import StudyConfig, parse_list, run_study, study_choices
 
     options = {"models": parse_agent_list(models),
                "monitors": parse_list(monitors, study_choices(), "monitor kind"),
@@ -164,7 +164,7 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     if healing_action:
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
-        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
 
         unloopable = [k for k in options["closed_loop_monitors"] or () if k in (*WHITEBOX_KINDS, *DERIVED_KINDS)]
         if unloopable:

@@ -76,8 +76,8 @@ def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, t
     """Drive every model on every track under each condition; write grid.csv/grid.md and the recordings."""
     import torch
 
-    from selforacle.sdc.grid import plan, run_grid
     from selforacle.sim.conditions import CONDITIONS
+    from selforacle.study.grid import plan, run_grid
 
     def split(text: str) -> list[str]:
         return [p.strip() for p in text.split(",") if p.strip()]

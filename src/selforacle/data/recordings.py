@@ -353,3 +353,12 @@ class RecordingWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def frame_rate(log: pd.DataFrame) -> float:
+    """Frames per second of a recording, from its time_s column (12 when it has none)."""
+    if "time_s" not in log or len(log) < 2:
+        return 12.0
+    dt = np.diff(pd.to_numeric(log["time_s"], errors="coerce").to_numpy())
+    dt = dt[np.isfinite(dt) & (dt > 0)]
+    return float(1.0 / np.median(dt)) if len(dt) else 12.0

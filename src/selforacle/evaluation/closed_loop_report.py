@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from selforacle.evaluation.closed_loop import results
+from selforacle.evaluation.closed_loop_results import results
 
 #: The goal of issue 13: at epsilon 0.05 with 'slow', this share prevented at most this false healing.
 GOAL_PREVENTED, GOAL_FALSE_PER_10MIN = 0.5, 1.0

@@ -37,7 +37,7 @@ from selforacle.evaluation.scores_io import check_scores
 from selforacle.fileio import atomic_write_csv, atomic_write_text
 
 if TYPE_CHECKING:
-    from selforacle.evaluation.study import Study
+    from selforacle.study.orchestrator import Study
 
 EPSILONS = (0.05, 0.01)
 K_SWEEP = (1, 2, 4, 6, 8, 12, 16, 24)
@@ -337,7 +337,7 @@ def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
 
 
 def render_markdown(study: Study, ev: Evaluation, rows, rq2, sweep, grid, figures, timelines) -> str:
-    from selforacle.sdc.grid import markdown_table
+    from selforacle.study.grid import markdown_table
 
     cfg = study.config_summary()
     steps = study.store.steps()

@@ -76,7 +76,7 @@ def drive(agent: Any, track: str, condition: str, direction: str, laps: int, out
           max_seconds: float | None = None, seed: int = 0, oracle: Any = None, healing: str = "none"
           ) -> dict[str, Any]:
     """Drive `laps` laps with `agent` and record them into `out_dir` (the simulator's `run_simulation`); with
-    an `oracle` and a `healing` action, the closed loop of `selforacle.evaluation.closed_loop`."""
+    an `oracle` and a `healing` action, the closed loop of `selforacle.study.closed_loop`."""
     from selforacle.sim.runner import run_simulation
 
     summary = run_simulation(track, condition, laps, agent, out_dir, direction=direction, max_seconds=max_seconds,

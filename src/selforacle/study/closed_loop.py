@@ -17,7 +17,6 @@ import json
 import math
 import os
 import shutil
-from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -25,13 +24,12 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import SelfOracleError
+from selforacle.evaluation.closed_loop_results import STEP, results
 from selforacle.healing import check_action
 
 if TYPE_CHECKING:
-    from selforacle.evaluation.study import Study
+    from selforacle.study.orchestrator import Study
 
-#: Prefix of the closed-loop steps in the results store.
-STEP = "closed-loop"
 #: Store step holding the default monitor choice.
 CHOICE = "closed-loop-monitors"
 MPH_TO_MS = 0.44704
@@ -60,7 +58,7 @@ def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames
     from selforacle.fileio import atomic_write_json
     from selforacle.monitors import load_monitor
     from selforacle.oracle import OnlineOracle
-    from selforacle.sdc import grid
+    from selforacle.study import grid
 
     torch.set_num_threads(1)
     final = Path(target)
@@ -115,10 +113,9 @@ def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ..
 
 def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     """Drive what is missing of the closed-loop runs, store each finished one; returns `results(study)`."""
-    from selforacle.data.recordings import read_log
-    from selforacle.evaluation.study import frame_rate
+    from selforacle.data.recordings import frame_rate, read_log
     from selforacle.monitors.registry import display_name_of
-    from selforacle.sdc.grid import count_episodes
+    from selforacle.study.grid import count_episodes
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
@@ -162,20 +159,3 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 #: Columns of `results`.
-RESULT_COLUMNS = ("action", "monitor", "kind", "epsilon", "model", "track", "condition", "direction", "frames",
-                  "misbehaviours", "open_misbehaviours", "healing_frames", "episodes", "minutes", "distance_m",
-                  "open_frames", "open_distance_m", "fps")
-
-
-def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:
-    """One row per stored closed-loop run (`RESULT_COLUMNS`), in the order they finished."""
-    rows = []
-    steps = store.steps()
-    for key, info in zip(steps.get("key", ()), steps.get("info", ()), strict=True):
-        if not key.startswith(f"{STEP}/") or (actions is not None and info.get("action") not in actions):
-            continue
-        fps = float(info.get("fps") or 12.0)
-        rows.append({**{c: info.get(c) for c in RESULT_COLUMNS},
-                     "misbehaviours": int(info["obes"]) + int(info["crashes"]),
-                     "minutes": int(info["frames"]) / fps / 60.0})
-    return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))

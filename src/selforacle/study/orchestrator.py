@@ -15,82 +15,17 @@ from __future__ import annotations
 import os
 import shutil
 import time
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from selforacle.data.recordings import load_frames_shared, read_recording
-from selforacle.evaluation.executors import make_executor
+from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
 from selforacle.evaluation.store import ResultsStore
-
-
-def study_choices() -> tuple[str, ...]:
-    """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
-    the derived ones (trend variants, combo)."""
-    from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
-    from selforacle.monitors.registry import kinds
-
-    return tuple(dict.fromkeys((*kinds(), *WHITEBOX_KINDS, *DERIVED_KINDS)))
-
-
-@dataclass
-class StudyConfig:
-    """What the study runs; `quick()` gives the reduced study of the demo and the smoke test."""
-
-    out: Path
-    models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
-    tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
-    conditions: tuple[str, ...] | None = None  # None: the paper's eight
-    #: None: the registry's study kinds (`monitors.study_kinds()`).
-    monitors: tuple[str, ...] | None = None
-    laps: int = 2
-    collect_laps: int = 2
-    max_seconds: float | None = None
-    workers: int = 2
-    #: Where collection and simulation jobs run: 'local' worker processes or 'ray' (see executors.py).
-    executor: str = "local"
-    address: str | None = None
-    vgg_weights: str | None = None
-    deeproad_standin: str | None = None
-    monitor_epochs: dict[str, int] = field(default_factory=dict)
-    #: Training samples drawn per epoch by each autoencoder (None: all); bounds training time on the full data.
-    samples_per_epoch: int | None = 6000
-    side_cameras: bool = True
-    window: int = 30
-    reaction: int = 50
-    healing: int = 60
-    #: Frames between the two means a trend variant (<kind>-trend) compares.
-    trend_horizon: int = 60
-    seed: int = 0
-    quick: bool = False
-    #: Closed-loop step (`selforacle.evaluation.closed_loop`): the healing action ('slow', 'stop'; None: no step),
-    #: the monitor kinds (None: the best two by AUC-PRC plus DeepRoad) and the oracle's epsilons.
-    closed_loop: str | None = None
-    closed_loop_monitors: tuple[str, ...] | None = None
-    closed_loop_epsilons: tuple[float, ...] = (0.05,)
-
-    @classmethod
-    def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
-        """One track, one short lap per run, few monitor epochs: minutes on two cores."""
-        base = {"tracks": ("lake",), "laps": 1, "collect_laps": 1, "max_seconds": 45.0, "quick": True,
-                "samples_per_epoch": None,
-                "side_cameras": False,
-                "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
-        return cls(out=Path(out), **{**base, **overrides})
-
-    def monitors_or_default(self) -> tuple[str, ...]:
-        from selforacle.monitors.registry import study_kinds
-
-        return tuple(self.monitors or study_kinds())
-
-    def conditions_or_all(self) -> tuple[str, ...]:
-        from selforacle.sim.conditions import CONDITIONS
-
-        return tuple(self.conditions or CONDITIONS)
+from selforacle.study.config import StudyConfig
+from selforacle.study.executors import make_executor
 
 
 def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, max_seconds: float | None,
@@ -98,7 +33,7 @@ def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, 
     """Worker: drive one grid cell (skipped when its recording is finished)."""
     import torch
 
-    from selforacle.sdc.grid import GridRun, run_grid
+    from selforacle.study.grid import GridRun, run_grid
 
     torch.set_num_threads(1)
     run_grid(grid_out, [GridRun(model, track, condition)], laps=laps, max_seconds=max_seconds, seed=seed,
@@ -195,7 +130,7 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log=print) -> None:
         self.cfg = config
-        from selforacle.evaluation.whitebox_study import check_study_monitors
+        from selforacle.study.whitebox import check_study_monitors
 
         check_study_monitors(config.monitors_or_default())  # a trend without its base kind: refused before any work
         # built (and its arguments checked) once, before anything is written
@@ -224,7 +159,7 @@ class Study:
         return [self.out / "data" / f"collect-{t}" for t in self.cfg.tracks]
 
     def grid_runs(self) -> list:
-        from selforacle.sdc.grid import plan
+        from selforacle.study.grid import plan
 
         return plan(self.cfg.models, self.cfg.tracks, self.cfg.conditions_or_all())
 
@@ -237,7 +172,7 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
-        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
@@ -287,7 +222,7 @@ class Study:
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
-        from selforacle.evaluation.whitebox_study import (
+        from selforacle.study.whitebox import (
             COMBO,
             COMBO_PARTS,
             TREND_KINDS,
@@ -314,7 +249,7 @@ class Study:
 
     def simulate(self) -> pd.DataFrame:
         """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
-        from selforacle.sdc.grid import run_grid
+        from selforacle.study.grid import run_grid
 
         grid_out = self.out / "grid"
         runs = self.grid_runs()
@@ -347,8 +282,8 @@ class Study:
         """Every monitor's error on every frame of every run, runs in parallel on the executor's workers; each
         recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
         its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
-        from selforacle.evaluation.whitebox_study import DERIVED_KINDS, ByDrivingModel
         from selforacle.monitors.registry import display_name_of
+        from selforacle.study.whitebox import DERIVED_KINDS, ByDrivingModel
 
         run_models = {r.name: r.model for r in self.grid_runs()}
         derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
@@ -375,8 +310,8 @@ class Study:
     def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
                       run_models: dict[str, str]) -> None:
         """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
-        from selforacle.evaluation.whitebox_study import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
         from selforacle.monitors.registry import display_name_of
+        from selforacle.study.whitebox import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
 
         everything = {**monitors, **derived}
         for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
@@ -410,7 +345,7 @@ class Study:
         ids = self._timed("ground truth", self.ground_truth)
         self._timed("scoring", self.score, monitors, ids)
         if self.cfg.closed_loop:
-            from selforacle.evaluation.closed_loop import run_closed_loop
+            from selforacle.study.closed_loop import run_closed_loop
 
             self._timed("closed loop", run_closed_loop, self, monitors)
         report = self._timed("evaluation and report", write_report, self, monitors, grid)
@@ -438,28 +373,6 @@ def preprocessing_groups(monitors: dict[str, Any]) -> list[list[str]]:
     return list(groups.values())
 
 
-def frame_rate(log: pd.DataFrame) -> float:
-    """Frames per second of a recording, from its time_s column (12 when it has none)."""
-    if "time_s" not in log or len(log) < 2:
-        return 12.0
-    dt = np.diff(pd.to_numeric(log["time_s"], errors="coerce").to_numpy())
-    dt = dt[np.isfinite(dt) & (dt > 0)]
-    return float(1.0 / np.median(dt)) if len(dt) else 12.0
-
-
 def run_study(config: StudyConfig, log=print) -> Path:
     """Run (or resume) a study; returns the path of its report."""
     return Study(config, log=log).run()
-
-
-def parse_list(value: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
-    """'a,b' -> ('a', 'b'), each checked against `valid`."""
-    from selforacle.errors import UnknownIdError
-
-    if value is None:
-        return None
-    items = tuple(v.strip() for v in value.split(",") if v.strip())
-    for item in items:
-        if item not in valid:
-            raise UnknownIdError(what, item, tuple(valid))
-    return items

@@ -1,0 +1,86 @@
+"""What a study runs (`StudyConfig`) and the checks of its list options; read by the CLI and the orchestrator."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+
+def study_choices() -> tuple[str, ...]:
+    """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
+    the derived ones (trend variants, combo)."""
+    from selforacle.monitors.registry import kinds
+    from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+
+    return tuple(dict.fromkeys((*kinds(), *WHITEBOX_KINDS, *DERIVED_KINDS)))
+
+
+@dataclass
+class StudyConfig:
+    """What the study runs; `quick()` gives the reduced study of the demo and the smoke test."""
+
+    out: Path
+    models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
+    tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
+    conditions: tuple[str, ...] | None = None  # None: the paper's eight
+    #: None: the registry's study kinds (`monitors.study_kinds()`).
+    monitors: tuple[str, ...] | None = None
+    laps: int = 2
+    collect_laps: int = 2
+    max_seconds: float | None = None
+    workers: int = 2
+    #: Where collection and simulation jobs run: 'local' worker processes or 'ray' (see executors.py).
+    executor: str = "local"
+    address: str | None = None
+    vgg_weights: str | None = None
+    deeproad_standin: str | None = None
+    monitor_epochs: dict[str, int] = field(default_factory=dict)
+    #: Training samples drawn per epoch by each autoencoder (None: all); bounds training time on the full data.
+    samples_per_epoch: int | None = 6000
+    side_cameras: bool = True
+    window: int = 30
+    reaction: int = 50
+    healing: int = 60
+    #: Frames between the two means a trend variant (<kind>-trend) compares.
+    trend_horizon: int = 60
+    seed: int = 0
+    quick: bool = False
+    #: Closed-loop step (`selforacle.study.closed_loop`): the healing action ('slow', 'stop'; None: no step),
+    #: the monitor kinds (None: the best two by AUC-PRC plus DeepRoad) and the oracle's epsilons.
+    closed_loop: str | None = None
+    closed_loop_monitors: tuple[str, ...] | None = None
+    closed_loop_epsilons: tuple[float, ...] = (0.05,)
+
+    @classmethod
+    def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
+        """One track, one short lap per run, few monitor epochs: minutes on two cores."""
+        base = {"tracks": ("lake",), "laps": 1, "collect_laps": 1, "max_seconds": 45.0, "quick": True,
+                "samples_per_epoch": None,
+                "side_cameras": False,
+                "monitor_epochs": {"sae": 8, "dae": 6, "cae": 4, "vae": 6, "lstm": 3}}
+        return cls(out=Path(out), **{**base, **overrides})
+
+    def monitors_or_default(self) -> tuple[str, ...]:
+        from selforacle.monitors.registry import study_kinds
+
+        return tuple(self.monitors or study_kinds())
+
+    def conditions_or_all(self) -> tuple[str, ...]:
+        from selforacle.sim.conditions import CONDITIONS
+
+        return tuple(self.conditions or CONDITIONS)
+
+
+def parse_list(value: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
+    """'a,b' -> ('a', 'b'), each checked against `valid`."""
+    from selforacle.errors import UnknownIdError
+
+    if value is None:
+        return None
+    items = tuple(v.strip() for v in value.split(",") if v.strip())
+    for item in items:
+        if item not in valid:
+            raise UnknownIdError(what, item, tuple(valid))
+    return items
