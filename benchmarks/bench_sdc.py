@@ -24,8 +24,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import results_path  # noqa: E402
 from selforacle.sdc.agent import Agent, load_agent
+from selforacle.sdc.model_input import DrivingPreprocessing
 from selforacle.sdc.models import MODELS, build_model, count_parameters
-from selforacle.sdc.preprocessing import DrivingPreprocessing
 from selforacle.sdc.weights import default_weights_path
 
 RESULTS = results_path("sdc")

@@ -63,7 +63,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
 
-    from selforacle.sdc.preprocessing import DrivingPreprocessing
+    from selforacle.sdc.model_input import DrivingPreprocessing
     from selforacle.sdc.training import TrainingConfig, load_driving_data, train_model
     from selforacle.sdc.weights import save_model
 

@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from selforacle.data.recordings import RecordingWriter
 from selforacle.errors import DataError, UnknownIdError
 from selforacle.sdc.agent import Agent, load_agent, throttle_rule
+from selforacle.sdc.model_input import DrivingPreprocessing
 from selforacle.sdc.models import MODELS, build_model, count_parameters
-from selforacle.sdc.preprocessing import DrivingPreprocessing
 from selforacle.sdc.training import (
     TrainingConfig,
     balance_weights,

@@ -13,8 +13,8 @@ from selforacle.data.synthetic import darken, road_frames, write_recording
 from selforacle.errors import DataError
 from selforacle.monitors import load_monitor, make
 from selforacle.oracle import OnlineOracle
+from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import DAVE2
-from selforacle.sdc.preprocessing import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.weights import save_model
 
 

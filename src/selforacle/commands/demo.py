@@ -19,7 +19,7 @@ def demo(out: str, workers: int, monitor_only: bool) -> None:
     """Run the quick study end to end (simulator, driving models, monitors, evaluation) and print the report."""
     check_outputs({}, folders={"--out": out})
     if monitor_only:
-        from selforacle.demo import run_monitor_demo
+        from selforacle.monitor_demo import run_monitor_demo
 
         result = run_monitor_demo(out)
         click.echo(f"threshold theta = {result['theta']:.5f}; night starts falling at frame "

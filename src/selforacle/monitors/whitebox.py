@@ -27,8 +27,8 @@ from torch import nn
 
 from selforacle.errors import DataError
 from selforacle.monitors.base import FrameStream, Monitor, stride_mask
+from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import Chauffeur, build_model
-from selforacle.sdc.preprocessing import DrivingPreprocessing, to_tensor_layout
 
 #: Scored frames per batch (white-box scores cost a few forward passes per frame).
 ITEM_BATCH = 32

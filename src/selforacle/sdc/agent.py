@@ -21,8 +21,8 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
+from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import MODELS
-from selforacle.sdc.preprocessing import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.weights import default_weights_path, load_model
 
 #: The speed limit of the throttle rule [mph] (Udacity's top speed).

@@ -97,7 +97,7 @@ def torchscript_agent(path: Path, speed_limit: float):
     import torch
 
     from selforacle.sdc.agent import Agent
-    from selforacle.sdc.preprocessing import DrivingPreprocessing
+    from selforacle.sdc.model_input import DrivingPreprocessing
 
     try:
         with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; the files still load

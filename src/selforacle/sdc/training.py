@@ -28,8 +28,8 @@ from tqdm import tqdm
 from selforacle.data.augmentation import Augmenter
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
+from selforacle.sdc.model_input import DrivingPreprocessing, rgb_to_yuv, to_tensor_layout
 from selforacle.sdc.models import build_model, check_model_name, count_parameters
-from selforacle.sdc.preprocessing import DrivingPreprocessing, rgb_to_yuv, to_tensor_layout
 from selforacle.sdc.weights import save_model
 
 #: Default hyperparameters of each model (kept small: the models must train in minutes on a CPU).

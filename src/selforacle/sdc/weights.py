@@ -22,8 +22,8 @@ from selforacle.errors import DataError, UnknownIdError
 from selforacle.filecheck import check_int, check_number, check_tensors, fail, meta_state_dict
 from selforacle.fileio import atomic_write_bytes, load_tagged
 from selforacle.provenance import stamp
+from selforacle.sdc.model_input import DrivingPreprocessing
 from selforacle.sdc.models import MODELS, build_model
-from selforacle.sdc.preprocessing import DrivingPreprocessing
 
 FORMAT = "selforacle-sdc/1"
 

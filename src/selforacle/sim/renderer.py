@@ -18,7 +18,7 @@ from selforacle.errors import SelfOracleError
 from selforacle.sim.conditions import Appearance, Environment
 from selforacle.sim.effects import apply_weather
 from selforacle.sim.meshes import Mesh, road_meshes, terrain_tiles, water_mesh
-from selforacle.sim.models import barrier_mesh, props_mesh, sky_dome
+from selforacle.sim.props import barrier_mesh, props_mesh, sky_dome
 from selforacle.sim.scenery import get_scenery
 from selforacle.sim.tracks import get_track
 
