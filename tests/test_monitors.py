@@ -159,6 +159,11 @@ def test_registry_is_the_only_list_of_study_kinds():
     from selforacle.monitors.registry import display_name_of, study_kinds
     from selforacle.study import StudyConfig
 
-    assert study_kinds() == ("sae", "dae", "cae", "vae", "lstm", "deeproad")
-    assert StudyConfig(out="x").monitors_or_default() == study_kinds()
+    from selforacle.study.whitebox import DEFAULT_DERIVED, WHITEBOX_KINDS
+
+    plain = ("sae", "dae", "cae", "vae", "lstm", "deeproad", "sae-gradient")
+    assert study_kinds() == (*plain[:6], "sae-gradient", *WHITEBOX_KINDS)
+    assert StudyConfig(out="x").monitors_or_default() == (*study_kinds(), *DEFAULT_DERIVED)
+    assert StudyConfig(out="x", quick=True).monitors_or_default() == plain  # the quick study skips white-box kinds
+    assert StudyConfig(out="x", monitors=("sae",)).monitors_or_default() == ("sae",)
     assert display_name_of(make("vae")) == "VAE"

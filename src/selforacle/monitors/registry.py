@@ -101,9 +101,13 @@ register("lstm", "selforacle.monitors.lstm:LSTM", in_study=True, description="se
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", in_study=True, description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
 register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalanobis",
          description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
-register("mcdropout", "selforacle.monitors.mcdropout:MCDropout",
+register("sae-gradient", "selforacle.monitors.sae:SAE", scoring="gradient", tails="both", in_study=True,
+         description="SAE scored by the error of image gradients, both tails (sees a loss of contrast: issue 15)")
+register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True,
          description="white-box: variance of the driving model's steering over N passes with dropout on")
-register("ensemble", "selforacle.monitors.ensemble:Ensemble",
+register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True,
          description="white-box: variance of the steering of M driving models trained with different seeds")
-register("attention", "selforacle.monitors.attention:Attention",
+register("attention", "selforacle.monitors.attention:Attention", in_study=True,
          description="white-box: ThirdEye's SmoothGrad attention map of the steering (score mean or derivative)")
+register("attention-derivative", "selforacle.monitors.attention:Attention", map_score="derivative", in_study=True,
+         description="white-box: ThirdEye's attention map, scored by its change from the previous frame")

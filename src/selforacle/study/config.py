@@ -25,7 +25,7 @@ class StudyConfig:
     models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
     tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
-    #: None: the registry's study kinds (`monitors.study_kinds()`).
+    #: None: the registry's study kinds (`monitors.study_kinds()`) and the derived defaults (`monitors_or_default`).
     monitors: tuple[str, ...] | None = None
     laps: int = 2
     collect_laps: int = 2
@@ -63,9 +63,16 @@ class StudyConfig:
         return cls(out=Path(out), **{**base, **overrides})
 
     def monitors_or_default(self) -> tuple[str, ...]:
+        """`monitors`, else the registry's study kinds plus the derived defaults (trends, combo); the quick study
+        leaves the white-box kinds out (each needs its driving models' passes over every frame)."""
         from selforacle.monitors.registry import study_kinds
+        from selforacle.study.whitebox import DEFAULT_DERIVED, WHITEBOX_KINDS
 
-        return tuple(self.monitors or study_kinds())
+        if self.monitors:
+            return tuple(self.monitors)
+        if self.quick:
+            return tuple(k for k in study_kinds() if k not in WHITEBOX_KINDS)
+        return (*study_kinds(), *DEFAULT_DERIVED)
 
     def conditions_or_all(self) -> tuple[str, ...]:
         from selforacle.sim.conditions import CONDITIONS

@@ -204,6 +204,9 @@ def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray)
 #: The combination kind: the standardised sum of these two trend kinds' values (both must be in --monitors).
 COMBO = "combo"
 COMBO_PARTS = ("mcdropout-trend", "lstm-trend")
+#: Derived kinds of the default full study: the trends of the best white-box kind and the best autoencoder in
+#: the 24-run mountain check (issue 12), and their combination.
+DEFAULT_DERIVED = (*COMBO_PARTS, COMBO)
 
 
 def _filtered_calibration(monitor: Any) -> np.ndarray:
