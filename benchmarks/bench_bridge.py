@@ -67,9 +67,9 @@ def models(root: Path) -> tuple[str, str, str]:
     """(dave2 spec, sae file, how dave2 was obtained)."""
     import torch
 
-    from selforacle.data.synthetic import road_frames, write_recording
     from selforacle.monitors import make
     from selforacle.sdc.weights import default_weights_path
+    from selforacle.sim.synthetic import road_frames, write_recording
 
     torch.set_num_threads(1)
     if default_weights_path("dave2").is_file():

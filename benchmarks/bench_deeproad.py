@@ -25,9 +25,9 @@ import numpy as np
 import torch
 
 from benchmarks.common import write_results
-from selforacle.data.synthetic import road_frames
 from selforacle.monitors import make
 from selforacle.monitors.vgg import feature_dim
+from selforacle.sim.synthetic import road_frames
 
 SIZES = {"224": (224, 224), "120x90": (90, 120)}
 

@@ -60,12 +60,12 @@ def main() -> None:
     args = parser.parse_args()
     import onnxruntime as ort
 
-    from selforacle.data.synthetic import road_frames
     from selforacle.monitors import make
     from selforacle.monitors.export import OnnxErrors, export_monitor, export_onnx
     from selforacle.sdc.agent import load_agent
     from selforacle.sdc.models import build_model
     from selforacle.sdc.weights import default_weights_path
+    from selforacle.sim.synthetic import road_frames
 
     torch.set_num_threads(1)
     rows = []

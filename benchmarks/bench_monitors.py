@@ -15,9 +15,9 @@ import numpy as np
 import torch
 
 from benchmarks.common import write_results
-from selforacle.data.synthetic import road_frames
 from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
+from selforacle.sim.synthetic import road_frames
 
 KINDS = ("sae", "dae", "cae", "vae", "lstm")
 

@@ -24,10 +24,10 @@ import numpy as np
 import torch
 
 from benchmarks.common import write_results
-from selforacle.data.synthetic import road_frames
 from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
 from selforacle.sdc.models import build_model
+from selforacle.sim.synthetic import road_frames
 from selforacle.study.whitebox import STUDY_PARAMS, base_kind
 
 BUDGET_MS = 1000.0 / 12

@@ -20,9 +20,9 @@ from sklearn.metrics import roc_auc_score
 
 from benchmarks.common import write_results
 from selforacle.data.recordings import load_frames, read_recording
-from selforacle.data.synthetic import darken, dusk, fog, rain, snow
 from selforacle.filters import causal_mean
 from selforacle.monitors import make
+from selforacle.sim.synthetic import darken, dusk, fog, rain, snow
 
 CONDITIONS = {"night": lambda f: darken(f, 0.3), "dusk": lambda f: dusk(f, 0.5), "fog": lambda f: fog(f, 0.5),
               "snow": lambda f: snow(f, 0.05), "rain": lambda f: rain(f, 0.5)}
@@ -116,7 +116,7 @@ def main() -> None:
                 "no `:tails` = upper). Night = brightness x0.3; dusk = halfway to night (x0.65) with the "
                 "simulator's warm dusk cast; fog = 50% blend towards grey 200 (contrast loss); snow = 5% white "
                 "speckle + slight whitening; rain = the simulator's rain at intensity 0.5 (wet-lens smear, streaks; "
-                "`selforacle.data.synthetic`). Target met: AUC >= 0.95 for night, fog, snow and rain and at most "
+                "`selforacle.sim.synthetic`). Target met: AUC >= 0.95 for night, fog, snow and rain and at most "
                 "8% filtered alarms on held-out nominal frames.")
         path = write_results("lake-validation", "Monitors on the real Udacity lake recording", command, body)
     print(path)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from selforacle.data.synthetic import road_frames, write_recording
+from selforacle.sim.synthetic import road_frames, write_recording
 
 torch.set_num_threads(1)
 

@@ -22,7 +22,7 @@ from selforacle.bridge.process import ServerProcess  # noqa: E402
 from selforacle.bridge.protocol import FRAME_SHAPE, encode_telemetry  # noqa: E402
 from selforacle.cli import main  # noqa: E402
 from selforacle.data.recordings import read_recording  # noqa: E402
-from selforacle.data.synthetic import road_frames, write_recording  # noqa: E402
+from selforacle.sim.synthetic import road_frames, write_recording  # noqa: E402
 
 ZEROS = {"steering_angle": "0.000000", "throttle": "0.000000"}
 

@@ -14,7 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from selforacle.cli import main
-from selforacle.data.synthetic import road_frames
+from selforacle.sim.synthetic import road_frames
 
 COLUMNS = ["loss", "frame", "misbehaviour", "run", "center", "left", "right", "steering", "throttle", "brake",
            "speed", "score", "", "x"]

@@ -9,11 +9,11 @@ from hypothesis import strategies as st
 from sklearn.decomposition import IncrementalPCA
 from sklearn.metrics import roc_auc_score
 
-from selforacle.data.synthetic import CORRUPTIONS, road_frames
 from selforacle.errors import DataError, UnknownIdError
 from selforacle.monitors import load_monitor, make
 from selforacle.monitors.deeproad import StreamingPCA, parse_input_size
 from selforacle.monitors.vgg import CONVS, VGG19Features, expected_shapes, feature_dim, load_vgg19_weights
+from selforacle.sim.synthetic import CORRUPTIONS, road_frames
 
 SMALL = {"input_size": "64x48", "pca_frames": 24, "pca_batch": 12, "batch_size": 8}
 

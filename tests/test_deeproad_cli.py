@@ -7,7 +7,7 @@ import pandas as pd
 from click.testing import CliRunner
 
 from selforacle.cli import main
-from selforacle.data.synthetic import write_recording
+from selforacle.sim.synthetic import write_recording
 
 
 def test_cli_refuses_then_trains_labelled_standin(tmp_path, nominal_frames):

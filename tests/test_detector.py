@@ -11,9 +11,9 @@ import pytest
 import torch
 
 import selforacle
-from selforacle.data.synthetic import darken, road_frames
 from selforacle.errors import DataError
 from selforacle.filters import causal_mean
+from selforacle.sim.synthetic import darken, road_frames
 
 ROOT = Path(__file__).resolve().parent.parent
 

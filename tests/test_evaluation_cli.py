@@ -153,7 +153,7 @@ def test_epsilon_and_monitor_with_a_real_monitor(scores_csv, tmp_path):
         pytest.skip("selforacle.monitors.load_monitor not importable")
     import torch
 
-    from selforacle.data.synthetic import road_frames
+    from selforacle.sim.synthetic import road_frames
 
     torch.set_num_threads(1)
     model = make("sae", epochs=1)
@@ -183,8 +183,8 @@ def test_root_help_lists_the_commands():
 def test_monitor_score_output_feeds_evaluate(tmp_path):
     """`selforacle monitor score` writes a SCORES.csv that `selforacle evaluate` reads as is."""
     try:
-        from selforacle.data.synthetic import fog, road_frames, write_recording
         from selforacle.monitors import make
+        from selforacle.sim.synthetic import fog, road_frames, write_recording
     except ImportError:
         pytest.skip("selforacle.monitors not importable")
     import torch

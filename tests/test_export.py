@@ -10,10 +10,10 @@ import torch
 from click.testing import CliRunner
 
 from selforacle.cli import main
-from selforacle.data.synthetic import road_frames
 from selforacle.monitors import make
 from selforacle.monitors.export import EXTRA_FILE, OnnxErrors, read_export_metadata
 from selforacle.monitors.reconstructor import to_tensor
+from selforacle.sim.synthetic import road_frames
 
 
 @pytest.fixture(scope="module")

@@ -15,8 +15,8 @@ import torch
 from click.testing import CliRunner
 
 from selforacle.cli import main
-from selforacle.data.synthetic import road_frames, write_recording
 from selforacle.fileio import atomic_write_text, replacing, temp_prefix
+from selforacle.sim.synthetic import road_frames, write_recording
 
 
 def digest(*paths) -> dict[str, str]:

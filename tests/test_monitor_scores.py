@@ -12,7 +12,6 @@ from scipy import stats
 from sklearn.metrics import roc_auc_score
 
 from selforacle.cli import main
-from selforacle.data.synthetic import road_frames
 from selforacle.errors import DataError
 from selforacle.monitors import load_monitor, make
 from selforacle.monitors.reconstructor import to_tensor
@@ -25,6 +24,7 @@ from selforacle.monitors.scores import (
     per_frame_ssim_error,
     tail_surprise,
 )
+from selforacle.sim.synthetic import road_frames
 from selforacle.threshold import GammaFit
 
 

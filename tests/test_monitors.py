@@ -3,11 +3,11 @@ import pytest
 import torch
 from sklearn.metrics import roc_auc_score
 
-from selforacle.data.synthetic import CORRUPTIONS, road_frames
 from selforacle.errors import DataError, NotFittedError, UnknownIdError
 from selforacle.monitors import kinds, load_monitor, make
 from selforacle.monitors.base import calibration_mask, choose_filter_k
 from selforacle.oracle import OnlineOracle
+from selforacle.sim.synthetic import CORRUPTIONS, road_frames
 
 KINDS = ["sae", "dae", "cae", "vae", "lstm"]
 
@@ -141,9 +141,9 @@ def test_files_record_provenance_and_info_shows_it(tmp_path):
     import torch as _torch
 
     from selforacle import __version__
-    from selforacle.data.synthetic import road_frames
     from selforacle.monitors import load_monitor as _load
     from selforacle.monitors import make as _make
+    from selforacle.sim.synthetic import road_frames
 
     m = _make("sae", epochs=1, seed=7)
     frames = road_frames(20, seed=1)

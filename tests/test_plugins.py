@@ -13,8 +13,8 @@ import torch
 from click.testing import CliRunner
 
 from selforacle.cli import main
-from selforacle.data.synthetic import road_frames, write_recording
 from selforacle.monitors import registry
+from selforacle.sim.synthetic import road_frames, write_recording
 
 PLUGIN = '''
 """A third-party plugin: a smaller SAE and a steady driver."""

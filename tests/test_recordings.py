@@ -9,8 +9,8 @@ from selforacle.data.recordings import (
     read_log,
     read_recording,
 )
-from selforacle.data.synthetic import road_frames
 from selforacle.errors import DataError
+from selforacle.sim.synthetic import road_frames
 
 
 def make_raw_recording(root, n=5, *, header=False, windows=True, corrupt=None, missing=None):

@@ -8,8 +8,8 @@ import pandas as pd
 import pytest
 
 import selforacle.study.grid as grid
-from selforacle.data.synthetic import road_frames, write_recording
 from selforacle.errors import UnknownIdError
+from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, parse_list, run_study
 
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 import selforacle.study.grid as grid
-from selforacle.data.synthetic import road_frames, write_recording
 from selforacle.errors import DataError
+from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, run_study
 from selforacle.study.whitebox import ByDrivingModel, check_study_monitors
 

@@ -70,7 +70,7 @@ def test_conformal_covers_new_nominal_scores():
 
 
 def test_trend_monitor_end_to_end(tmp_path):
-    from selforacle.data.synthetic import road_frames
+    from selforacle.sim.synthetic import road_frames
 
     m = make("sae", epochs=1, filter="trend", trend_horizon=8, calibration_split=0.5)
     raw = road_frames(80, seed=2)

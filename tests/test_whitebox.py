@@ -9,13 +9,13 @@ import torch
 from click.testing import CliRunner
 
 from selforacle.cli import main
-from selforacle.data.synthetic import darken, road_frames, write_recording
 from selforacle.errors import DataError
 from selforacle.monitors import load_monitor, make
 from selforacle.oracle import OnlineOracle
 from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import DAVE2
 from selforacle.sdc.weights import save_model
+from selforacle.sim.synthetic import darken, road_frames, write_recording
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
-__version__ = "0.1.0"
+from selforacle.version import __version__
+
 __all__ = ["Monitor", "__version__"]
 
 

@@ -8,10 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-from selforacle.data.synthetic import darken, road_frames
 from selforacle.fileio import replacing
 from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
+from selforacle.sim.synthetic import darken, road_frames
 
 
 def nightfall(frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -14,7 +14,7 @@ UNKNOWN: dict[str, Any] = {"selforacle_version": "unknown (written before proven
 
 def stamp(seed: int | None = None) -> dict[str, Any]:
     """Provenance of something made now: selforacle and torch versions, Python, the seed, UTC time."""
-    from selforacle import __version__
+    from selforacle.version import __version__
 
     out: dict[str, Any] = {"selforacle_version": __version__, "python_version": platform.python_version(),
                            "created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
