@@ -9,9 +9,9 @@ augments.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from PIL import Image, ImageDraw
-from scipy import ndimage
 
 #: Steering change per pixel of horizontal translation (original implementation).
 STEERING_PER_PIXEL = 0.002
@@ -47,9 +47,15 @@ def adjust_brightness(image: np.ndarray, rng: np.random.Generator, p: float = 0.
 
 
 def translate(image: np.ndarray, dx: float, dy: float) -> np.ndarray:
-    """Shift an image by (dx, dy) pixels, bilinear, reflecting at the border (OpenCV's BORDER_REFLECT)."""
-    shifted = ndimage.shift(image.astype(np.float32), (dy, dx, 0), order=1, mode="reflect")
-    return np.clip(np.rint(shifted), 0, 255).astype(np.uint8)
+    """Shift an image by (dx, dy) pixels, bilinear, reflecting at the border (BORDER_REFLECT).
+
+    OpenCV's warpAffine: about 10 times faster than scipy.ndimage.shift, which made monitor training 3 times
+    slower (benchmarks/results.md).
+    """
+    h, w = image.shape[:2]
+    shift = np.float32([[1.0, 0.0, dx], [0.0, 1.0, dy]])
+    return cv2.warpAffine(np.ascontiguousarray(image), shift, (w, h), flags=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_REFLECT)
 
 
 class Augmenter:
