@@ -18,11 +18,11 @@ import numpy as np
 import pandas as pd
 import torch
 
-from selforacle.data.synthetic import darken, road_frames, write_recording
 from selforacle.fileio import atomic_write_csv
 from selforacle.monitors import load_monitor, make, register
 from selforacle.monitors.base import Monitor
 from selforacle.monitors.pipeline import load_training_frames, score_recording
+from selforacle.sim.synthetic import darken, road_frames, write_recording
 
 
 class ColourShift(Monitor):

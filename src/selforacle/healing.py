@@ -11,17 +11,22 @@ step, `selforacle.control.Controller.step`); nothing else edits throttle or brak
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from selforacle.errors import UnknownIdError
-
-if TYPE_CHECKING:
-    from selforacle.oracle import OracleStep
 
 #: Self-healing actions during an alarm episode.
 HEALING: tuple[str, ...] = ("none", "slow", "stop")
 #: Speed limit while the 'slow' action is active [mph].
 SLOW_MPH = 10.0
+
+
+class EpisodeState(Protocol):
+    """What the policy reads of an oracle's step (`selforacle.oracle.OracleStep`, which imports this module):
+    whether the frame is in an alarm episode."""
+
+    @property
+    def healing(self) -> bool: ...
 
 
 def check_action(action: str) -> str:
@@ -53,11 +58,11 @@ class HealingPolicy:
     def __post_init__(self) -> None:
         check_action(self.action)
 
-    def active(self, step: OracleStep | None) -> bool:
+    def active(self, step: EpisodeState | None) -> bool:
         """True when `step` (an `OracleStep`, or None without an oracle) is in an episode and healing acts."""
-        return self.action != "none" and step is not None and bool(getattr(step, "healing", False))
+        return self.action != "none" and step is not None and bool(step.healing)
 
-    def control(self, throttle: float, speed: float, step: OracleStep | None, *, speed_limit: float | None = None
+    def control(self, throttle: float, speed: float, step: EpisodeState | None, *, speed_limit: float | None = None
                 ) -> tuple[float, float]:
         """(throttle >= 0, brake in [0, 1]) for this frame: the model's signed `throttle` under `speed_limit`
         (None: none), changed by the policy while the oracle's episode lasts."""

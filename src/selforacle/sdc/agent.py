@@ -13,6 +13,7 @@ Throttle follows the paper: throttle = 1 - steering^2 - (speed / speed_limit)^2,
 from __future__ import annotations
 
 import os
+import warnings
 from collections import deque
 from collections.abc import Mapping
 from pathlib import Path
@@ -23,8 +24,8 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
+from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import MODELS
-from selforacle.sdc.preprocessing import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.weights import default_weights_path, load_model
 
 #: The speed limit of the throttle rule [mph] (Udacity's top speed).
@@ -108,6 +109,20 @@ def module_agent(module: nn.Module, *, preprocessing: DrivingPreprocessing | Non
                       metadata={"model": label})
 
 
+def torchscript_agent(path: Path, speed_limit: float = SPEED_LIMIT) -> ModelAgent:
+    """A TorchScript driving network (see `selforacle.sdc.plugins`) with DAVE-2's preprocessing and the throttle
+    rule; DataError when the file does not load."""
+    try:
+        with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; the files still load
+            warnings.simplefilter("ignore", DeprecationWarning)
+            model = torch.jit.load(str(path), map_location="cpu")
+    except RuntimeError as exc:
+        raise DataError(f"{path}: not a loadable TorchScript file ({str(exc).splitlines()[0]})") from None
+    agent = module_agent(model, speed_limit=speed_limit, name="torchscript")
+    agent.metadata["file"] = str(path)
+    return agent
+
+
 def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Any:
     """An Agent from a model name (shipped default weights) or a model file written by `sdc train`; or an agent
     from a plugin name, 'module:factory' or a TorchScript file (see `selforacle.sdc.plugins`).
@@ -133,6 +148,6 @@ def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> 
                 raise DataError(f"driving-model file not found: {path}")
             raise UnknownIdError("agent", text, (*plugins.agent_names(), "module:factory", "PATH.pt"))
         if plugins.is_torchscript(path):
-            return plugins.torchscript_agent(path, speed_limit)
+            return torchscript_agent(path, speed_limit)
     model, prep, meta = load_model(path)
     return ModelAgent(model, meta["model"], prep, speed_limit=speed_limit, metadata=meta)
