@@ -43,7 +43,7 @@ def is_torch_module(obj: object) -> bool:
     return torch is not None and isinstance(obj, torch.nn.Module)
 
 
-def make_agent(spec: str | Agent | Any, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
+def make_agent(spec: str | Agent, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
                fps: float = 12.0, training: bool = False) -> Agent:
     """Turn an agent spec into an `Agent`; an agent (any callable) is returned as it is.
 
