@@ -201,11 +201,17 @@ class Study:
         from selforacle.monitors.registry import display_name_of
 
         monitors = {}
+        loaded: tuple[tuple, Any] | None = None  # the last decoded training frames, shared by the next monitor
         for kind, params in self.monitor_specs().items():
             path = self.out / "monitors" / f"{kind}.pt"
             if not (path.is_file() and self.store.is_done(f"monitor/{kind}")):
                 model = make(kind, **params)
-                data = load_training_frames(model, self.collect_dirs, side_cameras=self.cfg.side_cameras and kind != "lstm")
+                side = self.cfg.side_cameras and kind != "lstm"
+                key = (preprocessing_key(model), side)
+                if loaded is None or loaded[0] != key:
+                    loaded = None  # free the previous frames before decoding the next
+                    loaded = (key, load_training_frames(model, self.collect_dirs, side_cameras=side))
+                data = loaded[1]
                 self.log(f"training {kind} on {len(data.frames)} centre frames"
                          f" (+{0 if data.side is None else len(data.side)} side-camera)")
                 started = time.perf_counter()
