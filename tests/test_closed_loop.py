@@ -62,6 +62,19 @@ def test_closed_loop_on_a_finished_study_drives_each_run_again_reports_and_resum
     assert "### SAE, epsilon 0.05, healing 'slow'" in report.read_text()
 
 
+def test_closed_loop_drives_only_the_runs_of_the_healing_models(tmp_path, monkeypatch):
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
+    out = tmp_path / "study"
+    write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))
+    cfg = config(out, models=("dave2", "epoch"), conditions=("nominal",), closed_loop="slow",
+                 closed_loop_monitors=("sae",), closed_loop_models=("epoch",))
+    run_study(cfg, log=lambda text: None)
+    with ResultsStore(out / "results.sqlite") as store:
+        df = results(store)
+    assert list(df["model"]) == ["epoch"] and len(store_runs := list((out / "grid" / "recordings").iterdir())) == 2
+    assert {p.name for p in store_runs} == {"dave2-lake-nominal", "epoch-lake-nominal"}  # the open loop drove both
+
+
 def test_summary_counts_prevented_share_and_false_healing():
     rows = pd.DataFrame([
         {"condition": "fog", "open_misbehaviours": 4, "misbehaviours": 1, "healing_frames": 60, "frames": 600,
@@ -91,6 +104,8 @@ def test_default_monitors_are_the_best_two_by_auc_prc_plus_deeproad():
     (["--healing", "slow", "--healing-monitors", "sea"], "unknown monitor kind 'sea'"),
     (["--healing", "slow", "--healing-monitors", "lstm,combo"], "not white-box or derived kinds"),
     (["--healing", "swerve"], "Invalid value for '--healing'"),
+    (["--healing-models", "dave2"], "--healing-models needs --healing"),
+    (["--healing", "slow", "--healing-models", "dave3"], "unknown driving model 'dave3'"),
 ])
 def test_study_cli_checks_the_closed_loop_options(tmp_path, args, message):
     from click.testing import CliRunner

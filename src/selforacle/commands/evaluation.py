@@ -141,9 +141,11 @@ def _fmt(value: float | None) -> str:
               help="Monitor kinds for the closed loop (default: the best two by AUC-PRC, plus DeepRoad if present).")
 @click.option("--healing-epsilons", default="0.05", show_default=True,
               help="Comma-separated epsilons of the closed-loop oracle (each one drives every run again).")
+@click.option("--healing-models", default=None,
+              help="Driving models whose runs the closed loop drives again (default: every model of the study).")
 @exits_cleanly
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
-          address, quick, seed, healing_action, healing_monitors, healing_epsilons) -> None:
+          address, quick, seed, healing_action, healing_monitors, healing_epsilons, healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
@@ -159,8 +161,9 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         options["conditions"] = parse_list(conditions, CONDITIONS, "condition")
     if laps:
         options["laps"] = laps
-    if healing_monitors and not healing_action:
-        raise click.UsageError("--healing-monitors needs --healing slow or stop")
+    for given, name in ((healing_monitors, "--healing-monitors"), (healing_models, "--healing-models")):
+        if given and not healing_action:
+            raise click.UsageError(f"{name} needs --healing slow or stop")
     if healing_action:
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
@@ -171,6 +174,9 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
             raise click.UsageError(f"--healing-monitors {','.join(unloopable)}: the closed loop runs single-file "
                                    "monitors (autoencoders, DeepRoad), not white-box or derived kinds yet")
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
+        if healing_models:
+            study_models = options["models"] or StudyConfig.__dataclass_fields__["models"].default
+            options["closed_loop_models"] = parse_list(healing_models, study_models, "driving model")
     check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
     report = run_study(config, log=lambda text: click.echo(text, err=True))

@@ -129,7 +129,8 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
                               f"(the closed loop takes {','.join(loopable)})")
     study.log(f"closed loop ({action}): monitors {', '.join(kinds)} at epsilon "
               f"{', '.join(f'{e:g}' for e in cfg.closed_loop_epsilons)}")
-    todo = [(kind, eps, run) for kind in kinds for eps in cfg.closed_loop_epsilons for run in study.grid_runs()
+    runs = [r for r in study.grid_runs() if cfg.closed_loop_models is None or r.model in cfg.closed_loop_models]
+    todo = [(kind, eps, run) for kind in kinds for eps in cfg.closed_loop_epsilons for run in runs
             if not study.store.is_done(step_key(action, kind, eps, run.name))]
     jobs = [(str(run_dir(study.out, action, kind, eps, run.name)), str(study.out / "monitors" / f"{kind}.pt"),
              float(eps), int(cfg.healing), action, run.model, run.track, run.condition, run.direction, cfg.laps,

@@ -52,6 +52,8 @@ class StudyConfig:
     closed_loop: str | None = None
     closed_loop_monitors: tuple[str, ...] | None = None
     closed_loop_epsilons: tuple[float, ...] = (0.05,)
+    #: Driving models whose runs the closed loop drives again (None: every model of the study).
+    closed_loop_models: tuple[str, ...] | None = None
 
     @classmethod
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
