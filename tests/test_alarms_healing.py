@@ -11,7 +11,7 @@ from selforacle.alarms import Episodes, alarms, count_alarms, episode_count, epi
 from selforacle.errors import UnknownIdError
 from selforacle.healing import SLOW_MPH, HealingPolicy
 from selforacle.oracle import OnlineOracle, OracleStep
-from selforacle.sim.agents import make_agent
+from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.runner import drive
 from selforacle.sim.simulator import Simulator
 

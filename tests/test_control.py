@@ -17,7 +17,7 @@ from selforacle.bridge.server import Bridge
 from selforacle.control import Agent, Control, Controller, Oracle, reset
 from selforacle.oracle import OnlineOracle, OracleStep
 from selforacle.sdc.agent import ModelAgent, module_agent
-from selforacle.sim.agents import ConstantAgent, make_agent
+from selforacle.sim.agent_specs import ConstantAgent, make_agent
 from selforacle.sim.runner import RunSummary, drive
 from selforacle.sim.simulator import Simulator
 from selforacle.sim.tracks import get_track

@@ -7,7 +7,7 @@ See docs/simulator.md.
 from __future__ import annotations
 
 from selforacle.healing import HEALING
-from selforacle.sim.agents import ConstantAgent, make_agent
+from selforacle.sim.agent_specs import ConstantAgent, make_agent
 from selforacle.sim.conditions import CONDITIONS, check_condition, environment_at
 from selforacle.sim.expert import ExpertDriver
 from selforacle.sim.runner import RunSummary, collect, run_simulation

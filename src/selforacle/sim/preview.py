@@ -10,7 +10,7 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from selforacle.data.recordings import atomic_write_bytes
-from selforacle.sim.agents import make_agent
+from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.simulator import Simulator
 
 

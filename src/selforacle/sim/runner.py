@@ -17,7 +17,7 @@ from typing import Any
 from selforacle.control import Agent, Controller, Oracle
 from selforacle.errors import UnknownIdError
 from selforacle.healing import SLOW_MPH, HealingPolicy, check_action, limit_speed  # noqa: F401  (old imports)
-from selforacle.sim.agents import make_agent
+from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
 from selforacle.sim.tracks import lap_seconds
