@@ -158,7 +158,7 @@ def test_files_record_provenance_and_info_shows_it(tmp_path):
 def test_registry_is_the_only_list_of_study_kinds():
     from selforacle.monitors.registry import display_name_of, study_kinds
     from selforacle.study import StudyConfig
-    from selforacle.study.whitebox import DEFAULT_DERIVED, WHITEBOX_KINDS
+    from selforacle.study.kinds import DEFAULT_DERIVED, WHITEBOX_KINDS
 
     plain = ("sae", "dae", "cae", "vae", "lstm", "deeproad", "sae-gradient")
     assert study_kinds() == (*plain[:6], "sae-gradient", *WHITEBOX_KINDS)

@@ -167,7 +167,7 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     if healing_action:
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
-        from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
 
         unloopable = [k for k in options["closed_loop_monitors"] or () if k in (*WHITEBOX_KINDS, *DERIVED_KINDS)]
         if unloopable:

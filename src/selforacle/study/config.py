@@ -12,7 +12,7 @@ def study_choices() -> tuple[str, ...]:
     """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
     the derived ones (trend variants, combo)."""
     from selforacle.monitors.registry import kinds
-    from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+    from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
 
     return tuple(dict.fromkeys((*kinds(), *WHITEBOX_KINDS, *DERIVED_KINDS)))
 
@@ -68,7 +68,7 @@ class StudyConfig:
         """`monitors`, else the registry's study kinds plus the derived defaults (trends, combo); the quick study
         leaves the white-box kinds out (each needs its driving models' passes over every frame)."""
         from selforacle.monitors.registry import study_kinds
-        from selforacle.study.whitebox import DEFAULT_DERIVED, WHITEBOX_KINDS
+        from selforacle.study.kinds import DEFAULT_DERIVED, WHITEBOX_KINDS
 
         if self.monitors:
             return tuple(self.monitors)

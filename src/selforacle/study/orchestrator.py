@@ -130,7 +130,7 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log=print) -> None:
         self.cfg = config
-        from selforacle.study.whitebox import check_study_monitors
+        from selforacle.study.kinds import check_study_monitors
 
         check_study_monitors(config.monitors_or_default())  # a trend without its base kind: refused before any work
         # built (and its arguments checked) once, before anything is written
@@ -172,7 +172,7 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
-        from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
@@ -228,7 +228,7 @@ class Study:
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
-        from selforacle.study.whitebox import (
+        from selforacle.study.kinds import (
             COMBO,
             COMBO_PARTS,
             TREND_KINDS,
@@ -289,7 +289,7 @@ class Study:
         recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
         its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.whitebox import DERIVED_KINDS, ByDrivingModel
+        from selforacle.study.kinds import DERIVED_KINDS, ByDrivingModel
 
         run_models = {r.name: r.model for r in self.grid_runs()}
         derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
@@ -317,7 +317,7 @@ class Study:
                       run_models: dict[str, str]) -> None:
         """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.whitebox import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
+        from selforacle.study.kinds import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
 
         everything = {**monitors, **derived}
         for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
