@@ -8,8 +8,7 @@ import pytest
 import selforacle.study.grid as grid
 from selforacle.data.recordings import frame_rate, read_log
 from selforacle.data.synthetic import road_frames, write_recording
-from selforacle.evaluation.closed_loop_report import summarise
-from selforacle.evaluation.closed_loop_results import results
+from selforacle.evaluation.closed_loop_results import results, summarise
 from selforacle.evaluation.store import ResultsStore
 from selforacle.study import StudyConfig, run_study
 from selforacle.study.closed_loop import distance_m, pick_monitors, run_dir, step_key

@@ -19,6 +19,7 @@ COMMANDS: dict[str, str] = {
     "sdc": "selforacle.commands.sdc:sdc",
     "evaluate": "selforacle.commands.evaluation:evaluate",
     "study": "selforacle.commands.evaluation:study",
+    "report": "selforacle.commands.report:report",
     "demo": "selforacle.commands.demo:demo",
     "drive": "selforacle.commands.bridge:drive",
 }

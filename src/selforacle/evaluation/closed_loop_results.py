@@ -1,10 +1,12 @@
-"""Reading the closed-loop results back from the results store (the step `selforacle.study.closed_loop` writes them).
+"""Reading the closed-loop results back from the results store (the step `selforacle.study.closed_loop` writes them)
+and summing them up per healing action, monitor and epsilon for the report.
 
 Kept below the study so that the report can read them without importing the study.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -30,3 +32,37 @@ def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:
                      "misbehaviours": int(info["obes"]) + int(info["crashes"]),
                      "minutes": int(info["frames"]) / fps / 60.0})
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
+
+
+def _share(num: float, den: float) -> float:
+    return num / den if den else math.nan
+
+
+def summarise(rows: pd.DataFrame) -> dict[str, float]:
+    """Totals of some closed-loop runs: misbehaviours, share prevented, healing share, distance per minute, false
+    healing per 10 minutes of the nominal ones among them."""
+    unexpected, nominal = rows[rows["condition"] != "nominal"], rows[rows["condition"] == "nominal"]
+    open_mis, healed = float(unexpected["open_misbehaviours"].sum()), float(unexpected["misbehaviours"].sum())
+    open_minutes = float((rows["open_frames"] / rows["fps"]).sum() / 60.0)
+    return {
+        "open_misbehaviours": open_mis, "misbehaviours": healed, "prevented": _share(open_mis - healed, open_mis),
+        "healing_share": _share(float(rows["healing_frames"].sum()), float(rows["frames"].sum())),
+        "distance_per_min": _share(float(rows["distance_m"].sum()), float(rows["minutes"].sum())),
+        "open_distance_per_min": _share(float(rows["open_distance_m"].sum()), open_minutes),
+        "false_per_10min": _share(10.0 * float(nominal["episodes"].sum()), float(nominal["minutes"].sum())),
+        "nominal_minutes": float(nominal["minutes"].sum()),
+    }
+
+
+def closed_loop_tables(df: pd.DataFrame) -> list[dict[str, Any]]:
+    """The report's closed-loop tables: per healing action, monitor and epsilon, a `summarise` row per driving
+    model, track and condition and one over all its runs (`total`); empty without closed-loop runs."""
+    tables = []
+    if df.empty:
+        return tables
+    for (action, monitor, eps), part in df.groupby(["action", "monitor", "epsilon"], sort=False):
+        rows = [{"model": model, "track": track, "condition": condition, **summarise(cell)}
+                for (model, track, condition), cell in part.groupby(["model", "track", "condition"], sort=False)]
+        tables.append({"action": action, "monitor": monitor, "epsilon": float(eps), "rows": rows,
+                       "total": summarise(part)})
+    return tables

@@ -1,10 +1,9 @@
-"""The report's view of the three protocols (issue 11): Table 1 under each with bootstrap intervals, RQ2 under
-each, and the numbers that explain why they differ. `report.py` assembles them into report.md.
+"""The three protocols (issue 11) as the report needs them: Table 1 cells under each with bootstrap intervals, RQ2
+under each, and the numbers that explain why they differ (rendered by `selforacle.report`).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -26,18 +25,6 @@ from selforacle.evaluation.protocols import (
 
 #: Counts and rates of each protocol's Table 1, per epsilon.
 PROTOCOL_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "f3")
-#: How the report names each protocol.
-TITLES = {"strict": "strict (all windows, scikit-learn)", "paper": "paper (the 2020 scripts' sweep)",
-          "nominal": "nominal (negatives from nominal runs)"}
-
-
-def fmt(value: Any) -> str:
-    """A table cell: n.a. for null/NaN, 3 decimals for floats, thousands separators for counts."""
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n.a."
-    if isinstance(value, float | np.floating):
-        return f"{value:.3f}"
-    return f"{int(value):,}"
 
 
 def tables_of(unexpected: pd.DataFrame | None, nominal: pd.DataFrame | None) -> dict[str, pd.DataFrame]:
@@ -78,36 +65,6 @@ def protocol_cells(
     return cells
 
 
-def with_ci(row: Mapping[str, Any], protocol: str, key: str) -> str:
-    """'0.312 [0.25, 0.37]' (the AUC and its 95% bootstrap interval) or n.a."""
-    value, lo, hi = (row.get(f"{protocol}/{key}{s}") for s in ("", "_lo", "_hi"))
-    if value is None or (isinstance(value, float) and math.isnan(value)):
-        return "n.a."
-    return f"{value:.3f}" + (f" [{lo:.2f}, {hi:.2f}]" if lo is not None and not math.isnan(lo) else "")
-
-
-def protocol_table_markdown(rows: list[dict[str, Any]], protocol: str, epsilons: tuple[float, ...]) -> str:
-    """Table 1 under one protocol: per scope and monitor, the AUCs with intervals and the counts per epsilon."""
-    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]"]
-    for eps in epsilons:
-        head += [f"{k.upper() if len(k) <= 3 else k.capitalize()} ({eps})" for k in PROTOCOL_COUNTS]
-        if protocol == "strict":
-            head.append(f"nominal FPR ({eps})")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    scope = None
-    for row in rows:
-        if row["scope"] != scope:
-            scope = row["scope"]
-            lines.append(f"| **{scope}** |" + " |" * (len(head) - 1))
-        cells = [row["monitor"], with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc")]
-        for eps in epsilons:
-            cells += [fmt(row.get(f"{protocol}/{k}@{eps}")) for k in PROTOCOL_COUNTS]
-            if protocol == "strict":
-                cells.append(fmt(row.get(f"nominal_fpr@{eps}")))
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
-
-
 def rq2_rows(
     monitor: str, unexpected: list[tuple[int, pd.DataFrame]], nominal: Mapping[int, pd.DataFrame], theta: float,
     fps: float,
@@ -134,23 +91,3 @@ def paper_left_out_share(windows: pd.DataFrame) -> float | None:
     return float(np.count_nonzero(normal & alarms(score, theta) & alarms(prev, theta)) / normal.sum())
 
 
-def why_they_differ(rows: list[dict[str, Any]], left_out: Mapping[str, float | None]) -> list[str]:
-    """The paragraph that explains the gap between the strict and the paper AUCs, with this study's numbers."""
-    total = [r for r in rows if r["scope"] == "total" and r.get("paper/auc_roc") is not None]
-    if not total:
-        return []
-    pairs = "; ".join(f"{r['monitor']} {fmt(r.get('strict/auc_roc'))} strict vs {fmt(r.get('paper/auc_roc'))} "
-                      f"paper" for r in total)
-    shares = "; ".join(f"{name} {share:.0%}" for name, share in left_out.items() if share is not None)
-    return ["## Why the protocols differ", "",
-            "On this simulator each unexpected condition builds up in 60-s phases, and the autoencoders' errors "
-            "follow the condition's intensity (see the timelines): late in a phase, long streaks of consecutive "
-            "normal windows score as high as the anomalous windows, so strictly they are false positives at every "
-            "threshold that catches the anomalies, and the strict AUCs are low. The 2020 scripts apply the "
-            "'consecutive false positives count once' rule at every threshold of their sweep: a normal window after "
-            "an alarming normal window is counted neither FP nor TN, so at low thresholds most of a streak leaves "
-            "both the numerator and the denominator of the FPR, which stays low, and the ROC and PR areas grow. "
-            f"At the median window score as threshold, the paper rule leaves out {shares or 'n.a.'} of the normal "
-            f"windows. AUC-ROC (total): {pairs}. The nominal protocol takes its negatives from the nominal runs, "
-            "where the error stays low, and so measures separation from nominal driving rather than from the "
-            "normal windows of a degraded run.", ""]

@@ -32,6 +32,8 @@ METRIC_COLUMNS: tuple[str, ...] = (
     "anomalous_windows", "normal_windows",
 )
 LABEL_PARAMS: tuple[str, ...] = ("window", "reaction", "healing", "filter_k")
+#: Step holding the report's results (`selforacle.evaluation.study_results`), and the version of their JSON.
+RESULTS_STEP, RESULTS_VERSION = "report/results", 1
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (
@@ -457,6 +459,19 @@ class ResultsStore:
         df = self._query("SELECT key, finished_at, info FROM steps ORDER BY finished_at, key")
         df["info"] = [json.loads(s) for s in df["info"]]
         return df
+
+    def put_results(self, results: Mapping[str, Any]) -> None:
+        """Store the report's results (a JSON-able mapping) as the step `RESULTS_STEP`, replacing earlier ones."""
+        self.mark_done(RESULTS_STEP, **{**results, "version": RESULTS_VERSION})
+
+    def results(self) -> dict[str, Any] | None:
+        """The report's stored results; None in a store without them (made before they were stored, or a study
+        not yet evaluated)."""
+        info = self.step_info(RESULTS_STEP)
+        if info is not None and int(info.get("version", 0)) > RESULTS_VERSION:
+            raise DataError(f"{self.path}: stored report results version {info['version']}; this SelfOracle reads "
+                            f"up to {RESULTS_VERSION}: upgrade selforacle")
+        return info
 
     def forget(self, key: str) -> None:
         """Mark a step as not finished (its results stay until rewritten)."""

@@ -81,15 +81,10 @@ def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames
 
 def default_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:
     """The best two monitor kinds by AUC-PRC over the open-loop unexpected-condition runs, plus DeepRoad if present."""
-    from selforacle.evaluation.metrics import metrics_at
-    from selforacle.evaluation.report import Evaluation
+    from selforacle.evaluation.study_results import Evaluation, monitor_info
 
-    ev = Evaluation(study, monitors)
-    aucs = {}
-    for kind, monitor in monitors.items():
-        windows = ev._windows(ev.subset(kind, model=None, nominal=False), ev.params(kind))
-        aucs[kind] = metrics_at(windows, monitor.threshold(0.05)).get("auc_prc") if windows is not None else None
-    return pick_monitors(aucs)
+    ev = Evaluation(study.store, {k: monitor_info(k, m) for k, m in monitors.items()}, study.labelling)
+    return pick_monitors({kind: ev.strict_auc_prc(kind) for kind in monitors})
 
 
 def chosen_monitors(study: Study, monitors: dict[str, Any]) -> tuple[str, ...]:

@@ -26,13 +26,12 @@ from tqdm import tqdm
 
 from selforacle.data.recordings import read_log
 from selforacle.fileio import atomic_write_csv, atomic_write_json, atomic_write_text
+from selforacle.report.tables import GRID_COLUMNS
+from selforacle.report.tables import grid_markdown as markdown_table
 from selforacle.sdc.agent import load_agent
 from selforacle.sdc.models import MODELS
 from selforacle.sim.conditions import CONDITIONS, check_condition
 from selforacle.sim.tracks import TRACKS, check_direction, check_track
-
-GRID_COLUMNS = ("model", "track", "condition", "direction", "laps", "frames", "seconds", "obes", "crashes",
-                "misbehaviours", "recording")
 
 
 @dataclass(frozen=True)
@@ -154,23 +153,3 @@ def collect_table(out: Path, runs: Sequence[GridRun]) -> pd.DataFrame:
                      "crashes": info["crashes"], "misbehaviours": info["obes"] + info["crashes"],
                      "recording": f"recordings/{run.name}"})
     return pd.DataFrame(rows, columns=list(GRID_COLUMNS))
-
-
-def markdown_table(table: pd.DataFrame) -> str:
-    """Misbehaviours (OBEs + crashes) as model x track rows and condition columns, plus totals."""
-    if table.empty:
-        return "No finished runs.\n"
-    conditions = [c for c in CONDITIONS if c in set(table["condition"])]
-    lines = ["| model | track | direction | " + " | ".join(conditions) + " | total |",
-             "|---|---|---|" + "---|" * (len(conditions) + 1)]
-    for (model, track, direction), group in table.groupby(["model", "track", "direction"], sort=False):
-        cells = []
-        for c in conditions:
-            row = group[group["condition"] == c]
-            cells.append("" if row.empty else f"{int(row['obes'].iloc[0])}/{int(row['crashes'].iloc[0])}")
-        total = f"{int(group['obes'].sum())}/{int(group['crashes'].sum())}"
-        lines.append(f"| {model} | {track} | {direction} | " + " | ".join(cells) + f" | {total} |")
-    lines.append("")
-    lines.append(f"Cells are OBEs/crashes; {len(table)} runs, {int(table['misbehaviours'].sum())} misbehaviours "
-                 f"in total, {int(table['frames'].sum())} frames.")
-    return "\n".join(lines) + "\n"

@@ -7,7 +7,9 @@ and recomputes nothing that is stored. Simulations run in parallel on local work
 
 Layout of OUT: data/collect-<track>/ (nominal recordings), monitors/<kind>.pt, grid/recordings/<run>/ (the
 dataset: one Udacity-format recording per simulation), grid/grid.md, results.sqlite, scores/<monitor>.csv
-(SCORES.csv files that `selforacle evaluate` reads), report/report.md with its plots, datasheet.md.
+(SCORES.csv files that `selforacle evaluate` reads), report/report.md and report/report.html with
+their plots (rendered from the stored results by `selforacle.report`; `selforacle report OUT` renders again),
+datasheet.md.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import pandas as pd
 
 from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
 from selforacle.evaluation.store import ResultsStore
+from selforacle.evaluation.study_results import Labelling
 from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
 
@@ -334,10 +337,23 @@ class Study:
                     self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)
                     self.store.mark_done(f"score/{name}/{run}")
 
+    @property
+    def labelling(self) -> Labelling:
+        return Labelling(self.cfg.window, self.cfg.reaction, self.cfg.healing)
+
+    def report(self, monitors: dict[str, Any], grid: pd.DataFrame) -> Path:
+        """Evaluate every monitor and store the results (`compute_results`), then render the report from them
+        (`selforacle.report`); returns the Markdown report's path."""
+        from selforacle.evaluation.study_results import compute_results, monitor_info
+        from selforacle.report import render_report
+
+        infos = {kind: monitor_info(kind, m) for kind, m in monitors.items()}
+        compute_results(self.store, self.out, infos, self.labelling, models=self.cfg.models, seed=self.cfg.seed,
+                        grid=grid, config=self.config_summary())
+        return render_report(self.out)["md"]
+
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""
-        from selforacle.evaluation.report import write_report
-
         started = time.perf_counter()
         self._timed("collect", self.collect)
         monitors = self._timed("train monitors", self.train_monitors)
@@ -348,7 +364,7 @@ class Study:
             from selforacle.study.closed_loop import run_closed_loop
 
             self._timed("closed loop", run_closed_loop, self, monitors)
-        report = self._timed("evaluation and report", write_report, self, monitors, grid)
+        report = self._timed("evaluation and report", self.report, monitors, grid)
         self.log(f"study finished in {time.perf_counter() - started:.0f} s this session")
         return report
 

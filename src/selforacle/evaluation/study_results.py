@@ -1,0 +1,327 @@
+"""The study's results, computed once and stored: Table 1 under the three protocols with bootstrap intervals, the
+nominal alarm rates, RQ2, the filter-k sweep, per-condition and OBE-vs-crash rows, the curves, the closed-loop
+summaries and what the timelines draw.
+
+Fed the results store, each monitor's `MonitorInfo` (name, filter k, thresholds), the labelling parameters, the
+driving models and the seed: not the study. Everything the report renders goes to the store (step
+`report/results`, a JSON info: `ResultsStore.put_results`) and to files under OUT (report/*.csv, scores/<kind>.csv), so `selforacle.report`
+renders without recomputing a metric and without the monitors.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.evaluation.closed_loop_results import closed_loop_tables
+from selforacle.evaluation.closed_loop_results import results as closed_loop_rows
+from selforacle.evaluation.labelling import ANOMALOUS, episodes, label_scores
+from selforacle.evaluation.metrics import (
+    annotate,
+    curves,
+    evaluate_grid,
+    false_alarms_per_minute,
+    frame_alarm_rate,
+    grid_windows,
+    metrics_at,
+)
+from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol_cells, rq2_rows
+from selforacle.evaluation.scores_io import check_scores
+from selforacle.evaluation.store import ResultsStore
+from selforacle.fileio import atomic_write_csv
+from selforacle.sim.conditions import CONDITIONS
+
+EPSILONS = (0.05, 0.01)
+K_SWEEP = (1, 2, 4, 6, 8, 12, 16, 24)
+TABLE_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "f1", "precision")
+#: Parameters of a DeepRoad monitor the report names.
+DEEPROAD_SETTINGS = ("input_size", "score_stride", "pca_frames")
+
+
+@dataclass(frozen=True)
+class Labelling:
+    """Window, reaction and healing periods in frames (the study's labelling)."""
+
+    window: int = 30
+    reaction: int = 50
+    healing: int = 60
+
+
+@dataclass(frozen=True)
+class MonitorInfo:
+    """What the evaluation and the report need of a trained monitor: no model, only numbers."""
+
+    kind: str
+    name: str
+    filter_k: int
+    thetas: dict[float, float]
+    gamma: str = ""
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def threshold(self, epsilon: float) -> float:
+        return float(self.thetas[epsilon])
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**asdict(self), "thetas": {str(e): t for e, t in self.thetas.items()}}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> MonitorInfo:
+        return cls(**{**data, "thetas": {float(e): float(t) for e, t in data["thetas"].items()}})
+
+
+def monitor_info(kind: str, monitor: Any, epsilons: Sequence[float] = EPSILONS) -> MonitorInfo:
+    """The `MonitorInfo` of a fitted monitor (any object with threshold, filter_k_, gamma_, get_params)."""
+    from selforacle.monitors.registry import display_name_of
+
+    gamma = getattr(monitor, "gamma_", None)
+    params = json.loads(json.dumps(monitor.get_params() if hasattr(monitor, "get_params") else {}, default=str))
+    return MonitorInfo(kind, display_name_of(monitor), int(monitor.filter_k_),
+                       {float(e): float(monitor.threshold(e)) for e in epsilons},
+                       gamma.describe() if gamma is not None else "", params)
+
+
+def _records(df: pd.DataFrame) -> list[dict[str, Any]]:
+    return json.loads(df.to_json(orient="records")) if len(df) else []
+
+
+class Evaluation:
+    """Metrics of every monitor over a study's stored runs, per driving model and in total."""
+
+    def __init__(self, store: ResultsStore, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
+                 models: Sequence[str] = (), seed: int = 0) -> None:
+        self.store, self.monitors, self.labelling = store, dict(monitors), labelling
+        self.models, self.seed = tuple(models), seed
+        self.names = {kind: m.name for kind, m in self.monitors.items()}
+        settings = store.settings()
+        meta = settings.rename(columns={"id": "setting_id"})[["setting_id", "model", "track", "condition"]]
+        self.scores = {kind: store.scores(m.name).merge(meta, on="setting_id", how="left")
+                       for kind, m in self.monitors.items()}
+        self.windows: dict[str, pd.DataFrame] = {}  # total unexpected windows at epsilon 0.05, per monitor name
+        self.fps = float(np.median([s.get("fps", 12.0) for s in settings["info"]])) if len(settings) else 12.0
+        self.setting_fps = {int(i): float(info.get("fps", 12.0)) for i, info in
+                            zip(settings.get("id", ()), settings.get("info", ()), strict=True)}
+        self.left_out: dict[str, float | None] = {}
+
+    def run_fps(self, scores: pd.DataFrame) -> dict[str, float]:
+        """Frames per second of each run of a scores table, from the settings (12 where none is stored)."""
+        return {run: self.setting_fps.get(int(sid), 12.0)
+                for run, sid in zip(scores["run"], scores["setting_id"], strict=True)}
+
+    def subset(self, kind: str, *, model: str | None, nominal: bool) -> pd.DataFrame:
+        df = self.scores[kind]
+        mask = (df["condition"] == "nominal") if nominal else (df["condition"] != "nominal")
+        if model is not None:
+            mask &= df["model"] == model
+        return df[mask]
+
+    def params(self, kind: str) -> dict[str, int]:
+        return {**asdict(self.labelling), "filter_k": int(self.monitors[kind].filter_k)}
+
+    def labelled(self, scores: pd.DataFrame, params: Mapping[str, int]) -> pd.DataFrame | None:
+        """The labelled, scored windows of a scores table (labelling does not depend on theta: done once)."""
+        return label_scores(check_scores(scores), **params) if len(scores) else None
+
+    def strict_auc_prc(self, kind: str) -> float | None:
+        """AUC-PRC (strict) of one monitor over all unexpected-condition runs."""
+        windows = self.labelled(self.subset(kind, model=None, nominal=False), self.params(kind))
+        return metrics_at(windows, self.monitors[kind].threshold(EPSILONS[0])).get("auc_prc") \
+            if windows is not None else None
+
+    def table_rows(self) -> list[dict[str, Any]]:
+        """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too."""
+        rows = []
+        for scope in [*self.models, None]:
+            label = scope or "total"
+            for kind, monitor in self.monitors.items():
+                name, params = self.names[kind], self.params(kind)
+                unexpected = self.subset(kind, model=scope, nominal=False)
+                nominal = self.subset(kind, model=scope, nominal=True)
+                unexpected_windows, nominal_windows = self.labelled(unexpected, params), self.labelled(nominal, params)
+                row: dict[str, Any] = {"scope": label, "monitor": name}
+                for eps in EPSILONS:
+                    theta = monitor.threshold(eps)
+                    m = metrics_at(unexpected_windows, theta) if unexpected_windows is not None else {}
+                    n = metrics_at(nominal_windows, theta) if nominal_windows is not None else {}
+                    if m:
+                        self.store.put_metrics(name, f"{label}/unexpected", m, theta=theta, epsilon=eps, **params)
+                    if n:
+                        self.store.put_metrics(name, f"{label}/nominal", n, theta=theta, epsilon=eps, **params)
+                    row["auc_prc"], row["auc_roc"] = m.get("auc_prc"), m.get("auc_roc")
+                    for key in TABLE_COUNTS:
+                        row[f"{key}@{eps}"] = m.get(key)
+                    row[f"nominal_fpr@{eps}"] = n.get("fpr")
+                    row[f"frame_alarm_rate@{eps}"] = (frame_alarm_rate(nominal, theta, filter_k=params["filter_k"])
+                                                      if len(nominal) else None)
+                    row[f"false_alarms_per_min@{eps}"] = (
+                        false_alarms_per_minute(nominal, theta, self.run_fps(nominal), filter_k=params["filter_k"])
+                        if len(nominal) else None)
+                    if scope is None and eps == EPSILONS[0] and unexpected_windows is not None \
+                            and len(unexpected_windows):
+                        windows = annotate(unexpected_windows, theta)
+                        self._store_windows(name, unexpected, windows, params)
+                        self.windows[name] = windows
+                        self.left_out[name] = paper_left_out_share(unexpected_windows)
+                row.update(protocol_cells(unexpected_windows, nominal_windows, monitor.thetas, seed=self.seed))
+                rows.append(row)
+        return rows
+
+    def _store_windows(self, name: str, scores: pd.DataFrame, windows: pd.DataFrame, params: dict) -> None:
+        ids = dict(zip(scores["run"], scores["setting_id"], strict=False))
+        for run, part in windows.groupby("run"):
+            self.store.put_windows(int(ids[run]), name, part, **params)
+
+    def rq2(self) -> pd.DataFrame:
+        """AUC-PRC of every monitor against reaction periods of 1..10 s under each protocol (total)."""
+        rows = []
+        reactions = sorted({max(1, round(s * self.fps)) for s in range(1, 11)})
+        for kind, monitor in self.monitors.items():
+            df = self.subset(kind, model=None, nominal=False)
+            if not len(df):
+                continue
+            nominal = self.subset(kind, model=None, nominal=True)
+            grid = {"reactions": reactions, "filter_ks": [monitor.filter_k], "window": self.labelling.window,
+                    "healing": self.labelling.healing}
+            unexpected = [(r, w) for _, r, w in grid_windows(df, **grid)]
+            nominal_windows = {r: w for _, r, w in grid_windows(nominal, **grid)} if len(nominal) else {}
+            rows += rq2_rows(self.names[kind], unexpected, nominal_windows, monitor.threshold(0.05), self.fps)
+        return pd.DataFrame(rows)
+
+    def k_sweep(self) -> pd.DataFrame:
+        """AUCs, F1, TPR and FPR (strict, epsilon 0.05) of every monitor for the filter lengths `K_SWEEP`."""
+        rows = []
+        for kind, monitor in self.monitors.items():
+            df = self.subset(kind, model=None, nominal=False)
+            if not len(df):
+                continue
+            grid = evaluate_grid(df, [monitor.threshold(0.05)], reactions=[self.labelling.reaction],
+                                 filter_ks=K_SWEEP, window=self.labelling.window, healing=self.labelling.healing)
+            for r in grid.itertuples(index=False):
+                rows.append({"monitor": self.names[kind], "filter_k": r.filter_k, "auc_prc": r.auc_prc,
+                             "auc_roc": r.auc_roc, "f1": r.f1, "fpr": r.fpr, "tpr": r.tpr})
+        return pd.DataFrame(rows)
+
+    def per_condition(self) -> pd.DataFrame:
+        """Strict AUC-PRC and AUC-ROC per unexpected condition and monitor, over every driving model and track,
+        with the anomalous windows' share (the AUC-PRC of chance). Needs `table_rows` first (its windows)."""
+        rows = []
+        for name, windows in self.windows.items():
+            condition = windows["run"].str.split("/").str[2]
+            for c, part in windows.groupby(condition, sort=False):
+                m = metrics_at(part, self.monitors[self._kind(name)].threshold(EPSILONS[0]))
+                n_anom = int((part["kind"] == ANOMALOUS).sum())
+                rows.append({"condition": c, "monitor": name, "auc_prc": m["auc_prc"], "auc_roc": m["auc_roc"],
+                             "tpr@0.05": m["tpr"], "anomalous_windows": n_anom, "windows": len(part),
+                             "chance_auc_prc": n_anom / len(part) if len(part) else None})
+        table = pd.DataFrame(rows, columns=["condition", "monitor", "auc_prc", "auc_roc", "tpr@0.05",
+                                            "anomalous_windows", "windows", "chance_auc_prc"])
+        order = {c: i for i, c in enumerate(CONDITIONS)}
+        return table.sort_values("condition", key=lambda c: c.map(lambda v: order.get(v, len(order))), kind="stable")
+
+    def _kind(self, name: str) -> str:
+        return next(k for k, n in self.names.items() if n == name)
+
+    def obe_vs_crash(self) -> pd.DataFrame:
+        """Per monitor and misbehaviour type (OBE or crash): the anomalous windows preceding such episodes, the
+        ones alarming at epsilon 0.05 (TPR) and the episodes with an alarming window (detection rate). Needs
+        `table_rows` first."""
+        settings = self.store.settings()
+        ids = dict(zip(settings["label"], settings["id"], strict=True))
+        types: dict[str, dict[int, str]] = {}
+        for run in {r for w in self.windows.values() for r in w["run"].unique()}:
+            truth = self.store.frames(ids[run]) if run in ids else pd.DataFrame()
+            types[run] = episode_types(truth)
+        rows = []
+        for name, windows in self.windows.items():
+            anomalous = windows[windows["kind"] == ANOMALOUS]
+            start = anomalous["last_pos"].to_numpy() + self.labelling.reaction + 1
+            kind = [types[r].get(int(s), "unknown") for r, s in zip(anomalous["run"], start, strict=True)]
+            part = pd.DataFrame({"type": kind, "alarm": anomalous["alarm"].to_numpy(), "episode": list(
+                zip(anomalous["run"], start, strict=True))})
+            for t in ("OBE", "crash"):
+                sel = part[part["type"] == t]
+                episodes_hit = sel.groupby("episode")["alarm"].any()
+                rows.append({"monitor": name, "type": t, "anomalous_windows": len(sel),
+                             "alarming": int(sel["alarm"].sum()),
+                             "tpr@0.05": float(sel["alarm"].mean()) if len(sel) else None,
+                             "episodes": len(episodes_hit),
+                             "detected_episodes": int(episodes_hit.sum()),
+                             "detection_rate@0.05": float(episodes_hit.mean()) if len(episodes_hit) else None})
+        return pd.DataFrame(rows)
+
+    def curve_points(self) -> tuple[pd.DataFrame, dict[str, float]]:
+        """ROC and PR points of each monitor's total windows (columns monitor, curve, x, y) and each monitor's
+        anomalous share of windows (the PR curve of chance)."""
+        parts, chance = [], {}
+        for name, w in self.windows.items():
+            roc, pr = curves(w)
+            if roc.empty:
+                continue
+            chance[name] = float((w["kind"] == ANOMALOUS).mean())
+            parts.append(pd.DataFrame({"monitor": name, "curve": "roc", "x": roc["fpr"], "y": roc["tpr"]}))
+            parts.append(pd.DataFrame({"monitor": name, "curve": "pr", "x": pr["recall"], "y": pr["precision"]}))
+        points = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(columns=["monitor", "curve", "x", "y"])
+        return points, chance
+
+
+def episode_types(truth: pd.DataFrame) -> dict[int, str]:
+    """Start position -> 'crash' or 'OBE' of each misbehaviour episode of a run's ground truth (frame order)."""
+    if truth.empty:
+        return {}
+    m = truth["misbehaviour"].to_numpy() > 0
+    crashed = pd.to_numeric(truth["crashed"], errors="coerce").fillna(0).to_numpy() > 0
+    starts, ends = episodes(m)
+    return {int(s): "crash" if crashed[s:e + 1].any() else "OBE" for s, e in zip(starts, ends, strict=True)}
+
+
+def timeline_runs(grid: pd.DataFrame, limit: int = 4) -> list[tuple[str, str, str, str]]:
+    """Runs to draw, as (model, track, condition, direction): the non-nominal runs with the most misbehaviours,
+    one per condition, plus one nominal run."""
+    if grid.empty:
+        return []
+    unexpected = grid[grid["condition"] != "nominal"].sort_values("misbehaviours", ascending=False)
+    picked = unexpected.drop_duplicates("condition").head(limit - 1)
+    nominal = grid[grid["condition"] == "nominal"].head(1)
+    chosen = pd.concat([picked, nominal])
+    return list(chosen[["model", "track", "condition", "direction"]].itertuples(index=False, name=None))
+
+
+def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
+                    models: Sequence[str], seed: int, grid: pd.DataFrame,
+                    config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
+
+    Returns the stored results (what `ResultsStore.results` gives back).
+    """
+    out = Path(out)
+    report_dir = out / "report"
+    ev = Evaluation(store, monitors, labelling, models=models, seed=seed)
+    for kind, df in ev.scores.items():
+        atomic_write_csv(out / "scores" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
+    rows = ev.table_rows()
+    tables = {"table1": pd.DataFrame(rows), "rq2": ev.rq2(), "k_sweep": ev.k_sweep(),
+              "per_condition": ev.per_condition(), "obe_vs_crash": ev.obe_vs_crash()}
+    points, chance = ev.curve_points()
+    for name, table in tables.items():
+        atomic_write_csv(report_dir / f"{name}.csv", table)
+    atomic_write_csv(report_dir / "curves.csv", points)
+    timelines = []
+    for model, track, condition, direction in timeline_runs(grid):
+        sid = store.setting_id(model, track, condition, direction)
+        if sid is not None:
+            timelines.append({"run": f"{model}-{track}-{condition}", "setting_id": sid})
+    results = {
+        "config": dict(config or {}), "labelling": asdict(labelling), "fps": ev.fps,
+        "models": list(models), "monitors": [m.to_dict() for m in monitors.values()],
+        "rows": rows, "rq2": _records(tables["rq2"]), "k_sweep": _records(tables["k_sweep"]),
+        "per_condition": _records(tables["per_condition"]), "obe_vs_crash": _records(tables["obe_vs_crash"]),
+        "left_out": list(ev.left_out.items()), "chance": chance, "timelines": timelines, "grid": _records(grid),
+        "closed_loop": closed_loop_tables(closed_loop_rows(store)),
+    }
+    store.put_results(results)
+    return store.results()

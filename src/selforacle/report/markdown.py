@@ -1,0 +1,144 @@
+"""report/report.md from a study's stored results (`selforacle.evaluation.study_results`), with its plots.
+
+Nothing here computes a metric: the rows, curves and summaries come from the store and the report's CSVs; the
+plots only draw them (a timeline filters the stored per-frame errors as the monitor does, to draw them).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.evaluation.store import ResultsStore
+from selforacle.report import plots
+from selforacle.report.closed_loop import closed_loop_markdown
+from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_differ
+from selforacle.report.tables import (
+    GRID_COLUMNS,
+    TITLES,
+    cost_lines,
+    fmt,
+    grid_markdown,
+    monitors_lines,
+    obe_crash_lines,
+    per_condition_lines,
+    protocol_table_markdown,
+    step_seconds,
+)
+
+PROTOCOLS = ("strict", "paper", "nominal")
+
+
+def _csv(path: Path) -> pd.DataFrame:
+    return pd.read_csv(path) if path.is_file() and path.stat().st_size else pd.DataFrame()
+
+
+def figures(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> dict[str, Any]:
+    """Draw every plot of the report from the stored results; returns the PNG file names by figure."""
+    out: dict[str, Any] = {}
+    rq2, sweep = pd.DataFrame(results["rq2"]), pd.DataFrame(results["k_sweep"])
+    if len(rq2):
+        out["rq2"] = plots.rq2_plot(rq2, report_dir / "rq2.png")
+    if len(sweep):
+        out["k"] = plots.k_sweep_plot(sweep, report_dir / "k_sweep.png")
+    points = _csv(report_dir / "curves.csv")
+    if len(points):
+        out["curves"] = plots.curves_plot(points, results["chance"], report_dir / "curves.png")
+    per_condition = pd.DataFrame(results["per_condition"])
+    if len(per_condition):
+        out["per_condition"] = plots.grouped_bars(
+            per_condition, "condition", "auc_prc", report_dir / "per_condition.png", chance="chance_auc_prc",
+            title="RQ1: strict AUC-PRC per unexpected condition", ylabel="AUC-PRC (strict)")
+    obe = pd.DataFrame(results["obe_vs_crash"])
+    if len(obe) and obe["anomalous_windows"].sum():
+        out["obe_vs_crash"] = plots.grouped_bars(
+            obe, "type", "tpr@0.05", report_dir / "obe_vs_crash.png",
+            title="RQ1: windows before OBEs and crashes alarming at epsilon 0.05", ylabel="TPR at epsilon 0.05")
+    out["timelines"] = timelines(results, store, report_dir)
+    return out
+
+
+def timelines(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> list[str]:
+    """Figure 1 of the paper for the runs the results chose: each monitor's stored errors against its theta."""
+    names = []
+    for item in results["timelines"]:
+        truth = store.frames(item["setting_id"])
+        series = {}
+        for m in results["monitors"]:
+            loss = store.scores(m["name"], [item["setting_id"]]).sort_values("frame")["loss"].to_numpy(dtype=float)
+            if len(loss) == len(truth) and len(loss):
+                series[m["name"]] = (loss, float(m["thetas"]["0.05"]), int(m["filter_k"]))
+        if series:
+            names.append(plots.timeline_plot(item["run"], truth, series, results["fps"],
+                                             report_dir / f"timeline-{item['run']}.png"))
+    return names
+
+
+def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
+    cfg, lab = results.get("config", {}), results["labelling"]
+    times = step_seconds(steps, "time/")
+    lines = ["# SelfOracle study report", ""]
+    if cfg:
+        lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
+                     f"{', '.join(cfg['conditions'])}; {cfg['laps']} lap(s) per run"
+                     + (f" (at most {cfg['max_seconds']:.0f} s)" if cfg.get("max_seconds") else "")
+                     + f"; quick: {cfg['quick']}.")
+    lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
+              f"{results['fps']:.1f} fps; each monitor's own filter k.", "",
+              "Wall time per step (summed over sessions): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
+              + f"; total {sum(times.values()):.0f} s.", ""]
+    return lines + cost_lines(steps, sum(times.values()))
+
+
+def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> str:
+    """The whole report as Markdown (the plots are written beside it)."""
+    rows, rq2 = results["rows"], pd.DataFrame(results["rq2"])
+    fig = figures(results, store, report_dir)
+    lines = header_lines(results, store.steps())
+    lines += monitors_lines(results["monitors"])
+    lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), "",
+              "## Table 1", "",
+              "The same windows under the three protocols (docs/evaluation.md): AUCs with 95% bootstrap intervals "
+              "(resampling runs), counts at each epsilon over the unexpected-condition runs; strict also gives the "
+              "nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
+    for protocol in PROTOCOLS:
+        lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol, EPSILONS), ""]
+    lines += per_condition_lines(results["per_condition"], fig.get("per_condition"))
+    lines += [""] + obe_crash_lines(results["obe_vs_crash"], fig.get("obe_vs_crash"))
+    lines += ["", "## Nominal runs: per-frame alarm rate and false alarms per minute beside epsilon", "",
+              "Per-frame rate: frames with filtered score >= theta among the scored frames of the nominal runs. False "
+              "alarms per minute: starts of alarm streaks on the filtered scores per minute of nominal driving (each "
+              "run's stored fps).", "",
+              "| monitor | frame rate 0.05 | frame rate 0.01 | alarms/min 0.05 | alarms/min 0.01 |",
+              "|---|---|---|---|---|"]
+    for r in rows:
+        if r["scope"] == "total":
+            lines.append(f"| {r['monitor']} | {fmt(r['frame_alarm_rate@0.05'])} | {fmt(r['frame_alarm_rate@0.01'])} | "
+                         f"{fmt(r['false_alarms_per_min@0.05'])} | {fmt(r['false_alarms_per_min@0.01'])} |")
+    if "rq2" in fig:
+        lines += ["", "## RQ2: prediction capability as the reaction period grows", "",
+                  "AUC-PRC against the reaction period under each protocol (`report/rq2.csv`).", "",
+                  f"![RQ2]({fig['rq2']})"]
+    if "k" in fig:
+        lines += ["", "## Filter k sweep", "", f"![k sweep]({fig['k']})"]
+    if "curves" in fig:
+        lines += ["", "## ROC and precision-recall curves (windows, total)", "",
+                  "The dotted lines are chance: the diagonal (ROC) and the anomalous windows' share (PR).", "",
+                  f"![curves]({fig['curves']})"]
+    if fig["timelines"]:
+        lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in fig["timelines"]]
+    lines += [""] + closed_loop_markdown(results["closed_loop"], report_dir)
+    lines += [""] + why_they_differ(rows, dict(results["left_out"])) + comparison_markdown(rows, rq2)
+    lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md; these results under its step "
+              "`report/results`), `scores/<kind>.csv` (for `selforacle evaluate`), `report/table1.csv`, "
+              "`report/rq2.csv`, `report/k_sweep.csv`, `report/per_condition.csv`, `report/obe_vs_crash.csv`, "
+              "`report/curves.csv`, `datasheet.md`."]
+    return "\n".join(lines) + "\n"
+
+
+def stored_grid(results: dict[str, Any]) -> pd.DataFrame:
+    grid = pd.DataFrame(results["grid"], columns=list(GRID_COLUMNS))
+    return grid.astype({"seconds": np.float64}) if len(grid) else grid

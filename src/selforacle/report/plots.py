@@ -1,0 +1,182 @@
+"""Plots of the study report (matplotlib, headless), drawn from stored results: RQ2, filter-k sweep, ROC/PR curves
+with the chance line, RQ1 bars per condition and per misbehaviour type, per-run timelines, the closed loop.
+
+Every figure is saved twice, as PNG at `DPI` and as SVG, with its legend outside the axes so that it hides no data.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from selforacle.fileio import replacing  # noqa: E402
+from selforacle.filters import causal_mean  # noqa: E402
+
+#: Resolution of the PNG figures.
+DPI = 150
+
+
+def save(fig, path: Path) -> str:
+    """Save a figure atomically as PNG (`path`) and SVG (same stem) and close it; returns the PNG's file name."""
+    path = Path(path).with_suffix(".png")
+    with replacing(path, ".png") as tmp:
+        fig.savefig(tmp, dpi=DPI, bbox_inches="tight")
+    with replacing(path.with_suffix(".svg"), ".svg") as tmp:
+        fig.savefig(tmp, format="svg", bbox_inches="tight")
+    plt.close(fig)
+    return path.name
+
+
+def legend_right(ax, **kwargs) -> None:
+    """The axes' legend to the right of them, outside the data."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, **kwargs)
+
+
+def legend_below(fig, axes: Sequence) -> None:
+    """One legend for several panels (their labels, once each) centred below the figure."""
+    handles, labels = {}, []
+    for ax in axes:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in handles:
+                handles[label] = h
+                labels.append(label)
+    if labels:
+        fig.legend([handles[x] for x in labels], labels, fontsize=8, loc="upper center",
+                   bbox_to_anchor=(0.5, 0.0), ncol=min(4, len(labels)))
+
+
+def rq2_plot(rq2: pd.DataFrame, path: Path) -> str:
+    """AUC-PRC against the reaction period, one panel per protocol (a table without `protocol`: one panel)."""
+    parts = list(rq2.groupby("protocol", sort=False)) if "protocol" in rq2 else [("", rq2)]
+    fig, axes = plt.subplots(1, len(parts), figsize=(5 * len(parts), 4), squeeze=False)
+    for ax, (protocol, part) in zip(axes[0], parts, strict=True):
+        for name, rows in part.groupby("monitor", sort=False):
+            ax.plot(rows["reaction_s"], rows["auc_prc"].astype(float), marker="o", label=name)
+        ax.set_xlabel("reaction period [s]")
+        ax.set_ylabel("AUC-PRC")
+        ax.set_title(f"{protocol} protocol" if protocol else "unexpected conditions")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Misbehaviour prediction capability over time")
+    fig.tight_layout()
+    legend_below(fig, axes[0])
+    return save(fig, path)
+
+
+def k_sweep_plot(sweep: pd.DataFrame, path: Path) -> str:
+    """AUC-PRC and F1 at epsilon 0.05 against the filter length k."""
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
+    for name, part in sweep.groupby("monitor", sort=False):
+        axes[0].plot(part["filter_k"], part["auc_prc"].astype(float), marker="o", label=name)
+        axes[1].plot(part["filter_k"], part["f1"].astype(float), marker="o", label=name)
+    axes[0].set_ylabel("AUC-PRC")
+    axes[1].set_ylabel("F1 at epsilon 0.05")
+    for ax in axes:
+        ax.set_xlabel("filter k [frames]")
+        ax.grid(alpha=0.3)
+    fig.suptitle("Time-aware filter: moving-average length")
+    fig.tight_layout()
+    legend_below(fig, axes)
+    return save(fig, path)
+
+
+def curves_plot(points: pd.DataFrame, chance: Mapping[str, float], path: Path) -> str:
+    """ROC and PR curves (stored points: monitor, curve 'roc'/'pr', x, y) with the chance lines: the diagonal and,
+    on the PR panel, the anomalous windows' share (one dotted line per distinct share)."""
+    fig, (roc_ax, pr_ax) = plt.subplots(1, 2, figsize=(10, 4))
+    for name, part in points.groupby("monitor", sort=False):
+        roc, pr = part[part["curve"] == "roc"], part[part["curve"] == "pr"]
+        line, = roc_ax.plot(roc["x"], roc["y"], label=name)
+        pr_ax.plot(pr["x"], pr["y"], color=line.get_color(), label=name)
+    roc_ax.plot([0, 1], [0, 1], color="grey", ls=":", label="chance")
+    for i, share in enumerate(sorted({round(v, 6) for v in chance.values()})):
+        pr_ax.axhline(share, color="grey", ls=":", lw=1.2, label="chance (anomalous share)" if i == 0 else None)
+    roc_ax.set(xlabel="false positive rate", ylabel="true positive rate", title="ROC (windows)")
+    pr_ax.set(xlabel="recall", ylabel="precision", title="Precision-recall (windows)", ylim=(0, 1.02))
+    for ax in (roc_ax, pr_ax):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    legend_right(pr_ax)
+    return save(fig, path)
+
+
+def grouped_bars(table: pd.DataFrame, group: str, value: str, path: Path, *, title: str, ylabel: str,
+                 chance: str | None = None) -> str:
+    """Bars of `value` per `group` (x) and monitor (colour); with `chance`, a short dotted line per group at that
+    column's value (the chance level of the group)."""
+    groups = list(dict.fromkeys(table[group]))
+    monitors = list(dict.fromkeys(table["monitor"]))
+    width = 0.8 / max(1, len(monitors))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(groups) * max(1, len(monitors)) * 0.35 + 3), 4))
+    x = np.arange(len(groups))
+    for i, name in enumerate(monitors):
+        rows = table[table["monitor"] == name].set_index(group)
+        vals = [float(rows[value].get(g)) if g in rows.index and rows[value].get(g) is not None else np.nan
+                for g in groups]
+        ax.bar(x + (i - (len(monitors) - 1) / 2) * width, vals, width, label=name)
+    if chance is not None:
+        level = table.groupby(group, sort=False)[chance].first()
+        for j, g in enumerate(groups):
+            if pd.notna(level.get(g)):
+                ax.hlines(float(level[g]), j - 0.45, j + 0.45, colors="black", linestyles=":",
+                          label="chance (anomalous share)" if j == 0 else None)
+    ax.set_xticks(x, groups, rotation=20 if len(groups) > 4 else 0)
+    ax.set(ylabel=ylabel, title=title, ylim=(0, 1.02))
+    ax.grid(alpha=0.3, axis="y")
+    legend_right(ax)
+    return save(fig, path)
+
+
+def timeline_plot(run_label: str, truth: pd.DataFrame, series: dict[str, tuple[np.ndarray, float, int]],
+                  fps: float, path: Path) -> str:
+    """Figure 1 of the paper for one run: filtered error / theta per monitor, condition intensity, misbehaviours.
+
+    `series` maps monitor name -> (per-frame loss, theta at epsilon 0.05, filter k).
+    """
+    t = np.arange(len(truth)) / fps
+    fig, ax = plt.subplots(figsize=(10, 3.6))
+    for name, (loss, theta, k) in series.items():
+        ax.plot(t, causal_mean(loss, k) / theta, lw=1.2, label=f"{name} (k={k})")
+    ax.axhline(1.0, color="r", ls="--", lw=1, label="threshold (epsilon 0.05)")
+    mis = truth["misbehaviour"].to_numpy() > 0
+    ymax = ax.get_ylim()[1]
+    ax.fill_between(t, 0, ymax, where=mis, color="red", alpha=0.25, step="mid", label="misbehaviour")
+    ax.set_ylim(0, ymax)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("filtered error / theta")
+    if "intensity" in truth:
+        twin = ax.twinx()
+        twin.plot(t, truth["intensity"].to_numpy(dtype=float), color="grey", lw=1, ls=":",
+                  label="condition intensity")
+        twin.set_ylabel("condition intensity", color="grey")
+        twin.set_ylim(0, 1.05)
+        handles, labels = ax.get_legend_handles_labels()
+        h2, l2 = twin.get_legend_handles_labels()
+        ax.legend(handles + h2, labels + l2, fontsize=7, loc="upper left", bbox_to_anchor=(1.08, 1.0),
+                  borderaxespad=0.0)
+    else:
+        legend_right(ax)
+    ax.set_title(run_label)
+    return save(fig, path)
+
+
+def tradeoff_plot(points: pd.DataFrame, path: Path) -> str:
+    """Share of misbehaviours prevented against false healing per 10 minutes, one line per monitor."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for (action, monitor), part in points.groupby(["action", "monitor"], sort=False):
+        part = part.sort_values("epsilon")
+        ax.plot(part["false_per_10min"], 100 * part["prevented"], marker="o", label=f"{monitor} ({action})")
+        for r in part.itertuples(index=False):
+            ax.annotate(f"eps {r.epsilon:g}", (r.false_per_10min, 100 * r.prevented), fontsize=7)
+    ax.set_xlabel("false healing per 10 min of nominal driving")
+    ax.set_ylabel("misbehaviours prevented [%]")
+    ax.grid(alpha=0.3)
+    legend_right(ax)
+    return save(fig, path)

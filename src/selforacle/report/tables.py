@@ -1,0 +1,191 @@
+"""Markdown tables of the study report, from stored results: cells, Table 1 under a protocol, the grid of
+misbehaviours, the datasheet, the cost per monitor, the monitors, the RQ1 breakdowns."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.sim.conditions import CONDITIONS
+
+#: Counts and rates of each protocol's Table 1, per epsilon (as `selforacle.evaluation.protocol_tables` stores).
+PROTOCOL_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "f3")
+#: Columns of the grid table (`selforacle.study.grid.collect_table`), as the results store them.
+GRID_COLUMNS = ("model", "track", "condition", "direction", "laps", "frames", "seconds", "obes", "crashes",
+                "misbehaviours", "recording")
+#: How the report names each protocol.
+TITLES = {"strict": "strict (all windows, scikit-learn)", "paper": "paper (the 2020 scripts' sweep)",
+          "nominal": "nominal (negatives from nominal runs)"}
+
+
+def missing(value: Any) -> bool:
+    return value is None or (isinstance(value, float | np.floating) and math.isnan(value))
+
+
+def fmt(value: Any) -> str:
+    """A table cell: n.a. for null/NaN, 3 decimals for floats, thousands separators for counts."""
+    if missing(value):
+        return "n.a."
+    if isinstance(value, float | np.floating):
+        return f"{value:.3f}"
+    return f"{int(value):,}"
+
+
+def with_ci(row: Mapping[str, Any], protocol: str, key: str) -> str:
+    """'0.312 [0.25, 0.37]' (the AUC and its 95% bootstrap interval) or n.a."""
+    value, lo, hi = (row.get(f"{protocol}/{key}{s}") for s in ("", "_lo", "_hi"))
+    if missing(value):
+        return "n.a."
+    return f"{value:.3f}" + (f" [{lo:.2f}, {hi:.2f}]" if not missing(lo) and not missing(hi) else "")
+
+
+def markdown_rows(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
+    """A Markdown table: header, separator, one line per row."""
+    return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def protocol_table_markdown(rows: list[dict[str, Any]], protocol: str, epsilons: tuple[float, ...]) -> str:
+    """Table 1 under one protocol: per scope and monitor, the AUCs with intervals and the counts per epsilon."""
+    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]"]
+    for eps in epsilons:
+        head += [f"{k.upper() if len(k) <= 3 else k.capitalize()} ({eps})" for k in PROTOCOL_COUNTS]
+        if protocol == "strict":
+            head.append(f"nominal FPR ({eps})")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    scope = None
+    for row in rows:
+        if row["scope"] != scope:
+            scope = row["scope"]
+            lines.append(f"| **{scope}** |" + " |" * (len(head) - 1))
+        cells = [row["monitor"], with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc")]
+        for eps in epsilons:
+            cells += [fmt(row.get(f"{protocol}/{k}@{eps}")) for k in PROTOCOL_COUNTS]
+            if protocol == "strict":
+                cells.append(fmt(row.get(f"nominal_fpr@{eps}")))
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def grid_markdown(table: pd.DataFrame) -> str:
+    """Misbehaviours (OBEs + crashes) as model x track rows and condition columns, plus totals."""
+    if table.empty:
+        return "No finished runs.\n"
+    conditions = [c for c in CONDITIONS if c in set(table["condition"])]
+    conditions += [c for c in dict.fromkeys(table["condition"]) if c not in conditions]
+    lines = ["| model | track | direction | " + " | ".join(conditions) + " | total |",
+             "|---|---|---|" + "---|" * (len(conditions) + 1)]
+    for (model, track, direction), group in table.groupby(["model", "track", "direction"], sort=False):
+        cells = []
+        for c in conditions:
+            row = group[group["condition"] == c]
+            cells.append("" if row.empty else f"{int(row['obes'].iloc[0])}/{int(row['crashes'].iloc[0])}")
+        total = f"{int(group['obes'].sum())}/{int(group['crashes'].sum())}"
+        lines.append(f"| {model} | {track} | {direction} | " + " | ".join(cells) + f" | {total} |")
+    lines.append("")
+    lines.append(f"Cells are OBEs/crashes; {len(table)} runs, {int(table['misbehaviours'].sum())} misbehaviours "
+                 f"in total, {int(table['frames'].sum())} frames.")
+    return "\n".join(lines) + "\n"
+
+
+def datasheet_markdown(grid: pd.DataFrame) -> str:
+    """The dataset's datasheet: episodes (OBEs, crashes) and frames per driving model, track and condition."""
+    lines = ["# Datasheet: the study's labelled recordings", "",
+             "Each simulation is one Udacity-format recording under `grid/recordings/<model>-<track>-<condition>/`"
+             " (`driving_log.csv` + `IMG/`), with per-frame `misbehaviour`, `crashed`, `obe`, `cte`, `intensity`"
+             " and `daylight` columns (see docs/simulator.md). A misbehaviour episode is a maximal run of"
+             " misbehaviour frames; it is a crash when any of its frames has `crashed` set, else an OBE.", "",
+             "| model | track | condition | frames | simulated s | OBEs | crashes |", "|---|---|---|---|---|---|---|"]
+    for r in grid.itertuples(index=False):
+        seconds = "n.a." if missing(r.seconds) else f"{float(r.seconds):.0f}"
+        lines.append(f"| {r.model} | {r.track} | {r.condition} | {int(r.frames):,} | {seconds} | "
+                     f"{int(r.obes)} | {int(r.crashes)} |")
+    if grid.empty:
+        return "\n".join(lines + ["", "No finished runs."]) + "\n"
+    lines += ["", f"Totals: {len(grid)} recordings, {int(grid['frames'].sum()):,} frames, "
+              f"{int(grid['obes'].sum())} OBEs and {int(grid['crashes'].sum())} crashes "
+              f"({int(grid['misbehaviours'].sum())} episodes)."]
+    by = grid.groupby("condition", sort=False)[["obes", "crashes"]].sum()
+    lines += ["", "| condition | OBEs | crashes |", "|---|---|---|"]
+    lines += [f"| {c} | {int(v.obes)} | {int(v.crashes)} |" for c, v in by.iterrows()]
+    return "\n".join(lines) + "\n"
+
+
+def step_seconds(steps: pd.DataFrame, prefix: str) -> dict[str, float]:
+    """Seconds stored under the steps `<prefix>...`, by the rest of the key."""
+    return {k.removeprefix(prefix): float(v.get("seconds") or 0.0)
+            for k, v in zip(steps.get("key", ()), steps.get("info", ()), strict=True) if k.startswith(prefix)}
+
+
+def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
+    """Training and scoring seconds per monitor (the study's `cost/...` steps) and their share of the study."""
+    cost: dict[str, dict[str, float]] = {}
+    for key, seconds in step_seconds(steps, "cost/").items():
+        what, name = key.split("/", 1)
+        cost.setdefault(name, {})[what] = seconds
+    if not cost:
+        return []
+    lines = ["## Cost per monitor", "",
+             "Seconds of wall time on this machine, summed over sessions: training (fit and calibration), decoding "
+             "the recordings for scoring (split between the monitors sharing a decode) and scoring; share of the "
+             "whole study's time.", ""]
+    rows = []
+    for name, c in cost.items():
+        total = c.get("train", 0.0) + c.get("decode", 0.0) + c.get("score", 0.0)
+        rows.append([name, f"{c.get('train', 0.0):.0f}", f"{c.get('decode', 0.0):.0f}", f"{c.get('score', 0.0):.0f}",
+                     f"{total:.0f}", f"{total / total_s:.1%}" if total_s else "n/a"])
+    head = ("monitor", "training s", "decode s", "scoring s", "total s", "share of study")
+    return lines + markdown_rows(head, rows) + [""]
+
+
+def monitors_lines(monitors: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The monitors table (name, kind, filter k, thresholds, gamma fit) and the DeepRoad settings line."""
+    lines = ["## Monitors", ""] + markdown_rows(
+        ("monitor", "kind", "filter k", "theta 0.05", "theta 0.01", "gamma fit"),
+        [[m["name"], m["kind"], str(m["filter_k"]), f"{m['thetas']['0.05']:.5g}", f"{m['thetas']['0.01']:.5g}",
+          m.get("gamma", "")] for m in monitors])
+    deeproad = [m for m in monitors if m["name"].startswith("DeepRoad")]
+    if deeproad:
+        params = deeproad[0].get("params", {})
+        settings = {k: params[k] for k in ("input_size", "score_stride", "pca_frames") if k in params}
+        lines += ["", f"DeepRoad rows: {deeproad[0]['name']}; settings {settings}."]
+    return lines
+
+
+def per_condition_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -> list[str]:
+    """RQ1 per unexpected condition: strict AUC-PRC per monitor (columns) and condition (rows), with chance."""
+    if not rows:
+        return []
+    table = pd.DataFrame(rows)
+    monitors = list(dict.fromkeys(table["monitor"]))
+    body = []
+    for condition, part in table.groupby("condition", sort=False):
+        by = part.set_index("monitor")
+        first = part.iloc[0]
+        body.append([condition, fmt(first["chance_auc_prc"]),
+                     f"{int(first['anomalous_windows'])}/{int(first['windows'])}"]
+                    + [fmt(by["auc_prc"].get(m)) if m in by.index else "n.a." for m in monitors])
+    lines = ["## RQ1 per condition: strict AUC-PRC", "",
+             "Strict AUC-PRC of each monitor over the windows of each unexpected condition (every driving model and "
+             "track; `report/per_condition.csv` also has AUC-ROC and TPR at epsilon 0.05). *chance*: the anomalous "
+             "windows' share, the AUC-PRC of a monitor that cannot tell them apart.", ""]
+    lines += markdown_rows(["condition", "chance", "anomalous/windows", *monitors], body)
+    return lines + (["", f"![per-condition AUC-PRC]({figure})"] if figure else [])
+
+
+def obe_crash_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -> list[str]:
+    """RQ1 by misbehaviour type: TPR and episode detection rate at epsilon 0.05, OBEs against crashes."""
+    if not rows:
+        return []
+    body = [[r["monitor"], r["type"], fmt(r["anomalous_windows"]), fmt(r["alarming"]), fmt(r["tpr@0.05"]),
+             fmt(r["episodes"]), fmt(r["detected_episodes"]), fmt(r["detection_rate@0.05"])] for r in rows]
+    lines = ["## RQ1 by misbehaviour type: OBEs against crashes", "",
+             "Anomalous windows (strict labelling, all unexpected-condition runs) preceding an OBE or a crash: the "
+             "share alarming at epsilon 0.05 (TPR), and the episodes with at least one alarming window before them "
+             "(detection rate).", ""]
+    lines += markdown_rows(("monitor", "type", "anomalous windows", "alarming", "TPR 0.05", "episodes",
+                            "detected", "detection rate 0.05"), body)
+    return lines + (["", f"![OBE vs crash]({figure})"] if figure else [])

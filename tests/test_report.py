@@ -1,0 +1,206 @@
+"""`selforacle report`: the stored results of a small hand-made study rendered as Markdown and as one HTML page,
+checked in a real headless browser when one is installed (else with html.parser, and the test says so)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import shutil
+import subprocess
+import sys
+import warnings
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from selforacle.cli import main
+from selforacle.evaluation.closed_loop_results import STEP
+from selforacle.evaluation.store import ResultsStore
+from selforacle.evaluation.study_results import Labelling, MonitorInfo, compute_results
+
+N = 900  # frames per run, 12 fps
+#: (condition, [(first, last, crashed)]) of each run's misbehaviour episodes
+RUNS = {"nominal": [], "fog": [(150, 165, True), (330, 340, False)], "snow": [(200, 214, False), (600, 610, True)]}
+CI = re.compile(r"\d\.\d{3} \[\d\.\d{2}, \d\.\d{2}\]")
+
+
+def _losses(rng, episodes, lead):
+    loss = rng.gamma(20.0, 0.05, N)
+    for first, _, _ in episodes:
+        loss[max(0, first - lead):first] += np.linspace(0.0, 1.5, min(first, lead))
+    return loss
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> Path:
+    """A study folder with stored results: three runs of one model, two monitors, cost and closed-loop steps."""
+    out = tmp_path_factory.mktemp("report") / "study"
+    rng = np.random.default_rng(0)
+    infos = {"sae": MonitorInfo("sae", "SAE", 4, {0.05: 1.3, 0.01: 1.5}, "gamma shape=20 scale=0.05", {}),
+             "vae": MonitorInfo("vae", "VAE", 1, {0.05: 1.35, 0.01: 1.6}, "gamma shape=20 scale=0.05", {})}
+    grid = []
+    with ResultsStore(out / "results.sqlite") as store:
+        for condition, episodes in RUNS.items():
+            m, crashed, obe = (np.zeros(N, dtype=int) for _ in range(3))
+            for first, last, crash in episodes:
+                m[first:last + 1] = 1
+                (crashed if crash else obe)[first:last + 1] = 1
+            sid = store.put_setting("dave2", "lake", condition, "normal", fps=12.0, frames=N)
+            store.put_frames(sid, np.arange(N), m, crashed=crashed, obe=obe, intensity=np.linspace(0, 1, N))
+            for info, lead in zip(infos.values(), (100, 40), strict=True):
+                store.put_distances(sid, info.name, np.arange(N), _losses(rng, episodes, lead))
+            grid.append({"model": "dave2", "track": "lake", "condition": condition, "direction": "normal", "laps": 1,
+                         "frames": N, "seconds": N / 12, "obes": sum(not c for *_, c in episodes),
+                         "crashes": sum(c for *_, c in episodes), "misbehaviours": len(episodes),
+                         "recording": f"recordings/dave2-lake-{condition}"})
+            store.mark_done(f"{STEP}/slow/sae/0.05/dave2-lake-{condition}", action="slow", kind="sae", monitor="SAE",
+                            epsilon=0.05, model="dave2", track="lake", condition=condition, direction="normal",
+                            frames=N, obes=0, crashes=0, open_misbehaviours=len(episodes), healing_frames=30,
+                            episodes=1, distance_m=900.0, open_frames=N, open_distance_m=1000.0, fps=12.0)
+        for key, seconds in (("time/simulations", 12.0), ("time/scoring", 3.0), ("cost/train/SAE", 5.0),
+                             ("cost/score/SAE", 1.0), ("cost/train/VAE", 6.0)):
+            store.add_seconds(key, seconds)
+        config = {"models": ["dave2"], "tracks": ["lake"], "conditions": list(RUNS), "laps": 1,
+                  "max_seconds": None, "quick": True}
+        compute_results(store, out, infos, Labelling(), models=["dave2"], seed=0, grid=pd.DataFrame(grid),
+                        config=config)
+    return out
+
+
+def _run_report(study: Path, *args: str):
+    return CliRunner().invoke(main, ["report", str(study), *args])
+
+
+def test_stored_results_hold_the_rows_the_report_needs(study):
+    with ResultsStore(study / "results.sqlite") as store:
+        results = store.results()
+    assert {r["scope"] for r in results["rows"]} == {"dave2", "total"}
+    per_condition = pd.DataFrame(results["per_condition"])
+    assert set(per_condition["condition"]) == {"fog", "snow"} and set(per_condition["monitor"]) == {"SAE", "VAE"}
+    types = pd.DataFrame(results["obe_vs_crash"]).set_index(["monitor", "type"])
+    assert types.loc[("SAE", "crash"), "episodes"] == 2 and types.loc[("SAE", "OBE"), "episodes"] == 2
+    assert results["closed_loop"][0]["total"]["prevented"] == pytest.approx(1.0)
+    for name in ("table1", "rq2", "k_sweep", "per_condition", "obe_vs_crash", "curves"):
+        assert (study / "report" / f"{name}.csv").is_file()
+    assert set(pd.read_csv(study / "scores" / "sae.csv").columns) == {"run", "frame", "misbehaviour", "loss"}
+
+
+def _markdown_tables(text: str) -> list[list[str]]:
+    """The header cells of every table of a Markdown text."""
+    heads, previous = [], ""
+    for line in text.splitlines():
+        if line.startswith("|") and not previous.startswith("|"):
+            heads.append([c.strip() for c in line.strip()[1:-1].split("|")])
+        previous = line
+    return heads
+
+
+class _Page(HTMLParser):
+    """Table headers, images and text of a rendered page."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.heads: list[list[str]] = []
+        self.images: list[str] = []
+        self.text: list[str] = []
+        self._in_th = False
+
+    def handle_starttag(self, tag, attrs):
+        if tag == "thead":
+            self.heads.append([])
+        elif tag == "th":
+            self._in_th = True
+            self.heads[-1].append("")
+        elif tag == "img":
+            self.images.append(dict(attrs)["src"])
+
+    def handle_endtag(self, tag):
+        if tag == "th":
+            self._in_th = False
+
+    def handle_data(self, data):
+        self.text.append(data)
+        if self._in_th:
+            self.heads[-1][-1] += data
+
+
+def _browser() -> str | None:
+    return next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
+
+
+def _rendered_dom(page: Path) -> str:
+    """The page's DOM after a headless browser rendered it, or the file itself (with a warning) without one."""
+    browser = _browser()
+    if browser is None:
+        warnings.warn("no headless browser (chromium) on PATH: the HTML report is checked with html.parser only",
+                      stacklevel=2)
+        return page.read_text()
+    done = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--dump-dom", page.as_uri()],
+                          capture_output=True, text=True, timeout=120, check=True)
+    print(f"HTML report rendered by {browser}")
+    return done.stdout
+
+
+def test_report_renders_html_with_every_table_plot_and_interval_of_the_markdown(study):
+    result = _run_report(study)
+    assert result.exit_code == 0, result.output
+    md, page = study / "report" / "report.md", study / "report" / "report.html"
+    text = md.read_text()
+    for heading in ("## Table 1", "## RQ1 per condition: strict AUC-PRC", "## RQ1 by misbehaviour type",
+                    "## RQ2", "## Cost per monitor", "## Closed loop", "## Why the protocols differ",
+                    "## Agreement with the paper", "| fog |", "| snow |"):
+        assert heading in text
+    images = re.findall(r"^!\[[^\]]*\]\(([^)]+)\)$", text, flags=re.M)
+    assert {"per_condition.png", "obe_vs_crash.png", "curves.png", "rq2.png", "closed_loop.png"} <= set(images)
+    for name in images:
+        assert (study / "report" / name).is_file() and (study / "report" / name).with_suffix(".svg").is_file()
+    from PIL import Image
+
+    assert Image.open(study / "report" / "curves.png").info["dpi"][0] == pytest.approx(150, abs=1)
+    assert "chance" in (study / "report" / "curves.svg").read_text()
+
+    dom = _Page()
+    dom.feed(_rendered_dom(page))
+    assert dom.heads == _markdown_tables(text)  # every table of the Markdown, in order, with its columns
+    assert len(dom.images) == len(images)  # every plot, embedded
+    for src in dom.images:
+        assert src.startswith("data:image/svg+xml;base64,") and b"<svg" in base64.b64decode(src.split(",", 1)[1])
+    shown = "".join(dom.text)
+    assert len(CI.findall(shown)) == len(CI.findall(text)) > 0  # the confidence intervals
+    assert "src=\"http" not in page.read_text() and "href=\"http" not in page.read_text()  # self-contained
+
+
+def test_report_does_not_recompute_nor_load_monitors(study):
+    """`selforacle report --format md` in a fresh interpreter: the metric code, the monitors, torch and the study are
+    never imported, the stored rows stay as they were, and only report.md is rewritten."""
+    page = study / "report" / "report.html"
+    page.unlink(missing_ok=True)
+    with ResultsStore(study / "results.sqlite") as store:
+        before, stored = store.metrics(), store.step_info("report/results")
+    code = ("import sys; from selforacle.cli import main\n"
+            "try:\n    main(['report', sys.argv[1], '--format', 'md'])\nexcept SystemExit as e:\n    assert not e.code\n"
+            "bad = [m for m in ('selforacle.study', 'selforacle.monitors', 'torch', "
+            "'selforacle.evaluation.metrics', 'selforacle.evaluation.study_results') if m in sys.modules]\n"
+            "print('IMPORTED', bad)")
+    done = subprocess.run([sys.executable, "-c", code, str(study)], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert "IMPORTED []" in done.stdout
+    assert (study / "report" / "report.md").is_file() and not page.exists()
+    with ResultsStore(study / "results.sqlite") as store:
+        pd.testing.assert_frame_equal(store.metrics(), before)
+        assert json.dumps(store.step_info("report/results"), sort_keys=True) == json.dumps(stored, sort_keys=True)
+
+
+def test_report_refuses_bad_formats_and_folders_without_results_in_one_line(study, tmp_path):
+    bad = _run_report(study, "--format", "pdf")
+    assert bad.exit_code == 2 and "html, md" in bad.output
+    ResultsStore(tmp_path / "old" / "results.sqlite").close()  # a study folder without stored results
+    result = _run_report(tmp_path / "old")
+    assert result.exit_code == 2 and "run `selforacle study --out" in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    assert _run_report(tmp_path / "nothing").exit_code == 2
