@@ -114,13 +114,17 @@ def grouped_bars(table: pd.DataFrame, group: str, value: str, path: Path, *, tit
     groups = list(dict.fromkeys(table[group]))
     monitors = list(dict.fromkeys(table["monitor"]))
     width = 0.8 / max(1, len(monitors))
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(groups) * max(1, len(monitors)) * 0.35 + 3), 4))
+    fig, ax = plt.subplots(figsize=(min(14.0, max(6.0, 0.18 * len(groups) * len(monitors) + 3)), 4))
     x = np.arange(len(groups))
+    defined = np.zeros(len(groups), dtype=bool)
     for i, name in enumerate(monitors):
         rows = table[table["monitor"] == name].set_index(group)
-        vals = [float(rows[value].get(g)) if g in rows.index and rows[value].get(g) is not None else np.nan
-                for g in groups]
+        vals = np.array([pd.to_numeric(rows[value].get(g), errors="coerce") if g in rows.index else np.nan
+                         for g in groups], dtype=np.float64)
+        defined |= np.isfinite(vals)
         ax.bar(x + (i - (len(monitors) - 1) / 2) * width, vals, width, label=name)
+    for j in np.flatnonzero(~defined):
+        ax.text(x[j], 0.02, "n.a.", ha="center", va="bottom", fontsize=8, color="grey")
     if chance is not None:
         level = table.groupby(group, sort=False)[chance].first()
         for j, g in enumerate(groups):
