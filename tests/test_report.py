@@ -17,6 +17,8 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
+from hypothesis import given
+from hypothesis import strategies as st
 
 from selforacle.cli import main
 from selforacle.evaluation.closed_loop_results import STEP
@@ -204,3 +206,19 @@ def test_report_refuses_bad_formats_and_folders_without_results_in_one_line(stud
     assert result.exit_code == 2 and "run `selforacle study --out" in result.output
     assert len(result.output.strip().splitlines()) == 1
     assert _run_report(tmp_path / "nothing").exit_code == 2
+
+
+@given(st.text())
+def test_inline_markup_leaves_no_markup_of_the_text_unescaped(text):
+    from selforacle.report.html import inline
+
+    assert "<" not in re.sub(r"</?(strong|code|em)>", "", str(inline(text)))
+
+
+def test_markdown_blocks_of_the_report_subset():
+    from selforacle.report.html import parse_markdown
+
+    blocks = parse_markdown("# T\n\nsome *x*\nmore\n\n| a | b |\n|---|---|\n| 1 | **2** |\n\n![p](p.png)\n\n- one\n- two\n")
+    assert [b.kind for b in blocks] == ["heading", "paragraph", "table", "figure", "list"]
+    assert blocks[1].text == "some *x* more" and blocks[2].head == ["a", "b"] and blocks[2].rows == [["1", "**2**"]]
+    assert blocks[3].src == "p.png" and blocks[4].items == ["one", "two"]

@@ -17,6 +17,7 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 
 IMAGE = re.compile(r"^!\[(?P<alt>[^\]]*)\]\((?P<src>[^)]+)\)$")
+NUMERIC = re.compile(r"^(n\.a\.|n/a|[-+]?[\d,]*\.?\d+(e[-+]?\d+)?%?( \[[^\]]*\])?|\d+/\d+)$")
 INLINE = re.compile(r"\*\*(?P<strong>[^*]+)\*\*|`(?P<code>[^`]+)`|\*(?P<em>[^*\s][^*]*)\*")
 
 
@@ -45,6 +46,11 @@ def inline(text: str) -> Markup:
         pos = m.end()
     out.append(html.escape(text[pos:]))
     return Markup("".join(out))
+
+
+def numeric(cell: str) -> bool:
+    """Whether a table cell is a number (a count, a rate, an AUC with its interval, n.a.): right-aligned."""
+    return bool(NUMERIC.match(cell.strip()))
 
 
 def _cells(line: str) -> list[str]:
@@ -117,6 +123,7 @@ def render_html(markdown: str, report_dir: Path) -> str:
     """The HTML page of a Markdown report whose figures lie in `report_dir`."""
     env = Environment(loader=PackageLoader("selforacle.report", "templates"), autoescape=select_autoescape())
     env.filters["inline"] = inline
+    env.tests["numeric"] = numeric
     blocks = parse_markdown(markdown)
     for b in blocks:
         if b.kind == "figure":
