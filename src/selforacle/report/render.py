@@ -31,8 +31,9 @@ def render_report(out: str | os.PathLike, formats: Sequence[str] = tuple(FORMATS
     with ResultsStore(database) as store:
         results = store.results()
         if results is None:
-            raise DataError(f"{out}: no stored results to report; run `selforacle study --out {out}` first "
-                            "(it resumes a finished study and stores them)")
+            raise DataError(f"{out}: no stored results to report (a study folder from before they were stored, or "
+                            f"not evaluated yet); run `selforacle study --out {out}` first, with the study's own "
+                            "options: it resumes the study and stores them")
         report_dir = out / "report"
         report_dir.mkdir(parents=True, exist_ok=True)
         text = render_markdown(results, store, report_dir)
