@@ -1,5 +1,6 @@
 """The layout reads as the pipeline: no import circles between modules or packages, and nothing below the study
-imports from it (issue 16). Function-level imports count: a lazy import is still a dependency."""
+imports from it (issue 16). Function-level imports count (a lazy import is still a dependency); type-only imports
+under `if TYPE_CHECKING:` do not."""
 
 from __future__ import annotations
 
@@ -9,6 +10,19 @@ from pathlib import Path
 import selforacle
 
 ROOT = Path(selforacle.__file__).parent
+
+
+def runtime_nodes(tree: ast.AST):
+    """Every node except those under `if TYPE_CHECKING:` (type-only imports run nothing)."""
+    stack = [tree]
+    while stack:
+        node = stack.pop()
+        yield node
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, ast.If) and getattr(child.test, "id", getattr(child.test, "attr", None)) == "TYPE_CHECKING":
+                stack.extend(child.orelse)
+                continue
+            stack.append(child)
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -21,9 +35,11 @@ def import_graph() -> dict[str, set[str]]:
         modules[".".join(parts[:-1] if parts[-1] == "__init__" else parts)] = path
     graph: dict[str, set[str]] = {m: set() for m in modules}
     for name, path in modules.items():
-        for node in ast.walk(ast.parse(path.read_text())):
+        for node in runtime_nodes(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and node.module:
-                targets = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+                # `from pkg import module` depends on that module, not on everything pkg/__init__ re-exports
+                submodules = [f"{node.module}.{a.name}" for a in node.names if f"{node.module}.{a.name}" in modules]
+                targets = submodules if len(submodules) == len(node.names) else [node.module, *submodules]
             elif isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             else:

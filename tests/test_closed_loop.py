@@ -7,8 +7,7 @@ import pytest
 
 import selforacle.study.grid as grid
 from selforacle.data.recordings import frame_rate, read_log
-from selforacle.evaluation.closed_loop_report import summarise
-from selforacle.evaluation.closed_loop_results import results
+from selforacle.evaluation.closed_loop_results import results, summarise
 from selforacle.evaluation.store import ResultsStore
 from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, run_study
