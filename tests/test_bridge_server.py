@@ -138,7 +138,7 @@ def test_embedded_simulator_drives_through_the_server_and_the_recording_evaluate
     for source in (scores, record / "driving_log.csv"):  # rescored, and the live loss column as recorded
         out = tmp_path / f"{source.stem}.json"
         res = runner.invoke(main, ["evaluate", str(source), "--epsilon", "0.05", "--monitor", str(models[1]),
-                                   "--window", "10", "--reaction", "10", "--healing", "10", "--json", str(out)])
+                                   "--window", "10", "--reaction", "10", "--healing", "10", "--out", str(out)])
         assert res.exit_code == 0, res.output
         metrics = json.loads(out.read_text())
         assert metrics["normal_windows"] + metrics["anomalous_windows"] > 0

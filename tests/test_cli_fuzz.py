@@ -65,8 +65,8 @@ def test_threshold_and_evaluate_never_crash(content: bytes) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         src = Path(tmp) / "in.csv"
         src.write_bytes(content)
-        _check(["threshold", str(src), "--epsilon", "0.05", "--json", str(Path(tmp) / "t.json")], [src])
-        _check(["evaluate", str(src), "--threshold", "0.1", "--json", str(Path(tmp) / "m.json"),
+        _check(["threshold", str(src), "--epsilon", "0.05", "--out", str(Path(tmp) / "t.json")], [src])
+        _check(["evaluate", str(src), "--threshold", "0.1", "--out", str(Path(tmp) / "m.json"),
                 "--windows", str(Path(tmp) / "w.csv")], [src])
 
 

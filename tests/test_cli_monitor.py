@@ -45,7 +45,7 @@ def test_threshold_command(tmp_path):
     csv = tmp_path / "losses.csv"
     pd.DataFrame({"err": losses}).to_csv(csv, index=False)
     out = tmp_path / "t.json"
-    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.01", "--column", "err", "--json", str(out)])
+    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.01", "--column", "err", "--out", str(out)])
     assert result.exit_code == 0, result.output
     data = json.loads(out.read_text())
     assert set(data) == {"shape", "scale", "threshold", "epsilon"}
@@ -60,7 +60,7 @@ def test_threshold_bad_input_exits_2_and_writes_nothing(tmp_path, content, extra
     csv = tmp_path / "losses.csv"
     csv.write_text(content)
     out = tmp_path / "t.json"
-    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.05", "--json", str(out), *extra])
+    result = CliRunner().invoke(main, ["threshold", str(csv), "--epsilon", "0.05", "--out", str(out), *extra])
     assert result.exit_code == 2
     assert result.output.strip().count("\n") == 0  # one clear line
     assert not out.exists()

@@ -47,7 +47,7 @@ def scores_csv(tmp_path):
 
 def test_evaluate_writes_exact_keys_and_matches_the_api(scores_csv, tmp_path):
     out, win = tmp_path / "m.json", tmp_path / "w.csv"
-    res = run(str(scores_csv), "--threshold", "1.0", "--json", str(out), "--windows", str(win))
+    res = run(str(scores_csv), "--threshold", "1.0", "--out", str(out), "--windows", str(win))
     assert res.exit_code == 0, res.output
     got = json.loads(out.read_text())
     assert list(got) == KEYS + EXTRA and list(METRIC_KEYS) == KEYS
@@ -68,7 +68,7 @@ def test_evaluate_writes_exact_keys_and_matches_the_api(scores_csv, tmp_path):
 def test_parameters_change_the_labelling(scores_csv, tmp_path):
     out = tmp_path / "m.json"
     assert run(str(scores_csv), "--threshold", "1", "--window", "10", "--reaction", "20", "--healing", "5",
-               "--filter-k", "3", "--json", str(out)).exit_code == 0
+               "--filter-k", "3", "--out", str(out)).exit_code == 0
     got = json.loads(out.read_text())
     want, _ = evaluate_scores(scores_frame(), 1.0, window=10, reaction=20, healing=5, filter_k=3)
     assert metric_part(got) == want and got["normal_windows"] > 5
@@ -78,7 +78,7 @@ def test_null_metrics_are_json_null(tmp_path):
     path = tmp_path / "s.csv"
     path.write_text("frame,misbehaviour,loss\n" + "".join(f"{i},0,0.5\n" for i in range(200)))
     out = tmp_path / "m.json"
-    assert run(str(path), "--threshold", "1", "--json", str(out)).exit_code == 0
+    assert run(str(path), "--threshold", "1", "--out", str(out)).exit_code == 0
     text = out.read_text()
     got = json.loads(text)
     assert got["tpr"] is None and got["auc_roc"] is None and got["precision"] is None and got["f1"] is None
@@ -104,7 +104,7 @@ def test_malformed_input_exits_2_with_one_clear_line(tmp_path, body, needle):
     path = tmp_path / "bad.csv"
     path.write_text(body)
     out = tmp_path / "m.json"
-    res = run(str(path), "--threshold", "1", "--json", str(out))
+    res = run(str(path), "--threshold", "1", "--out", str(out))
     assert res.exit_code == 2
     assert needle in res.output and "Traceback" not in res.output
     assert len(res.output.strip().splitlines()) == 1
@@ -113,13 +113,13 @@ def test_malformed_input_exits_2_with_one_clear_line(tmp_path, body, needle):
 
 def test_usage_errors_exit_2(scores_csv, tmp_path):
     out = str(tmp_path / "m.json")
-    assert run(str(scores_csv), "--json", out).exit_code == 2  # no threshold
-    assert run(str(scores_csv), "--threshold", "1", "--epsilon", "0.05", "--json", out).exit_code == 2
-    assert run(str(scores_csv), "--epsilon", "0.05", "--json", out).exit_code == 2  # no monitor
-    assert run(str(scores_csv), "--threshold", "nan", "--json", out).exit_code == 2
-    assert run(str(scores_csv), "--threshold", "1", "--window", "0", "--json", out).exit_code == 2
-    assert run(str(tmp_path / "missing.csv"), "--threshold", "1", "--json", out).exit_code == 2
-    assert run(str(scores_csv), "--threshold", "1").exit_code == 2  # --json is required
+    assert run(str(scores_csv), "--out", out).exit_code == 2  # no threshold
+    assert run(str(scores_csv), "--threshold", "1", "--epsilon", "0.05", "--out", out).exit_code == 2
+    assert run(str(scores_csv), "--epsilon", "0.05", "--out", out).exit_code == 2  # no monitor
+    assert run(str(scores_csv), "--threshold", "nan", "--out", out).exit_code == 2
+    assert run(str(scores_csv), "--threshold", "1", "--window", "0", "--out", out).exit_code == 2
+    assert run(str(tmp_path / "missing.csv"), "--threshold", "1", "--out", out).exit_code == 2
+    assert run(str(scores_csv), "--threshold", "1").exit_code == 2  # --out (or --json) is required
 
 
 class FakeMonitor:
@@ -135,13 +135,13 @@ def test_epsilon_and_monitor_with_a_fake_monitor(scores_csv, tmp_path, monkeypat
     seen = []
     monkeypatch.setattr(selforacle.monitors, "load_monitor", lambda path: seen.append(path) or FakeMonitor())
     out, ref = tmp_path / "m.json", tmp_path / "r.json"
-    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", "mon.pt", "--json", str(out))
+    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", "mon.pt", "--out", str(out))
     assert res.exit_code == 0, res.output
     assert seen == ["mon.pt"] and "theta=0.5 k=4" in res.output
-    assert run(str(scores_csv), "--threshold", "0.5", "--filter-k", "4", "--json", str(ref)).exit_code == 0
+    assert run(str(scores_csv), "--threshold", "0.5", "--filter-k", "4", "--out", str(ref)).exit_code == 0
     assert out.read_text() == ref.read_text()
     # --filter-k given explicitly wins over the monitor's
-    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", "mon.pt", "--filter-k", "2", "--json", str(out))
+    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", "mon.pt", "--filter-k", "2", "--out", str(out))
     assert res.exit_code == 0 and "k=2" in res.output
 
 
@@ -164,13 +164,13 @@ def test_epsilon_and_monitor_with_a_real_monitor(scores_csv, tmp_path):
     mon = load_monitor(path)
     theta, k = mon.threshold(0.05), mon.filter_k_
     out, ref = tmp_path / "m.json", tmp_path / "r.json"
-    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(path), "--json", str(out))
+    res = run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(path), "--out", str(out))
     assert res.exit_code == 0, res.output
-    assert run(str(scores_csv), "--threshold", repr(theta), "--filter-k", str(k), "--json", str(ref)).exit_code == 0
+    assert run(str(scores_csv), "--threshold", repr(theta), "--filter-k", str(k), "--out", str(ref)).exit_code == 0
     assert json.loads(out.read_text()) == json.loads(ref.read_text())
     bad = tmp_path / "not-a-monitor.pt"
     bad.write_bytes(b"junk")
-    assert run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(bad), "--json", str(out)).exit_code == 2
+    assert run(str(scores_csv), "--epsilon", "0.05", "--monitor", str(bad), "--out", str(out)).exit_code == 2
 
 
 def test_root_help_lists_the_commands():
@@ -207,7 +207,7 @@ def test_monitor_score_output_feeds_evaluate(tmp_path):
     assert res.exit_code == 0, res.output
     out = tmp_path / "m.json"
     res = run(str(scores), "--epsilon", "0.05", "--monitor", str(monitor_file), "--window", "10", "--reaction",
-              "10", "--healing", "10", "--json", str(out))
+              "10", "--healing", "10", "--out", str(out))
     assert res.exit_code == 0, res.output
     got = json.loads(out.read_text())
     assert list(got) == KEYS + EXTRA
@@ -230,12 +230,12 @@ def test_protocols_paper_and_nominal(scores_csv, tmp_path):
     nominal_frame().to_csv(nominal_csv, index=False)
     out, win = tmp_path / "m.json", tmp_path / "w.csv"
     # the nominal protocol without nominal runs: exit 2, nothing written
-    res = run(str(scores_csv), "--threshold", "1", "--protocol", "nominal", "--json", str(out))
+    res = run(str(scores_csv), "--threshold", "1", "--protocol", "nominal", "--out", str(out))
     assert res.exit_code == 2 and "--nominal" in res.output and not out.exists()
     unexpected, nominal = label_scores(scores_frame()), label_scores(nominal_frame())
     for protocol in ("strict", "paper", "nominal"):
         res = run(str(scores_csv), "--threshold", "1", "--protocol", protocol, "--nominal", str(nominal_csv),
-                  "--json", str(out), "--windows", str(win))
+                  "--out", str(out), "--windows", str(win))
         assert res.exit_code == 0, res.output
         got = json.loads(out.read_text())
         want = protocol_metrics(protocol, protocol_table(protocol, unexpected, nominal), 1.0)

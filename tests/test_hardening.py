@@ -88,18 +88,18 @@ def test_train_out_into_the_recording_is_refused(rec):
 def test_evaluate_and_threshold_never_overwrite_their_input(tmp_path):
     s = scores_csv(tmp_path / "s.csv")
     before = digest(s)
-    assert_refused(run("evaluate", s, "--threshold", "0.1", "--json", s), "--json", "SCORES_CSV")
-    assert_refused(run("threshold", s, "--epsilon", "0.05", "--json", s), "--json", "LOSSES_CSV")
+    assert_refused(run("evaluate", s, "--threshold", "0.1", "--out", s), "--out", "SCORES_CSV")
+    assert_refused(run("threshold", s, "--epsilon", "0.05", "--out", s), "--out", "LOSSES_CSV")
     same = tmp_path / "same.out"
-    assert_refused(run("evaluate", s, "--threshold", "0.1", "--json", same, "--windows", same),
-                   "--windows", "--json")
+    assert_refused(run("evaluate", s, "--threshold", "0.1", "--out", same, "--windows", same),
+                   "--windows", "--out")
     assert digest(s) == before and not same.exists()
 
 
 def test_a_symlinked_output_to_an_input_is_refused(tmp_path):
     s = scores_csv(tmp_path / "s.csv")
     (tmp_path / "link.json").symlink_to(s)
-    assert_refused(run("threshold", s, "--epsilon", "0.05", "--json", tmp_path / "link.json"), "LOSSES_CSV")
+    assert_refused(run("threshold", s, "--epsilon", "0.05", "--out", tmp_path / "link.json"), "LOSSES_CSV")
 
 
 # -- 2. unwritable outputs are found before any work -----------------------------------------------------------
@@ -114,7 +114,7 @@ def test_an_output_under_a_file_is_refused_before_training(rec, tmp_path):
 def test_a_legal_long_name_is_written(tmp_path):
     s = scores_csv(tmp_path / "s.csv")
     out = tmp_path / ("t" * 240 + ".json")
-    result = run("threshold", s, "--epsilon", "0.05", "--column", "loss", "--json", out)
+    result = run("threshold", s, "--epsilon", "0.05", "--column", "loss", "--out", out)
     assert result.exit_code == 0, result.output
     assert json.loads(out.read_text())["epsilon"] == 0.05
     assert len(temp_prefix(out.name)) < 70
@@ -122,7 +122,7 @@ def test_a_legal_long_name_is_written(tmp_path):
 
 def test_too_long_names_and_paths_are_one_line(tmp_path, monitor_file):
     s = scores_csv(tmp_path / "s.csv")
-    assert_refused(run("threshold", s, "--epsilon", "0.05", "--json", tmp_path / ("n" * 300)), "too long")
+    assert_refused(run("threshold", s, "--epsilon", "0.05", "--out", tmp_path / ("n" * 300)), "too long")
     deep = tmp_path.joinpath(*["d" * 200] * 30)
     assert_refused(run("monitor", "score", "--monitor", monitor_file, "--data", deep, "--out", tmp_path / "o.csv"),
                    "not found")
@@ -268,13 +268,13 @@ def test_threshold_edge_cases(tmp_path):
     csv = tmp_path / "l.csv"
     out = tmp_path / "t.json"
     pd.DataFrame({"loss": np.random.default_rng(1).gamma(3, 0.1, 50)}).to_csv(csv, index=False)
-    assert_refused(run("threshold", csv, "--epsilon", "1e-17", "--json", out), "l.csv", "epsilon")
+    assert_refused(run("threshold", csv, "--epsilon", "1e-17", "--out", out), "l.csv", "epsilon")
     csv.write_text("loss\n1.7e308\n1.6e308\n1.0e308\n")
-    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--json", out), "l.csv", "gamma")
+    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--out", out), "l.csv", "gamma")
     csv.write_bytes(bytes(range(256)) * 3)
-    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--json", out), "l.csv", "UTF-8")
+    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--out", out), "l.csv", "UTF-8")
     csv.write_text("loss,other\n0.1,1\n0.2\n")
-    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--json", out), "l.csv", "line 3")
+    assert_refused(run("threshold", csv, "--epsilon", "0.05", "--out", out), "l.csv", "line 3")
     assert not out.exists()
 
 
@@ -284,11 +284,11 @@ def test_threshold_and_evaluate_agree_on_unscored_cells(tmp_path):
     table.loc[[3, 7, 11], "loss"] = np.nan  # what `monitor score --skip-bad` writes: empty cells
     table.to_csv(s, index=False)
     assert ",," in s.read_text() or ",\n" in s.read_text()
-    result = run("threshold", s, "--epsilon", "0.05", "--json", tmp_path / "t.json")
+    result = run("threshold", s, "--epsilon", "0.05", "--out", tmp_path / "t.json")
     assert result.exit_code == 0, result.output
     assert "3 unscored" in result.output
     fit = json.loads((tmp_path / "t.json").read_text())
-    assert run("evaluate", s, "--threshold", str(fit["threshold"]), "--json", tmp_path / "m.json").exit_code == 0
+    assert run("evaluate", s, "--threshold", str(fit["threshold"]), "--out", tmp_path / "m.json").exit_code == 0
 
 
 # -- 6. short or odd recordings ---------------------------------------------------------------------------------

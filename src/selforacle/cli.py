@@ -49,5 +49,18 @@ class LazyGroup(click.Group):
 
 @click.group(cls=LazyGroup)
 @click.version_option(package_name="selforacle")
-def main() -> None:
-    """SelfOracle: predict misbehaviours of DNN-driven cars before they happen."""
+@click.option("--verbose", "-v", count=True, help="Also log debug lines on stderr (files written, models loaded).")
+@click.option("--quiet", "-q", count=True,
+              help="Log only warnings on stderr and draw no progress bars (-qq: errors only).")
+def main(verbose: int, quiet: int) -> None:
+    """SelfOracle: predict misbehaviours of DNN-driven cars before they happen.
+
+    Results go to stdout (with --json as one JSON document); notes, warnings and progress bars go to stderr.
+    """
+    from selforacle.logs import configure, verbosity
+
+    configure(verbosity(verbose, quiet))
+
+
+if __name__ == "__main__":
+    main()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import re
 import uuid
@@ -14,6 +15,7 @@ from typing import Any
 
 import pandas as pd
 
+log = logging.getLogger(__name__)
 #: Longest part of an output's name kept in its temporary name (longer names are cut and given a hash).
 TEMP_NAME_PART = 64
 #: What a temporary name adds to that part at most: ".", ".", pid (7 digits), "-", 6 random, ".tmp".
@@ -96,12 +98,19 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = 
 
 
 def atomic_write_text(path: str | os.PathLike, text: str) -> None:
+    """UTF-8 `text` written atomically (JSON, CSV, Markdown); a debug line names the file (`selforacle -v`)."""
     atomic_write_bytes(path, text.encode("utf-8"))
+    log.debug("wrote %s (%d characters)", path, len(text))
+
+
+def json_text(data: Any) -> str:
+    """The JSON SelfOracle writes and prints: indented, NaN refused (JSON has no NaN: use None for null)."""
+    return json.dumps(data, indent=2, allow_nan=False)
 
 
 def atomic_write_json(path: str | os.PathLike, data: Any) -> None:
-    """JSON with NaN refused (JSON has no NaN: use None for null)."""
-    atomic_write_text(path, json.dumps(data, indent=2, allow_nan=False) + "\n")
+    """`json_text(data)` written atomically."""
+    atomic_write_text(path, json_text(data) + "\n")
 
 
 def atomic_write_csv(path: str | os.PathLike, frame: pd.DataFrame) -> None:

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import functools
+import logging
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import click
 
-from selforacle.errors import SelfOracleError
+from selforacle.errors import SelfOracleError, UnknownIdError
 
 
 def exits_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
@@ -30,3 +31,80 @@ def exits_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
             sys.exit(2)
 
     return wrapper
+
+
+class Names(click.Choice):
+    """A choice among names read when first needed (the monitor registry with its plugins, the tracks, the
+    conditions), refused like the library's own checks: the valid names and a 'did you mean'."""
+
+    def __init__(self, names: Callable[[], Sequence[str]], what: str) -> None:
+        self._names = names
+        self.what = what
+        self.case_sensitive = True
+
+    @property
+    def choices(self) -> tuple[str, ...]:  # type: ignore[override]
+        return tuple(self._names())
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        if value in self.choices:
+            return value
+        self.fail(str(UnknownIdError(self.what, str(value), self.choices)), param, ctx)
+
+
+def monitor_kinds() -> Names:
+    """Monitor kinds: the registry's, plugins included (the registry is the only list)."""
+
+    def names() -> tuple[str, ...]:
+        from selforacle.monitors.registry import kinds
+
+        return kinds()
+
+    return Names(names, "monitor kind")
+
+
+def tracks() -> Names:
+    """Track names of the simulator."""
+
+    def names() -> tuple[str, ...]:
+        from selforacle.sim.tracks import TRACKS
+
+        return tuple(TRACKS)
+
+    return Names(names, "track")
+
+
+def conditions() -> Names:
+    """Condition names of the simulator (one of the paper's eight)."""
+
+    def names() -> tuple[str, ...]:
+        from selforacle.sim.conditions import CONDITIONS
+
+        return tuple(CONDITIONS)
+
+    return Names(names, "condition")
+
+
+#: `--json` of a command that prints its result: bare, JSON on stdout; `--json FILE` (the old spelling of
+#: `evaluate` and `threshold`) writes FILE, deprecated for `--out FILE`.
+PRINT = "-"
+
+
+def json_or_file_option(what: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """`--json [FILE]` for commands whose `--json FILE` wrote a file before `--out` did (kept for one release)."""
+    return click.option("--json", "json_arg", is_flag=False, flag_value=PRINT, default=None, metavar="[FILE]",
+                        help=f"Print {what} as JSON on stdout (only the JSON goes to stdout). "
+                             "--json FILE is the deprecated spelling of --out FILE.")
+
+
+def json_destination(json_arg: str | None, out: str | None) -> tuple[str | None, str, bool]:
+    """(file to write or None, the option naming it, whether to print JSON) from `--json [FILE]` and `--out FILE`.
+
+    `--json FILE` warns once on stderr and counts as `--out FILE`; with `--out` too it is a usage error.
+    """
+    if json_arg is None or json_arg == PRINT:
+        return out, "--out", json_arg == PRINT
+    if out is not None:
+        raise click.UsageError("give --out FILE (--json FILE is its deprecated spelling), not both")
+    logging.getLogger(__name__).warning("--json FILE is deprecated, use --out FILE")
+    return json_arg, "--json", False

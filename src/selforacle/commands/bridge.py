@@ -50,7 +50,7 @@ def _stop_on_sigterm() -> None:
               help="self-healing action while the oracle's alarm episode lasts")
 @click.option("--max-laps", type=click.IntRange(min=1), default=None, help="sent to the modified simulator")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads")
-@click.option("--quiet", is_flag=True, help="log only warnings")
+@click.option("--quiet", is_flag=True, help="log only warnings (as the global `selforacle -q`)")
 @exits_cleanly
 def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port: int, record: str | None,
           speed_limit: float, healing: str, max_laps: int | None, threads: int, quiet: bool) -> None:
@@ -58,8 +58,9 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
     if healing != "none" and monitor_file is None:
         raise click.UsageError("--healing needs --monitor")
     check_outputs({}, inputs={"--monitor": monitor_file, "--agent": agent}, folders={"--record": record})
-    logging.basicConfig(level=logging.WARNING if quiet else logging.INFO, stream=sys.stderr,
-                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from selforacle.logs import LOGGER_NAME, QUIET, configure
+
+    configure(QUIET if quiet else logging.getLogger(LOGGER_NAME).level, timestamps=True)  # a server's log
     for noisy in ("socketio", "engineio"):  # they log every packet at INFO
         logging.getLogger(noisy).setLevel(logging.WARNING)
     from selforacle.bridge.server import build_bridge, serve

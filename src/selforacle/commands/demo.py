@@ -11,7 +11,8 @@ from selforacle.outputs import check_outputs
 @click.command()
 @click.option("--out", default="demo-out", show_default=True, type=click.Path(file_okay=False),
               help="Folder for the demo's outputs (rerun to resume).")
-@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
+              help="Local worker processes for the simulations.")
 @click.option("--monitor-only", is_flag=True,
               help="Only the monitor demo on synthetic frames (under a minute): an SAE watching night fall.")
 @exits_cleanly
@@ -33,6 +34,5 @@ def demo(out: str, workers: int, monitor_only: bool) -> None:
 
     from selforacle.study import StudyConfig, run_study
 
-    report = run_study(StudyConfig.quick_config(Path(out), workers=workers),
-                       log=lambda text: click.echo(text, err=True))
+    report = run_study(StudyConfig.quick_config(Path(out), workers=workers))
     click.echo(f"report: {report}")

@@ -7,14 +7,17 @@ line on stderr and exit status 2. Heavy imports stay inside the command bodies.
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly
+from selforacle.commands import exits_cleanly, json_destination, json_or_file_option
 from selforacle.monitors.registry import study_kinds
 from selforacle.outputs import check_outputs
+
+log = logging.getLogger(__name__)
 
 #: Columns of the `--windows` CSV, in order.
 WINDOW_CSV_COLUMNS: tuple[str, ...] = (
@@ -58,7 +61,8 @@ def resolve_threshold(
               help="Healing period in frames (h) after a misbehaviour, never labelled.")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None,
               help="Moving-average length of the filtered score (default: the monitor's, else 1).")
-@click.option("--json", "json_out", required=True, type=click.Path(dir_okay=False), help="Metrics JSON to write.")
+@click.option("--out", "out", type=click.Path(dir_okay=False), default=None, help="Metrics JSON file to write.")
+@json_or_file_option("the metrics")
 @click.option("--windows", "windows_out", type=click.Path(dir_okay=False), default=None,
               help="Also write every window (run, kind, frames, score, alarm, counted as) to this CSV.")
 @click.option("--protocol", type=click.Choice(["strict", "paper", "nominal"]), default="strict", show_default=True,
@@ -67,9 +71,12 @@ def resolve_threshold(
 @click.option("--nominal", "nominal_csv", type=click.Path(dir_okay=False), default=None,
               help="SCORES.csv of the same model's nominal runs: enables the nominal protocol.")
 @exits_cleanly
-def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, healing, filter_k, json_out,
+def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, healing, filter_k, out, json_arg,
              windows_out, protocol, nominal_csv) -> None:
-    """Label SCORES.csv (run, frame, misbehaviour, loss) into windows and compute TP/FP/TN/FN, rates and AUCs."""
+    """Label SCORES.csv (run, frame, misbehaviour, loss) into windows and compute TP/FP/TN/FN, rates and AUCs.
+
+    The metrics go to --out FILE and/or, with --json, to stdout.
+    """
     from selforacle.evaluation.labelling import label_scores
     from selforacle.evaluation.metrics import annotate
     from selforacle.evaluation.protocols import (
@@ -80,11 +87,14 @@ def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, hea
         protocol_table,
     )
     from selforacle.evaluation.scores_io import read_scores
-    from selforacle.fileio import atomic_write_csv, atomic_write_json
+    from selforacle.fileio import atomic_write_csv, atomic_write_json, json_text
 
     if protocol == "nominal" and nominal_csv is None:
         raise click.UsageError("--protocol nominal needs --nominal SCORES.csv (the nominal runs)")
-    check_outputs({"--json": json_out, "--windows": windows_out},
+    json_out, json_name, print_json = json_destination(json_arg, out)
+    if json_out is None and not print_json:
+        raise click.UsageError("give --out FILE for the metrics (or --json to print them)")
+    check_outputs({json_name: json_out, "--windows": windows_out},
                   inputs={"SCORES_CSV": scores_csv, "--monitor": monitor_file})
     theta, k = resolve_threshold(threshold, epsilon, monitor_file, filter_k)
     params = {"window": window, "reaction": reaction, "healing": healing, "filter_k": k}
@@ -101,13 +111,17 @@ def evaluate(scores_csv, threshold, epsilon, monitor_file, window, reaction, hea
         windows = annotate(chosen, theta, protocol_previous(protocol, chosen))
         table = windows.assign(alarm=windows["alarm"].astype(int))[list(WINDOW_CSV_COLUMNS)]
         atomic_write_csv(windows_out, table)
-    atomic_write_json(json_out, metrics)
+    if json_out is not None:
+        atomic_write_json(json_out, metrics)
+    say = log.info if print_json else click.echo  # with --json, stdout holds the JSON alone
+    if print_json:
+        click.echo(json_text(metrics))
     rate = ", ".join(f"{key}={_fmt(metrics[key])}" for key in ("tpr", "fpr", "f1", "auc_roc", "auc_prc"))
-    click.echo(f"{protocol} protocol, theta={theta:.6g} k={k}: {metrics['anomalous_windows']} anomalous / "
-               f"{metrics['normal_windows']} normal windows; TP={metrics['tp']} FP={metrics['fp']} TN={metrics['tn']} "
-               f"FN={metrics['fn']}; {rate}; wrote {json_out}")
+    say(f"{protocol} protocol, theta={theta:.6g} k={k}: {metrics['anomalous_windows']} anomalous / "
+        f"{metrics['normal_windows']} normal windows; TP={metrics['tp']} FP={metrics['fp']} TN={metrics['tn']} "
+        f"FN={metrics['fn']}; {rate}" + (f"; wrote {json_out}" if json_out is not None else ""))
     if nominal is None:
-        click.echo("nominal protocol unavailable: give --nominal SCORES.csv with the nominal runs")
+        say("nominal protocol unavailable: give --nominal SCORES.csv with the nominal runs")
 
 
 def _fmt(value: float | None) -> str:
@@ -121,7 +135,8 @@ def _fmt(value: float | None) -> str:
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
 @click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
 @click.option("--monitors", default=None,
-              help=f"Monitor kinds, comma-separated (default: {','.join(study_kinds())}).")
+              help=f"Monitor kinds, comma-separated: the registry's (`selforacle monitor kinds`), the white-box "
+                   f"study kinds, <kind>-trend and combo (default: {','.join(study_kinds())}).")
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="torchvision VGG19 ImageNet state dict for DeepRoad.")
 @click.option("--deeproad-standin", default=None, help="Run DeepRoad with a documented stand-in (labelled as such).")
@@ -133,7 +148,7 @@ def _fmt(value: float | None) -> str:
 @click.option("--address", default=None,
               help="Ray cluster address for --executor ray ('auto', 'ray://HOST:10001'; default: a local Ray).")
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulations and the training.")
 @click.option("--healing", "healing_action", type=click.Choice(["slow", "stop"]), default=None,
               help="Closed loop: drive every run again with the oracle and this healing policy in the loop "
                    "(may run as a second invocation on a finished study folder).")
@@ -173,7 +188,7 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
     check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
-    report = run_study(config, log=lambda text: click.echo(text, err=True))
+    report = run_study(config)
     click.echo(f"report: {report}")
 
 

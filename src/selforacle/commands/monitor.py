@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly
+from selforacle.commands import exits_cleanly, json_destination, json_or_file_option, monitor_kinds
 from selforacle.errors import DataError
-from selforacle.monitors.registry import kinds
+from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs, existing_folders
 
+log = logging.getLogger(__name__)
 EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
-WHITE_BOX = ("mcdropout", "ensemble", "attention")
 
 
 DATA_HELP = "Recording folder(s); several may follow one --data, or repeat --data."
@@ -26,15 +27,16 @@ def monitor() -> None:
 
 
 @monitor.command()
-@click.option("--kind", required=True, help=f"Monitor kind: one of {', '.join(kinds())}.")
+@click.option("--kind", required=True, type=monitor_kinds(),
+              help="Monitor kind, from the registry (plugins included; `selforacle monitor kinds` lists them).")
 @click.option("--data", "data", required=True, multiple=True, help=DATA_HELP + " Nominal driving.")
 @click.argument("more_data", nargs=-1, type=click.Path())
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Monitor file to write.")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Training epochs (default: the kind's).")
 @click.option("--samples-per-epoch", type=click.IntRange(min=1), default=None,
               help="Training items drawn per epoch (default: all), to bound training time on large data.")
-@click.option("--batch-size", type=click.IntRange(min=1), default=None)
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Training batch size (default: the kind's).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the training and the calibration split.")
 @click.option("--calibration-split", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.2, show_default=True,
               help="Held-out fraction of each recording the gamma is fitted on; 0 = fit on training errors (paper).")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None,
@@ -83,12 +85,13 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
 
     dirs = existing_folders((*data, *more_data))
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
-    attention_score, scoring = (score_option, None) if kind == "attention" else (None, score_option)
+    takes = set(spec(kind).load()._param_names())  # what the kind's class takes decides which options apply
+    attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):
-        raise DataError(f"--score for attention is mean or derivative, got {attention_score!r}")
+        raise DataError(f"--score for {kind} is mean or derivative, got {attention_score!r}")
     params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k,
               "threshold_method": threshold_method, "filter": filter_, "trend_horizon": trend_horizon}
-    params.update(_white_box_params(kind, dirs, driving_model, score_stride, {
+    params.update(_white_box_params(kind, takes, dirs, driving_model, score_stride, {
         "passes": passes, "scope": mc_scope, "members": members, "member_epochs": member_epochs,
         "map_score": attention_score, "smoothgrad_samples": smoothgrad_samples}))
     if epochs is not None:
@@ -99,50 +102,47 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
         params["samples_per_epoch"] = samples_per_epoch
     deeproad = {"vgg_weights": vgg_weights, "standin": deeproad_standin, "input_size": deeproad_input,
                 "score_stride": score_stride, "pca_frames": pca_frames}
-    if kind in WHITE_BOX:
+    if "driving_model" in takes:
         deeproad.pop("score_stride")
-    if kind == "deeproad":
+    if "vgg_weights" in takes:
         params.update({k: v for k, v in deeproad.items() if v is not None or k in ("vgg_weights", "standin")})
     elif any(v is not None for v in deeproad.values()):
         raise DataError("--vgg-weights, --deeproad-standin, --deeproad-input, --score-stride and --pca-frames "
                         "apply to --kind deeproad only")
     score_options = {k: v for k, v in {"scoring": scoring, "tails": tails}.items() if v is not None}
-    if score_options and "scoring" not in spec(kind).load()._param_names():
+    if score_options and "scoring" not in takes:
         raise DataError(f"--score and --tails apply to the reconstructor kinds only, not to {kind}")
     params.update(score_options)
     model = make(kind, **params)
     loaded = load_training_frames(model, dirs, side_cameras=side_cameras, skip_bad=skip_bad)
     for folder, report in loaded.reports.items():
-        click.echo(f"{folder}: {report.summary()}", err=True)
-    model.fit(loaded.frames, loaded.groups, extra_training=loaded.side, progress=True)
+        log.info("%s: %s", folder, report.summary())
+    model.fit(loaded.frames, loaded.groups, extra_training=loaded.side, progress=show_progress())
     model.save(out)
     click.echo(f"wrote {out}: {model.gamma_.describe()}; {model.threshold_method_} theta(0.05)="
                f"{model.threshold(0.05):.6g}, filter {model.filter}, k={model.filter_k_}")
 
 
-#: Which white-box kind takes which option (the options of the other kinds are refused for it).
-KIND_OPTIONS = {"mcdropout": ("passes", "scope"), "ensemble": ("members", "member_epochs"),
-                "attention": ("map_score", "smoothgrad_samples")}
-
-
-def _white_box_params(kind: str, data: tuple[str, ...], driving_model: str | None, score_stride: int | None,
-                      options: dict) -> dict:
-    """Constructor parameters of a white-box kind; DataError for a white-box option given to another kind."""
+def _white_box_params(kind: str, takes: set[str], data: tuple[str, ...], driving_model: str | None,
+                      score_stride: int | None, options: dict) -> dict:
+    """Constructor parameters of a white-box kind (one whose class takes a `driving_model`); DataError for a
+    white-box option its class does not take."""
     given = {k for k, v in options.items() if v is not None}
-    if kind not in WHITE_BOX:
+    if "driving_model" not in takes:
         if given or driving_model is not None:
-            raise DataError("--driving-model, --passes, --mc-scope, --members, --member-epochs, --score and "
-                            "--smoothgrad-samples apply to the white-box kinds (mcdropout, ensemble, attention) only")
+            raise DataError(f"--driving-model, --passes, --mc-scope, --members, --member-epochs, --score and "
+                            f"--smoothgrad-samples apply to the white-box kinds only (those that watch a driving "
+                            f"model), not to {kind}")
         return {}
     if driving_model is None:
         raise DataError(f"--kind {kind} needs --driving-model (dave2, epoch, chauffeur or a model file)")
-    foreign = given - set(KIND_OPTIONS[kind])
+    foreign = given - takes
     if foreign:
         raise DataError(f"--kind {kind} does not take {', '.join(sorted(foreign))}")
     params = {"driving_model": driving_model, **{k: options[k] for k in given}}
     if score_stride is not None:
         params["score_stride"] = score_stride
-    if kind == "ensemble":
+    if "training_data" in takes:  # the ensemble trains its members on the monitor's own data
         params["training_data"] = list(data)
     return params
 
@@ -178,14 +178,14 @@ def score(monitor_file, data, more_data, out, epsilon, filter_k, skip_bad, drivi
                                       skip_bad=skip_bad)
     for folder, report in reports.items():
         if report.skipped or report.notes:
-            click.echo(f"{folder}: {report.summary()}", err=True)
+            log.info("%s: %s", folder, report.summary())
     atomic_write_csv(out, table)
     click.echo(f"wrote {out}: {len(table)} frames, {int(table['alarm'].sum())} with alarm at epsilon={epsilon}")
 
 
 @monitor.command()
 @click.argument("monitor_file", type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="Print JSON instead of text.")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout instead of text.")
 @exits_cleanly
 def info(monitor_file, as_json) -> None:
     """Show a monitor file: kind, format, training data, preprocessing, gamma fit, thresholds, filter k."""
@@ -219,6 +219,21 @@ def info(monitor_file, as_json) -> None:
     click.echo("made with: " + ", ".join(f"{k} {v}" for k, v in made.items()))
 
 
+@monitor.command("kinds")
+@click.option("--json", "as_json", is_flag=True, help="Print JSON on stdout instead of text.")
+def list_kinds(as_json) -> None:
+    """List the monitor kinds of the registry (plugins included): id, whether the study runs it, description."""
+    from selforacle.monitors.registry import kinds, spec
+
+    rows = [{"kind": k, "in_study": spec(k).in_study, "description": spec(k).description} for k in kinds()]
+    if as_json:
+        click.echo(json.dumps(rows, indent=2))
+        return
+    width = max(len(r["kind"]) for r in rows)
+    for r in rows:
+        click.echo(f"{r['kind']:<{width}}  {'study' if r['in_study'] else '     '}  {r['description']}")
+
+
 @monitor.command("export")
 @click.option("--monitor", "monitor_file", required=True, type=click.Path(dir_okay=False), help="Monitor file.")
 @click.option("--format", "fmt", required=True, type=click.Choice(["torchscript", "onnx"]),
@@ -241,17 +256,22 @@ def export(monitor_file, fmt, out) -> None:
 @click.argument("losses_csv", type=click.Path(dir_okay=False))
 @click.option("--epsilon", type=EPSILON, required=True, help="False-alarm rate.")
 @click.option("--column", default="loss", show_default=True, help="Column holding the errors.")
-@click.option("--json", "json_out", required=True, type=click.Path(dir_okay=False), help="Where to write the fit.")
+@click.option("--out", type=click.Path(dir_okay=False), default=None, help="JSON file to write the fit to.")
+@json_or_file_option("the fit")
 @exits_cleanly
-def threshold(losses_csv, epsilon, column, json_out) -> None:
+def threshold(losses_csv, epsilon, column, out, json_arg) -> None:
     """Fit a gamma (location 0) to a column of nominal errors; write shape, scale, threshold, epsilon as JSON.
 
-    Empty cells (frames `monitor score --skip-bad` left unscored) are skipped and counted, as `evaluate` does.
+    The fit goes to --out FILE and/or, with --json, to stdout. Empty cells (frames `monitor score --skip-bad`
+    left unscored) are skipped and counted, as `evaluate` does.
     """
-    from selforacle.fileio import atomic_write_json
+    from selforacle.fileio import atomic_write_json, json_text
     from selforacle.threshold import fit_gamma
 
-    check_outputs({"--json": json_out}, inputs={"LOSSES_CSV": losses_csv})
+    json_out, json_name, print_json = json_destination(json_arg, out)
+    if json_out is None and not print_json:
+        raise click.UsageError("give --out FILE for the fit (or --json to print it)")
+    check_outputs({json_name: json_out}, inputs={"LOSSES_CSV": losses_csv})
     path = Path(losses_csv)
     values, unscored = read_loss_column(path, column)
     try:
@@ -263,9 +283,15 @@ def threshold(losses_csv, epsilon, column, json_out) -> None:
         raise DataError(f"{path}: theta at epsilon={epsilon:g} is {theta} (epsilon too small for this gamma fit); "
                         "use a larger --epsilon")
     result = {"shape": fit.shape, "scale": fit.scale, "threshold": theta, "epsilon": epsilon}
-    atomic_write_json(json_out, result)
+    if json_out is not None:
+        atomic_write_json(json_out, result)
     skipped = f"; {unscored} unscored (empty) cells skipped" if unscored else ""
-    click.echo(f"{fit.describe()}; theta={theta:.6g} at epsilon={epsilon}{skipped}")
+    summary = f"{fit.describe()}; theta={theta:.6g} at epsilon={epsilon}{skipped}"
+    if print_json:  # stdout holds the JSON alone
+        click.echo(json_text(result))
+        log.info(summary)
+    else:
+        click.echo(summary)
 
 
 def read_loss_column(path: Path, column: str) -> tuple[list[float], int]:

@@ -8,6 +8,7 @@ from pathlib import Path
 import click
 
 from selforacle.commands import exits_cleanly
+from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs, existing_folders
 
 MODEL_NAMES = ("dave2", "epoch", "chauffeur")
@@ -25,8 +26,8 @@ def sdc() -> None:
 @click.argument("more_data", nargs=-1, type=click.Path())
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="Model file to write (.pt).")
 @click.option("--epochs", type=click.IntRange(min=1), default=None, help="Maximum epochs (default: the model's).")
-@click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--batch-size", type=click.IntRange(min=1), default=None)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the weights, the split and the sampling.")
+@click.option("--batch-size", type=click.IntRange(min=1), default=None, help="Training batch size (default: the model's).")
 @click.option("--samples-per-epoch", type=click.IntRange(min=1), default=None,
               help="Training samples drawn per epoch (default: all).")
 @click.option("--side-cameras/--no-side-cameras", default=True, show_default=True,
@@ -50,7 +51,8 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
         raise click.UsageError("--sequence-length applies to chauffeur only")
     cfg = TrainingConfig(epochs=epochs or DEFAULT_EPOCHS[name], seed=seed, patience=patience,
                          side_cameras=side_cameras, steering_correction=correction,
-                         samples_per_epoch=samples_per_epoch, threads=threads, balance=balance)
+                         samples_per_epoch=samples_per_epoch, threads=threads, balance=balance,
+                         progress=show_progress())
     if batch_size:
         cfg.batch_size = batch_size
     params = {"sequence_length": sequence_length} if sequence_length else {}
@@ -61,15 +63,17 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
 
 @sdc.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (resumable).")
-@click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True)
+@click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True, help="Laps per run.")
 @click.option("--models", "--agent", "models", default=",".join(MODEL_NAMES), show_default=True,
               help="Comma-separated models, model or TorchScript files, plugin agents or module:factory specs.")
-@click.option("--tracks", default="lake,jungle,mountain", show_default=True, help="Comma-separated tracks.")
-@click.option("--conditions", default="all", show_default=True, help="Comma-separated conditions, or 'all'.")
+@click.option("--tracks", default="lake,jungle,mountain", show_default=True,
+              help="Comma-separated tracks (an unknown one is refused with the valid ones).")
+@click.option("--conditions", default="all", show_default=True,
+              help="Comma-separated conditions (as `sim run --condition`), or 'all' for the paper's eight.")
 @click.option("--directions", default="normal", show_default=True, help="Comma-separated: normal, reverse.")
 @click.option("--max-seconds", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Cap on simulated seconds per run (smoke tests).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulator's randomness.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads.")
 @exits_cleanly
 def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, threads) -> None:

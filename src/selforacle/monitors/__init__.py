@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import os
 
 from selforacle.monitors.registry import display_name_of, kinds, make, register, spec, study_kinds
@@ -14,7 +15,10 @@ def load_monitor(path: str | os.PathLike):
 
     payload = read_monitor_file(path)
     validate_payload(path, payload)
-    return spec(payload["kind"]).load().from_payload(payload)
+    monitor = spec(payload["kind"]).load().from_payload(payload)
+    logging.getLogger(__name__).debug("loaded %s: a %s monitor (format version %s)", path, payload["kind"],
+                                      payload.get("format_version"))
+    return monitor
 
 
 __all__ = ["display_name_of", "kinds", "load_monitor", "make", "register", "spec", "study_kinds"]

@@ -16,6 +16,7 @@ from typing import Any, Protocol
 from tqdm.auto import tqdm
 
 from selforacle.errors import SelfOracleError
+from selforacle.logs import show_progress
 
 EXECUTORS = ("local", "ray")
 
@@ -38,7 +39,7 @@ class LocalExecutor:
         results: list[Any] = []
         if not jobs:
             return results
-        with tqdm(total=len(jobs), desc=desc, unit="job") as bar:
+        with tqdm(total=len(jobs), desc=desc, unit="job", disable=not show_progress()) as bar:
             if self.workers == 1:
                 for job in jobs:
                     results.append(func(*job))
@@ -78,7 +79,7 @@ class RayExecutor:
         task = ray.remote(num_cpus=1)(func)
         pending = [task.remote(*job) for job in jobs]
         results: list[Any] = []
-        with tqdm(total=len(jobs), desc=f"{desc} (ray)", unit="job") as bar:
+        with tqdm(total=len(jobs), desc=f"{desc} (ray)", unit="job", disable=not show_progress()) as bar:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
                 results.extend(ray.get(done))  # re-raises a failed task's exception here

@@ -12,9 +12,11 @@ dataset: one Udacity-format recording per simulation), grid/grid.md, results.sql
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import time
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -24,6 +26,7 @@ import pandas as pd
 
 from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
 from selforacle.evaluation.store import ResultsStore
+from selforacle.logs import show_progress
 from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
 
@@ -128,7 +131,7 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
 class Study:
     """Runs the steps of a `StudyConfig`, skipping those the store says are done."""
 
-    def __init__(self, config: StudyConfig, *, log=print) -> None:
+    def __init__(self, config: StudyConfig, *, log: Callable[[str], Any] | None = None) -> None:
         self.cfg = config
         from selforacle.study.whitebox import check_study_monitors
 
@@ -138,7 +141,7 @@ class Study:
         self.out = Path(config.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.store = ResultsStore(self.out / "results.sqlite")
-        self.log = log
+        self.log = log or logging.getLogger(__name__).info  # the CLI shows info lines on stderr (-q: none)
         self.timings: dict[str, float] = {}
 
     # -- helpers ----------------------------------------------------------------------------------------
@@ -209,7 +212,7 @@ class Study:
                 self.log(f"training {kind} on {len(data.frames)} centre frames"
                          f" (+{0 if data.side is None else len(data.side)} side-camera)")
                 started = time.perf_counter()
-                model.fit(data.frames, data.groups, extra_training=data.side, progress=True)
+                model.fit(data.frames, data.groups, extra_training=data.side, progress=show_progress())
                 fit_s = time.perf_counter() - started
                 model.save(path)
                 with self.store.transaction():
@@ -373,6 +376,6 @@ def preprocessing_groups(monitors: dict[str, Any]) -> list[list[str]]:
     return list(groups.values())
 
 
-def run_study(config: StudyConfig, log=print) -> Path:
+def run_study(config: StudyConfig, log: Callable[[str], Any] | None = None) -> Path:
     """Run (or resume) a study; returns the path of its report."""
     return Study(config, log=log).run()

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import DataError
+from selforacle.logs import show_progress
 from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, fit_gamma
 
 WHITEBOX_KINDS = ("mcdropout", "ensemble", "attention", "attention-derivative")
@@ -169,7 +170,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
             data = load_training_frames(monitor, study.collect_dirs, fraction=(0.6, 1.0))
             study.log(f"calibrating {name} on {len(data.frames)} nominal frames")
             started = time.perf_counter()
-            monitor.fit(data.frames, data.groups, progress=True)
+            monitor.fit(data.frames, data.groups, progress=show_progress())
             fit_s = time.perf_counter() - started
             monitor.save(path)
             with study.store.transaction():
