@@ -22,7 +22,7 @@ from selforacle.bridge.process import ServerProcess  # noqa: E402
 from selforacle.bridge.protocol import FRAME_SHAPE, encode_telemetry  # noqa: E402
 from selforacle.cli import main  # noqa: E402
 from selforacle.data.recordings import read_recording  # noqa: E402
-from selforacle.data.synthetic import road_frames, write_recording  # noqa: E402
+from selforacle.sim.synthetic import road_frames, write_recording  # noqa: E402
 
 ZEROS = {"steering_angle": "0.000000", "throttle": "0.000000"}
 
@@ -126,6 +126,8 @@ def test_embedded_simulator_drives_through_the_server_and_the_recording_evaluate
         summary = json.loads(res.output)
     assert srv.returncode == 0 and "served 96 frames" in "".join(srv.stdout)
     assert summary["frames"] == 96 and summary["rtt_ms"]["median"] > 0
+    assert summary["manual_replies"] == 0 and summary["alarm_frames"] == summary["alarms"]  # the old keys
+    assert summary["extra"]["agent"] == f"RemoteAgent({srv.url!r})"  # the simulator's runner drove it
     log = read_recording(record).log
     assert len(log) == 96 and list(log["frame"]) == list(range(96))
     assert set(log["track"]) == {"lake"} and log["speed"].max() > 1.0  # the car moved on the server's commands

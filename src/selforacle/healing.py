@@ -4,14 +4,14 @@
 and hands control back once the episode has ended. The policy is keyed on the oracle's episode state
 (`OracleStep.healing`, see `selforacle.alarms`), so healing starts at the first alarm and ends exactly
 `healing_frames` calm frames later, whatever the score does in between. The embedded simulator's runner, the
-Udacity bridge and the closed-loop study all apply it through `HealingPolicy.control`; nothing else edits
-throttle or brake for healing.
+Udacity bridge and the closed-loop study all apply it through `HealingPolicy.control` (called by the one control
+step, `selforacle.control.Controller.step`); nothing else edits throttle or brake for healing.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Protocol
 
 from selforacle.errors import UnknownIdError
 
@@ -19,6 +19,14 @@ from selforacle.errors import UnknownIdError
 HEALING: tuple[str, ...] = ("none", "slow", "stop")
 #: Speed limit while the 'slow' action is active [mph].
 SLOW_MPH = 10.0
+
+
+class EpisodeState(Protocol):
+    """What the policy reads of an oracle's step (`selforacle.oracle.OracleStep`, which imports this module):
+    whether the frame is in an alarm episode."""
+
+    @property
+    def healing(self) -> bool: ...
 
 
 def check_action(action: str) -> str:
@@ -50,11 +58,11 @@ class HealingPolicy:
     def __post_init__(self) -> None:
         check_action(self.action)
 
-    def active(self, step: Any) -> bool:
+    def active(self, step: EpisodeState | None) -> bool:
         """True when `step` (an `OracleStep`, or None without an oracle) is in an episode and healing acts."""
-        return self.action != "none" and step is not None and bool(getattr(step, "healing", False))
+        return self.action != "none" and step is not None and bool(step.healing)
 
-    def control(self, throttle: float, speed: float, step: Any, *, speed_limit: float | None = None
+    def control(self, throttle: float, speed: float, step: EpisodeState | None, *, speed_limit: float | None = None
                 ) -> tuple[float, float]:
         """(throttle >= 0, brake in [0, 1]) for this frame: the model's signed `throttle` under `speed_limit`
         (None: none), changed by the policy while the oracle's episode lasts."""

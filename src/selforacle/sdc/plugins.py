@@ -18,7 +18,6 @@ import importlib
 import importlib.metadata
 import inspect
 import re
-import warnings
 import zipfile
 from collections.abc import Callable
 from pathlib import Path
@@ -90,23 +89,6 @@ def plugin_or_factory_agent(spec: str, speed_limit: float) -> Any | None:
     if is_factory_spec(spec):
         return call_factory(load_factory(spec), spec, speed_limit)
     return None
-
-
-def torchscript_agent(path: Path, speed_limit: float):
-    """An Agent around a TorchScript driving network (DAVE-2's preprocessing and the throttle rule)."""
-    import torch
-
-    from selforacle.sdc.agent import Agent
-    from selforacle.sdc.preprocessing import DrivingPreprocessing
-
-    try:
-        with warnings.catch_warnings():  # torch 2.13 marks TorchScript deprecated; the files still load
-            warnings.simplefilter("ignore", DeprecationWarning)
-            model = torch.jit.load(str(path), map_location="cpu")
-    except RuntimeError as exc:
-        raise DataError(f"{path}: not a loadable TorchScript file ({str(exc).splitlines()[0]})") from None
-    return Agent(model, "torchscript", DrivingPreprocessing(), speed_limit=speed_limit,
-                 metadata={"model": "torchscript", "file": str(path)})
 
 
 def agent_names() -> tuple[str, ...]:

@@ -12,7 +12,7 @@ def study_choices() -> tuple[str, ...]:
     """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
     the derived ones (trend variants, combo)."""
     from selforacle.monitors.registry import kinds
-    from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+    from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
 
     return tuple(dict.fromkeys((*kinds(), *WHITEBOX_KINDS, *DERIVED_KINDS)))
 
@@ -25,7 +25,7 @@ class StudyConfig:
     models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
     tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
-    #: None: the registry's study kinds (`monitors.study_kinds()`).
+    #: None: the registry's study kinds (`monitors.study_kinds()`) and the derived defaults (`monitors_or_default`).
     monitors: tuple[str, ...] | None = None
     laps: int = 2
     collect_laps: int = 2
@@ -52,6 +52,8 @@ class StudyConfig:
     closed_loop: str | None = None
     closed_loop_monitors: tuple[str, ...] | None = None
     closed_loop_epsilons: tuple[float, ...] = (0.05,)
+    #: Driving models whose runs the closed loop drives again (None: every model of the study).
+    closed_loop_models: tuple[str, ...] | None = None
 
     @classmethod
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
@@ -63,9 +65,16 @@ class StudyConfig:
         return cls(out=Path(out), **{**base, **overrides})
 
     def monitors_or_default(self) -> tuple[str, ...]:
+        """`monitors`, else the registry's study kinds plus the derived defaults (trends, combo); the quick study
+        leaves the white-box kinds out (each needs its driving models' passes over every frame)."""
         from selforacle.monitors.registry import study_kinds
+        from selforacle.study.kinds import DEFAULT_DERIVED, WHITEBOX_KINDS
 
-        return tuple(self.monitors or study_kinds())
+        if self.monitors:
+            return tuple(self.monitors)
+        if self.quick:
+            return tuple(k for k in study_kinds() if k not in WHITEBOX_KINDS)
+        return (*study_kinds(), *DEFAULT_DERIVED)
 
     def conditions_or_all(self) -> tuple[str, ...]:
         from selforacle.sim.conditions import CONDITIONS

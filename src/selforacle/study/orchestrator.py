@@ -133,7 +133,7 @@ class Study:
 
     def __init__(self, config: StudyConfig, *, log: Callable[[str], Any] | None = None) -> None:
         self.cfg = config
-        from selforacle.study.whitebox import check_study_monitors
+        from selforacle.study.kinds import check_study_monitors
 
         check_study_monitors(config.monitors_or_default())  # a trend without its base kind: refused before any work
         # built (and its arguments checked) once, before anything is written
@@ -175,7 +175,7 @@ class Study:
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
-        from selforacle.study.whitebox import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
@@ -204,11 +204,17 @@ class Study:
         from selforacle.monitors.registry import display_name_of
 
         monitors = {}
+        loaded: tuple[tuple, Any] | None = None  # the last decoded training frames, shared by the next monitor
         for kind, params in self.monitor_specs().items():
             path = self.out / "monitors" / f"{kind}.pt"
             if not (path.is_file() and self.store.is_done(f"monitor/{kind}")):
                 model = make(kind, **params)
-                data = load_training_frames(model, self.collect_dirs, side_cameras=self.cfg.side_cameras and kind != "lstm")
+                side = self.cfg.side_cameras and kind != "lstm"
+                key = (preprocessing_key(model), side)
+                if loaded is None or loaded[0] != key:
+                    loaded = None  # free the previous frames before decoding the next
+                    loaded = (key, load_training_frames(model, self.collect_dirs, side_cameras=side))
+                data = loaded[1]
                 self.log(f"training {kind} on {len(data.frames)} centre frames"
                          f" (+{0 if data.side is None else len(data.side)} side-camera)")
                 started = time.perf_counter()
@@ -225,7 +231,7 @@ class Study:
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
-        from selforacle.study.whitebox import (
+        from selforacle.study.kinds import (
             COMBO,
             COMBO_PARTS,
             TREND_KINDS,
@@ -286,7 +292,7 @@ class Study:
         recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
         its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.whitebox import DERIVED_KINDS, ByDrivingModel
+        from selforacle.study.kinds import DERIVED_KINDS, ByDrivingModel
 
         run_models = {r.name: r.model for r in self.grid_runs()}
         derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
@@ -314,7 +320,7 @@ class Study:
                       run_models: dict[str, str]) -> None:
         """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.whitebox import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
+        from selforacle.study.kinds import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
 
         everything = {**monitors, **derived}
         for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
