@@ -135,8 +135,9 @@ def _fmt(value: float | None) -> str:
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
 @click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
 @click.option("--monitors", default=None,
-              help=f"Monitor kinds, comma-separated: the registry's (`selforacle monitor kinds`), the white-box "
-                   f"study kinds, <kind>-trend and combo (default: {','.join(study_kinds())}).")
+              help=f"Monitor kinds, comma-separated: the registry's (`selforacle monitor kinds`), <kind>-trend and "
+                   f"combo (default: {','.join(study_kinds())}, the study's default trends and their combo; --quick "
+                   f"leaves out the white-box kinds).")
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="torchvision VGG19 ImageNet state dict for DeepRoad.")
 @click.option("--deeproad-standin", default=None, help="Run DeepRoad with a documented stand-in (labelled as such).")
