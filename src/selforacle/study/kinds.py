@@ -33,13 +33,13 @@ TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
 #: Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination.
 DERIVED_KINDS = (*TREND_KINDS, "combo")
 REFERENCE_EPSILON = 0.05
-#: Study settings per white-box kind. The strides were doubled (mcdropout 3 -> 6, ensemble 30 -> 60, attention
-#: 24 -> 48, derivative 36 -> 72) so that the four kinds score ~290k frames in about half an hour on 2 cores (the
+#: Study settings per white-box kind. The strides were raised (mcdropout 3 -> 12, ensemble 30 -> 60, attention
+#: 24 -> 48, derivative 36 -> 72) so that the four kinds score ~290k frames in about 20 minutes on 2 cores (the
 #: estimates are in benchmarks/results-whitebox.md); the causal filter carries each scored frame's value to the
-#: frames after it. Chauffeur needs the features of a scored frame's 9 predecessors, so its cost falls with the
+#: frames after it (a 30-frame window holds 2-3 scored MC-Dropout frames). Chauffeur needs the features of a scored frame's 9 predecessors, so its cost falls with the
 #: stride only once the stride exceeds its window.
 STUDY_PARAMS: dict[str, dict[str, Any]] = {
-    "mcdropout": {"passes": 32, "scope": "last", "score_stride": 6},
+    "mcdropout": {"passes": 32, "scope": "last", "score_stride": 12},
     "ensemble": {"members": 5, "member_epochs": 2, "member_samples_per_epoch": 2000, "score_stride": 60},
     "attention": {"map_score": "mean", "smoothgrad_samples": 4, "score_stride": 48},
     "attention-derivative": {"map_score": "derivative", "smoothgrad_samples": 4, "score_stride": 72},
