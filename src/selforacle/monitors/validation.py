@@ -16,7 +16,15 @@ from typing import Any
 from selforacle.errors import SelfOracleError
 from selforacle.filecheck import check_int as _check_int
 from selforacle.filecheck import check_number as _check_number
-from selforacle.filecheck import fail as _fail
+from selforacle.filecheck import fail
+
+#: Appended to every refusal of a monitor file: a file of an older SelfOracle is refused, not half-loaded.
+RETRAIN = ("if it was made by an older SelfOracle, train it again with "
+           "`selforacle monitor train --kind KIND --data DIR --out FILE`")
+
+
+def _fail(path: str | os.PathLike, field: str, why: str) -> Exception:
+    return fail(path, field, f"{why}; {RETRAIN}")
 
 #: Required top-level fields and their types.
 FIELDS: dict[str, type | tuple[type, ...]] = {
