@@ -21,6 +21,8 @@ class MonitorSpec:
     description: str = ""
     #: Whether `selforacle study` trains and evaluates this kind by default.
     in_study: bool = False
+    #: A white-box kind: it watches a driving model, so the study fits one per driving model.
+    white_box: bool = False
 
     def load(self) -> type:
         module, _, name = self.entry_point.partition(":")
@@ -52,9 +54,10 @@ def load_plugins() -> None:
         register(ep.name, ep.value, description=f"plugin from {dist.name if dist else ep.value}")
 
 
-def register(id: str, entry_point: str, *, description: str = "", in_study: bool = False, **kwargs: Any) -> None:
+def register(id: str, entry_point: str, *, description: str = "", in_study: bool = False, white_box: bool = False,
+             **kwargs: Any) -> None:
     """Register a monitor kind; registering the same id twice with another entry point is an error."""
-    spec = MonitorSpec(id, entry_point, kwargs, description, in_study)
+    spec = MonitorSpec(id, entry_point, kwargs, description, in_study, white_box)
     existing = REGISTRY.get(id)
     if existing is not None and existing != spec:
         raise SelfOracleError(f"monitor kind {id!r} is already registered as {existing.entry_point}")
@@ -70,6 +73,12 @@ def kinds() -> tuple[str, ...]:
 def study_kinds() -> tuple[str, ...]:
     """The ids `selforacle study` runs by default."""
     return tuple(k for k, s in REGISTRY.items() if s.in_study)
+
+
+def white_box_kinds() -> tuple[str, ...]:
+    """The ids of the white-box kinds (the study fits one monitor per driving model for each)."""
+    load_plugins()
+    return tuple(k for k, s in REGISTRY.items() if s.white_box)
 
 
 def display_name_of(monitor: Any) -> str:
@@ -103,11 +112,12 @@ register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalano
          description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
 register("sae-gradient", "selforacle.monitors.sae:SAE", scoring="gradient", tails="both", in_study=True,
          description="SAE scored by the error of image gradients, both tails (sees a loss of contrast: issue 15)")
-register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True,
+register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True, white_box=True,
          description="white-box: variance of the driving model's steering over N passes with dropout on")
-register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True,
+register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True, white_box=True,
          description="white-box: variance of the steering of M driving models trained with different seeds")
-register("attention", "selforacle.monitors.attention:Attention", in_study=True,
+register("attention", "selforacle.monitors.attention:Attention", in_study=True, white_box=True,
          description="white-box: ThirdEye's SmoothGrad attention map of the steering (score mean or derivative)")
 register("attention-derivative", "selforacle.monitors.attention:Attention", map_score="derivative", in_study=True,
+         white_box=True,
          description="white-box: ThirdEye's attention map, scored by its change from the previous frame")

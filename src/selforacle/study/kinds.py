@@ -23,12 +23,15 @@ import numpy as np
 
 from selforacle.errors import DataError
 from selforacle.logs import show_progress
+from selforacle.monitors.registry import spec, study_kinds, white_box_kinds
 from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, fit_gamma
 
-WHITEBOX_KINDS = ("mcdropout", "ensemble", "attention", "attention-derivative")
+#: The registry's white-box kinds (one monitor per driving model in the study).
+WHITEBOX_KINDS = white_box_kinds()
 TREND_SUFFIX = "-trend"
-#: Kinds whose trend the study offers (DeepRoad's labelled name is a property: no trend variant).
-TREND_BASES = ("sae", "dae", "cae", "vae", "lstm", *WHITEBOX_KINDS)
+#: Kinds whose trend the study offers: the registry's plain and white-box study kinds. DeepRoad's labelled name is
+#: a property (no trend variant), and score options other than the pixel error have no trend variant yet.
+TREND_BASES = tuple(k for k in study_kinds() if not spec(k).kwargs and k != "deeproad" or k in WHITEBOX_KINDS)
 TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
 #: Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination.
 DERIVED_KINDS = (*TREND_KINDS, "combo")
