@@ -43,7 +43,8 @@ def study(tmp_path_factory) -> Path:
     """A study folder with stored results: three runs of one model, two monitors, cost and closed-loop steps."""
     out = tmp_path_factory.mktemp("report") / "study"
     rng = np.random.default_rng(0)
-    infos = {"sae": MonitorInfo("sae", "SAE", 4, {0.05: 1.3, 0.01: 1.5}, "gamma shape=20 scale=0.05", {}),
+    infos = {"sae": MonitorInfo("sae", "SAE", 4, {0.05: 1.3, 0.01: 1.5}, "gamma shape=20 scale=0.05", {},
+                               {"selforacle_version": "9.8.7", "seed": 42}),
              "vae": MonitorInfo("vae", "VAE", 1, {0.05: 1.35, 0.01: 1.6}, "gamma shape=20 scale=0.05", {})}
     grid = []
     with ResultsStore(out / "results.sqlite") as store:
@@ -157,6 +158,7 @@ def test_report_renders_html_with_every_table_plot_and_interval_of_the_markdown(
                     "## RQ2", "## Cost per monitor", "## Closed loop", "## Why the protocols differ",
                     "## Agreement with the paper", "| fog |", "| snow |"):
         assert heading in text
+    assert "| 9.8.7 | 42 |" in text and "| n.a. | n.a. |" in text  # provenance of each monitor (VAE has none)
     images = re.findall(r"^!\[[^\]]*\]\(([^)]+)\)$", text, flags=re.M)
     assert {"per_condition.png", "obe_vs_crash.png", "curves.png", "rq2.png", "closed_loop.png"} <= set(images)
     for name in images:

@@ -63,6 +63,8 @@ class MonitorInfo:
     thetas: dict[float, float]
     gamma: str = ""
     params: dict[str, Any] = field(default_factory=dict)
+    #: What made the monitor file (selforacle version, seed, torch, time): `selforacle.provenance`.
+    provenance: dict[str, Any] = field(default_factory=dict)
 
     def threshold(self, epsilon: float) -> float:
         return float(self.thetas[epsilon])
@@ -81,9 +83,13 @@ def monitor_info(kind: str, monitor: Any, epsilons: Sequence[float] = EPSILONS) 
 
     gamma = getattr(monitor, "gamma_", None)
     params = json.loads(json.dumps(monitor.get_params() if hasattr(monitor, "get_params") else {}, default=str))
+    members = getattr(monitor, "members", None)  # a white-box kind: one monitor per driving model, one provenance
+    made = getattr(monitor, "provenance_", None) or (getattr(next(iter(members.values())), "provenance_", None)
+                                                     if members else None)
+    provenance = json.loads(json.dumps(made or {}, default=str))
     return MonitorInfo(kind, display_name_of(monitor), int(monitor.filter_k_),
                        {float(e): float(monitor.threshold(e)) for e in epsilons},
-                       gamma.describe() if gamma is not None else "", params)
+                       gamma.describe() if gamma is not None else "", params, provenance)
 
 
 def _records(df: pd.DataFrame) -> list[dict[str, Any]]:

@@ -143,10 +143,15 @@ def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
 
 def monitors_lines(monitors: Sequence[Mapping[str, Any]]) -> list[str]:
     """The monitors table (name, kind, filter k, thresholds, gamma fit) and the DeepRoad settings line."""
-    lines = ["## Monitors", ""] + markdown_rows(
-        ("monitor", "kind", "filter k", "theta 0.05", "theta 0.01", "gamma fit"),
+    def made(m: Mapping[str, Any]) -> list[str]:
+        p = m.get("provenance") or {}
+        return [str(p.get("selforacle_version", "n.a.")), str(p.get("seed", "n.a."))]
+
+    lines = ["## Monitors", "", "Selforacle version and seed: what made each monitor file (`selforacle monitor info` "
+             "shows the rest of its provenance).", ""] + markdown_rows(
+        ("monitor", "kind", "filter k", "theta 0.05", "theta 0.01", "gamma fit", "made by selforacle", "seed"),
         [[m["name"], m["kind"], str(m["filter_k"]), f"{m['thetas']['0.05']:.5g}", f"{m['thetas']['0.01']:.5g}",
-          m.get("gamma", "")] for m in monitors])
+          m.get("gamma", ""), *made(m)] for m in monitors])
     deeproad = [m for m in monitors if m["name"].startswith("DeepRoad")]
     if deeproad:
         params = deeproad[0].get("params", {})
