@@ -166,7 +166,7 @@ def test_inconsistent_monitor_files_exit_2_naming_the_field(monitor_file, tmp_pa
     assert_refused(result, str(bad), field.split(".")[0].split("[")[0])
     if field != "params.bogus":
         assert field.split("[")[0] in result.output
-    if field in ("gamma", "state", "params.bogus"):  # refused by the file check: says how to retrain
+    if field in ("gamma", "state", "params.bogus", "thresholds[0]", "state.net"):  # every refusal: how to retrain
         assert "train it again with `selforacle monitor train" in result.output
     assert digest(bad) == before
 

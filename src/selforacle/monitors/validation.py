@@ -14,17 +14,14 @@ from collections.abc import Mapping
 from typing import Any
 
 from selforacle.errors import SelfOracleError
+from selforacle.filecheck import FileContentError
 from selforacle.filecheck import check_int as _check_int
 from selforacle.filecheck import check_number as _check_number
-from selforacle.filecheck import fail
+from selforacle.filecheck import fail as _fail
 
 #: Appended to every refusal of a monitor file: a file of an older SelfOracle is refused, not half-loaded.
 RETRAIN = ("if it was made by an older SelfOracle, train it again with "
            "`selforacle monitor train --kind KIND --data DIR --out FILE`")
-
-
-def _fail(path: str | os.PathLike, field: str, why: str) -> Exception:
-    return fail(path, field, f"{why}; {RETRAIN}")
 
 #: Required top-level fields and their types.
 FIELDS: dict[str, type | tuple[type, ...]] = {
@@ -100,8 +97,15 @@ def check_thresholds(path: str | os.PathLike, thresholds: Any) -> None:
 def validate_payload(path: str | os.PathLike, payload: Mapping[str, Any]) -> Any:
     """Check a whole monitor file payload; return an unfitted monitor of its kind with its parameters.
 
-    Raises FileContentError (exit status 2 in the CLI) naming the file and the first bad field.
+    Raises FileContentError (exit status 2 in the CLI) naming the file and the first bad field, and how to retrain.
     """
+    try:
+        return _checked_monitor(path, payload)
+    except FileContentError as exc:
+        raise FileContentError(f"{exc}; {RETRAIN}") from None
+
+
+def _checked_monitor(path: str | os.PathLike, payload: Mapping[str, Any]) -> Any:
     from selforacle.monitors.registry import spec
 
     for name, kind in FIELDS.items():
