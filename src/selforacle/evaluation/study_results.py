@@ -84,8 +84,9 @@ def monitor_info(kind: str, monitor: Any, epsilons: Sequence[float] = EPSILONS) 
     gamma = getattr(monitor, "gamma_", None)
     params = json.loads(json.dumps(monitor.get_params() if hasattr(monitor, "get_params") else {}, default=str))
     members = getattr(monitor, "members", None)  # a white-box kind: one monitor per driving model, one provenance
-    made = getattr(monitor, "provenance_", None) or (getattr(next(iter(members.values())), "provenance_", None)
-                                                     if members else None)
+    made = getattr(monitor, "provenance_", None)
+    if not made and members:
+        made = getattr(next(iter(members.values())), "provenance_", None)
     provenance = json.loads(json.dumps(made or {}, default=str))
     return MonitorInfo(kind, display_name_of(monitor), int(monitor.filter_k_),
                        {float(e): float(monitor.threshold(e)) for e in epsilons},

@@ -31,7 +31,7 @@ WHITEBOX_KINDS = white_box_kinds()
 TREND_SUFFIX = "-trend"
 #: Kinds whose trend the study offers: the registry's plain and white-box study kinds. DeepRoad's labelled name is
 #: a property (no trend variant), and score options other than the pixel error have no trend variant yet.
-TREND_BASES = tuple(k for k in study_kinds() if not spec(k).kwargs and k != "deeproad" or k in WHITEBOX_KINDS)
+TREND_BASES = tuple(k for k in study_kinds() if (not spec(k).kwargs and k != "deeproad") or k in WHITEBOX_KINDS)
 TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
 #: Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination.
 DERIVED_KINDS = (*TREND_KINDS, "combo")
@@ -39,8 +39,8 @@ REFERENCE_EPSILON = 0.05
 #: Study settings per white-box kind. The strides were raised (mcdropout 3 -> 12, ensemble 30 -> 60, attention
 #: 24 -> 48, derivative 36 -> 72) so that the four kinds score ~290k frames in about 20 minutes on 2 cores (the
 #: estimates are in benchmarks/results-whitebox.md); the causal filter carries each scored frame's value to the
-#: frames after it (a 30-frame window holds 2-3 scored MC-Dropout frames). Chauffeur needs the features of a scored frame's 9 predecessors, so its cost falls with the
-#: stride only once the stride exceeds its window.
+#: frames after it (a 30-frame window holds 2-3 scored MC-Dropout frames). Chauffeur needs the features of a
+#: scored frame's 9 predecessors, so its cost falls with the stride only once the stride exceeds its window.
 STUDY_PARAMS: dict[str, dict[str, Any]] = {
     "mcdropout": {"passes": 32, "scope": "last", "score_stride": 12},
     "ensemble": {"members": 5, "member_epochs": 2, "member_samples_per_epoch": 2000, "score_stride": 60},
