@@ -26,7 +26,8 @@ from selforacle.sim.synthetic import darken, dusk, fog, rain, snow
 
 CONDITIONS = {"night": lambda f: darken(f, 0.3), "dusk": lambda f: dusk(f, 0.5), "fog": lambda f: fog(f, 0.5),
               "snow": lambda f: snow(f, 0.05), "rain": lambda f: rain(f, 0.5)}
-OPTIONS = ("mse", "mse:both", "ssim", "ssim:both", "gradient", "gradient:both", "mahalanobis", "mse+mahalanobis",
+OPTIONS = ("mse", "mse:both", "ssim", "ssim:both", "gradient", "gradient:both", "vgradient+hgradient:both",
+           "anisotropy:both", "hgradient+anisotropy:both", "mahalanobis", "mse+mahalanobis",
            "mse+ssim:both")
 TARGET = {"night": 0.95, "fog": 0.95, "snow": 0.95, "rain": 0.95}
 

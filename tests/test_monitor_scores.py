@@ -20,11 +20,14 @@ from selforacle.monitors.scores import (
     LatentDensity,
     ScoreFunction,
     parse_score,
+    per_frame_gradient_anisotropy,
     per_frame_gradient_error,
+    per_frame_horizontal_gradient_error,
     per_frame_ssim_error,
+    per_frame_vertical_gradient_error,
     tail_surprise,
 )
-from selforacle.sim.synthetic import road_frames
+from selforacle.sim.synthetic import rain, road_frames
 from selforacle.threshold import GammaFit
 
 
@@ -68,6 +71,38 @@ def test_structural_errors_rise_when_contrast_is_lowered_against_the_original():
     assert (per_frame_ssim_error(grey, x) > 0.05).all()
     assert (per_frame_gradient_error(x, x) == 0).all()
     assert (per_frame_gradient_error(grey, x) > per_frame_gradient_error(x * 0.98 + 0.01, x)).all()
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), h=st.integers(2, 9), w=st.integers(2, 9))
+def test_gradient_error_is_its_vertical_plus_its_horizontal_part(seed, h, w):
+    gen = torch.Generator().manual_seed(seed)
+    x, y = torch.rand(3, 3, h, w, generator=gen), torch.rand(3, 3, h, w, generator=gen)
+    v, hz = per_frame_vertical_gradient_error(x, y), per_frame_horizontal_gradient_error(x, y)
+    torch.testing.assert_close(per_frame_gradient_error(x, y), v + hz)
+    torch.testing.assert_close(per_frame_gradient_anisotropy(x, y), hz.clamp_min(1e-12) / v.clamp_min(1e-12))
+    assert (per_frame_gradient_anisotropy(x, y) > 0).all()
+
+
+def test_a_vertical_smear_lowers_the_vertical_gradient_error_most():
+    x = to_tensor(road_frames(4, seed=3)[:, ::2, ::2])
+    smeared = (x + torch.roll(x, 1, dims=2) + torch.roll(x, -1, dims=2)) / 3  # blur along the height only
+    flat = torch.full_like(x, 0.5)  # a reconstruction without detail
+    v_drop = per_frame_vertical_gradient_error(smeared, flat) / per_frame_vertical_gradient_error(x, flat)
+    h_drop = per_frame_horizontal_gradient_error(smeared, flat) / per_frame_horizontal_gradient_error(x, flat)
+    assert (v_drop < 1).all() and (v_drop < 0.8 * h_drop).all()
+    assert (per_frame_gradient_anisotropy(smeared, flat) > 1.2 * per_frame_gradient_anisotropy(x, flat)).all()
+
+
+def test_sae_anisotropy_is_registered_with_its_options_and_sees_rain(sae):
+    m = make("sae", epochs=4, batch_size=32, seed=0)
+    raw_test = road_frames(40, seed=22)
+    prep = lambda frames: np.stack([m.preprocess(f) for f in frames])  # noqa: E731
+    clean, wet = prep(raw_test), prep(rain(raw_test, 0.5))
+    train = prep(road_frames(160, seed=21))
+    split = make("sae-anisotropy", epochs=4, batch_size=32, seed=0).fit(train, pretrained=sae)
+    assert split.scoring == "hgradient+anisotropy" and split.tails == "both"
+    assert auc(split.score(clean), split.score(wet)) >= 0.95
 
 
 @settings(max_examples=50, deadline=None)

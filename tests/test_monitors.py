@@ -160,8 +160,8 @@ def test_registry_is_the_only_list_of_study_kinds():
     from selforacle.study import StudyConfig
     from selforacle.study.kinds import DEFAULT_DERIVED, WHITEBOX_KINDS
 
-    plain = ("sae", "dae", "cae", "vae", "lstm", "deeproad", "sae-gradient")
-    assert study_kinds() == (*plain[:6], "sae-gradient", *WHITEBOX_KINDS)
+    plain = ("sae", "dae", "cae", "vae", "lstm", "deeproad", "sae-gradient", "sae-anisotropy")
+    assert study_kinds() == (*plain, *WHITEBOX_KINDS)
     assert StudyConfig(out="x").monitors_or_default() == (*study_kinds(), *DEFAULT_DERIVED)
     assert StudyConfig(out="x", quick=True).monitors_or_default() == plain  # the quick study skips white-box kinds
     assert StudyConfig(out="x", monitors=("sae",)).monitors_or_default() == ("sae",)

@@ -42,7 +42,8 @@ def monitor() -> None:
 @click.option("--filter-k", type=click.IntRange(min=1), default=None,
               help="Moving-average length (default: chosen from the calibration errors).")
 @click.option("--score", "score_option", default=None,
-              help="What is scored. Reconstructors: measures joined by '+': mse (default), ssim, gradient, "
+              help="What is scored. Reconstructors: measures joined by '+': mse (default), ssim, gradient, vgradient, "
+                   "hgradient, "
                    "mahalanobis (e.g. mse+mahalanobis). attention: mean (default) or derivative (the mean change "
                    "between consecutive maps). Checked against the kind's allowed values.")
 @click.option("--tails", type=click.Choice(["upper", "both"]), default=None,

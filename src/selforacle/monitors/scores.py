@@ -6,6 +6,12 @@ Fog and snow lower the contrast, so a frame with less detail is *easier* to reco
 - `mse`: mean squared pixel error d(x, x') (the paper's score; the default);
 - `ssim`: 1 - SSIM(x, x') (structural error: local luminance, contrast and structure; pytorch-msssim);
 - `gradient`: mean squared error of the image gradients (finite differences) of x and x';
+- `vgradient`, `hgradient`: the same error of the vertical (along the height) and the horizontal gradient alone.
+  Rain smears the frame vertically (less vertical detail) and draws near-vertical streaks (more horizontal
+  detail), so the two move in opposite directions and their sum, `gradient`, hides it; apart and two-sided,
+  each sees its own side;
+- `anisotropy`: the horizontal over the vertical gradient error. Scene detail moves both errors together, so
+  their ratio is steady on nominal frames while rain (and other direction-bound blur or streaks) shifts it;
 - `mahalanobis`: squared Mahalanobis distance of the latent code to the training codes (Ledoit-Wolf covariance,
   scikit-learn), a latent-density score that also rises when the code moves *towards* low-detail frames.
 
@@ -29,7 +35,8 @@ from scipy import stats
 from selforacle.errors import DataError
 from selforacle.threshold import GammaFit, fit_gamma
 
-MEASURES: tuple[str, ...] = ("mse", "ssim", "gradient", "mahalanobis")
+MEASURES: tuple[str, ...] = ("mse", "ssim", "gradient", "vgradient", "hgradient", "anisotropy",
+                               "mahalanobis")
 TAILS: tuple[str, ...] = ("upper", "both")
 #: Latent codes used to estimate the covariance (a random subset of the training frames when there are more).
 MAX_COVARIANCE_FRAMES = 5000
@@ -73,13 +80,30 @@ def image_gradients(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return x[..., 1:, :] - x[..., :-1, :], x[..., :, 1:] - x[..., :, :-1]
 
 
+def per_frame_vertical_gradient_error(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of the vertical image gradients (differences along the height) of x and x', per frame."""
+    return per_frame_mse(image_gradients(x)[0], image_gradients(y)[0])
+
+
+def per_frame_horizontal_gradient_error(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of the horizontal image gradients (differences along the width) of x and x', per frame."""
+    return per_frame_mse(image_gradients(x)[1], image_gradients(y)[1])
+
+
 def per_frame_gradient_error(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Mean squared error of the vertical and horizontal image gradients of x and x', per frame."""
-    (xv, xh), (yv, yh) = image_gradients(x), image_gradients(y)
-    return per_frame_mse(xv, yv) + per_frame_mse(xh, yh)
+    return per_frame_vertical_gradient_error(x, y) + per_frame_horizontal_gradient_error(x, y)
 
 
-PIXEL_MEASURES = {"mse": per_frame_mse, "ssim": per_frame_ssim_error, "gradient": per_frame_gradient_error}
+def per_frame_gradient_anisotropy(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Horizontal over vertical gradient error of x and x', per frame (> 0: each error is floored)."""
+    v = per_frame_vertical_gradient_error(x, y).clamp_min(1e-12)
+    return per_frame_horizontal_gradient_error(x, y).clamp_min(1e-12) / v
+
+
+PIXEL_MEASURES = {"mse": per_frame_mse, "ssim": per_frame_ssim_error, "gradient": per_frame_gradient_error,
+                  "vgradient": per_frame_vertical_gradient_error, "hgradient": per_frame_horizontal_gradient_error,
+                  "anisotropy": per_frame_gradient_anisotropy}
 
 
 class LatentDensity:
