@@ -65,6 +65,8 @@ class MonitorInfo:
     params: dict[str, Any] = field(default_factory=dict)
     #: What made the monitor file (selforacle version, seed, torch, time): `selforacle.provenance`.
     provenance: dict[str, Any] = field(default_factory=dict)
+    #: A white-box kind (the registry's flag): it reads the driving model, not the frame.
+    white_box: bool = False
 
     def threshold(self, epsilon: float) -> float:
         return float(self.thetas[epsilon])
@@ -79,7 +81,7 @@ class MonitorInfo:
 
 def monitor_info(kind: str, monitor: Any, epsilons: Sequence[float] = EPSILONS) -> MonitorInfo:
     """The `MonitorInfo` of a fitted monitor (any object with threshold, filter_k_, gamma_, get_params)."""
-    from selforacle.monitors.registry import display_name_of
+    from selforacle.monitors.registry import display_name_of, white_box_kinds
 
     gamma = getattr(monitor, "gamma_", None)
     params = json.loads(json.dumps(monitor.get_params() if hasattr(monitor, "get_params") else {}, default=str))
@@ -90,7 +92,8 @@ def monitor_info(kind: str, monitor: Any, epsilons: Sequence[float] = EPSILONS) 
     provenance = json.loads(json.dumps(made or {}, default=str))
     return MonitorInfo(kind, display_name_of(monitor), int(monitor.filter_k_),
                        {float(e): float(monitor.threshold(e)) for e in epsilons},
-                       gamma.describe() if gamma is not None else "", params, provenance)
+                       gamma.describe() if gamma is not None else "", params, provenance,
+                       kind in white_box_kinds())
 
 
 def _records(df: pd.DataFrame) -> list[dict[str, Any]]:

@@ -11,9 +11,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-#: Plain autoencoders: the baseline the new scores must beat.
+#: Plain autoencoders: the baseline the new scores must beat. (White-box kinds are flagged by the registry and
+#: stored with each monitor's `MonitorInfo.white_box`, so no second list of them is kept here.)
 PLAIN = ("sae", "dae", "cae", "vae", "lstm")
-WHITE_BOX = ("mcdropout", "ensemble", "attention", "attention-derivative")
 #: Strict total AUC-ROC and the AUC-PRC factor over the best plain autoencoder: best new score, best white-box kind.
 NEW_ROC, NEW_PRC_FACTOR = 0.85, 2.0
 WHITE_BOX_ROC, WHITE_BOX_PRC_FACTOR = 0.80, 1.5
@@ -51,23 +51,28 @@ def _best(rows: Sequence[Mapping[str, Any]], key: str) -> tuple[str | None, floa
     return max(scored, key=lambda item: item[1]) if scored else (None, None)
 
 
-def family(kind: str) -> str:
+def family(kind: str, white_box: bool = False) -> str:
     """'plain', 'white-box', 'new' (trends and combinations) or 'other' (DeepRoad, other score options)."""
     if kind in PLAIN:
         return "plain"
-    if kind in WHITE_BOX:
+    if white_box:
         return "white-box"
     if kind.endswith("-trend") or kind == "combo":
         return "new"
     return "other"
 
 
-def targets(rows: Sequence[Mapping[str, Any]], kinds: Mapping[str, str]) -> list[Target]:
-    """The issue-12 targets over the total rows; `kinds` maps each row's monitor name to its study kind."""
-    total = [r for r in rows if r.get("scope") == "total" and r.get("monitor") in kinds]
+def families(monitors: Sequence[Mapping[str, Any]]) -> dict[str, str]:
+    """Each stored monitor's name -> its `family`, from the `MonitorInfo` dicts of a study's results."""
+    return {m["name"]: family(m["kind"], bool(m.get("white_box", False))) for m in monitors}
+
+
+def targets(rows: Sequence[Mapping[str, Any]], names: Mapping[str, str]) -> list[Target]:
+    """The issue-12 targets over the total rows; `names` maps each row's monitor name to its `family`."""
+    total = [r for r in rows if r.get("scope") == "total" and r.get("monitor") in names]
     by_family: dict[str, list[Mapping[str, Any]]] = {}
     for r in total:
-        by_family.setdefault(family(kinds[r["monitor"]]), []).append(r)
+        by_family.setdefault(names[r["monitor"]], []).append(r)
     plain_name, plain_prc = _best(by_family.get("plain", []), "strict/auc_prc")
     white_box = by_family.get("white-box", [])
     new = white_box + by_family.get("new", [])
@@ -90,9 +95,9 @@ def targets(rows: Sequence[Mapping[str, Any]], kinds: Mapping[str, str]) -> list
     return out
 
 
-def target_lines(rows: Sequence[Mapping[str, Any]], kinds: Mapping[str, str]) -> list[str]:
+def target_lines(rows: Sequence[Mapping[str, Any]], names: Mapping[str, str]) -> list[str]:
     """The report section: one line per target, or nothing when the study has no white-box or trend monitor."""
-    found = targets(rows, kinds)
+    found = targets(rows, names)
     if all(t.reached is None for t in found):
         return []
     met = sum(t.met for t in found)

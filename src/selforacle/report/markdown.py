@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.store import ResultsStore
-from selforacle.evaluation.targets import target_lines
+from selforacle.evaluation.targets import families, target_lines
 from selforacle.report import plots
 from selforacle.report.closed_loop import closed_loop_markdown
 from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_differ
@@ -107,7 +107,7 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
               "nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
     for protocol in PROTOCOLS:
         lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol, EPSILONS), ""]
-    lines += target_lines(rows, {m["name"]: m["kind"] for m in results["monitors"]})
+    lines += target_lines(rows, families(results["monitors"]))
     lines += per_condition_lines(results["per_condition"], fig.get("per_condition"))
     lines += [""] + obe_crash_lines(results["obe_vs_crash"], fig.get("obe_vs_crash"))
     lines += ["", "## Nominal runs: per-frame alarm rate and false alarms per minute beside epsilon", "",
