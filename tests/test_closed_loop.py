@@ -74,6 +74,24 @@ def test_closed_loop_drives_only_the_runs_of_the_healing_models(tmp_path, monkey
     assert {p.name for p in store_runs} == {"dave2-lake-nominal", "epoch-lake-nominal"}  # the open loop drove both
 
 
+def test_a_trend_variant_closes_the_loop_from_its_own_file(tmp_path, monkeypatch):
+    from selforacle.monitors import load_monitor
+
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
+    out = tmp_path / "study"
+    write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))
+    cfg = config(out, conditions=("fog",), monitors=("sae", "sae-trend"), trend_horizon=6, closed_loop="slow",
+                 closed_loop_monitors=("sae-trend",))
+    run_study(cfg, log=lambda text: None)
+    saved = load_monitor(out / "monitors" / "sae-trend.pt")
+    assert saved.filter == "trend" and saved.trend_horizon == 6
+    with ResultsStore(out / "results.sqlite") as store:
+        df = results(store)
+    assert list(df["kind"]) == ["sae-trend"] and df["frames"].iloc[0] == 48
+    log = read_log(run_dir(out, "slow", "sae-trend", 0.05, "dave2-lake-fog"))
+    assert not log["healing"].iloc[:6].any()  # the trend is undefined for its first `horizon` frames: no alarm
+
+
 def test_summary_counts_prevented_share_and_false_healing():
     rows = pd.DataFrame([
         {"condition": "fog", "open_misbehaviours": 4, "misbehaviours": 1, "healing_frames": 60, "frames": 600,

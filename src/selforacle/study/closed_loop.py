@@ -106,6 +106,20 @@ def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ..
     return tuple(ranked[:best] + (["deeproad"] if "deeproad" in aucs else []))
 
 
+def write_trend_files(folder: Path, monitors: dict[str, Any]) -> list[str]:
+    """Save each single-file trend variant (`<kind>-trend` of a one-file monitor) as folder/<kind>-trend.pt, so the
+    loop can run it online (its stream is the streaming `Trend`); returns the kinds written. Existing files stay."""
+    from selforacle.study.kinds import TREND_SUFFIX, ByDrivingModel
+
+    written = []
+    for kind, monitor in monitors.items():
+        path = Path(folder) / f"{kind}.pt"
+        if kind.endswith(TREND_SUFFIX) and not isinstance(monitor, ByDrivingModel) and not path.is_file():
+            monitor.save(path)
+            written.append(kind)
+    return written
+
+
 def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     """Drive what is missing of the closed-loop runs, store each finished one; returns `results(study)`."""
     from selforacle.data.recordings import frame_rate, read_log
@@ -114,8 +128,8 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
-    # the loop runs a monitor file online: white-box kinds (one file per driving model) and derived kinds
-    # (trends, combo: no file) cannot close it yet
+    write_trend_files(study.out / "monitors", monitors)
+    # the loop runs a monitor file online: white-box kinds (one file per driving model) and combo cannot close it yet
     loopable = {k: m for k, m in monitors.items() if (study.out / "monitors" / f"{k}.pt").is_file()}
     kinds = tuple(cfg.closed_loop_monitors or chosen_monitors(study, loopable))
     missing = [k for k in kinds if k not in loopable]
