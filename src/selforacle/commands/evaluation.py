@@ -183,12 +183,13 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     if healing_action:
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
-        from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
+        from selforacle.study.kinds import closes_the_loop
 
-        unloopable = [k for k in options["closed_loop_monitors"] or () if k in (*WHITEBOX_KINDS, *DERIVED_KINDS)]
+        unloopable = [k for k in options["closed_loop_monitors"] or () if not closes_the_loop(k)]
         if unloopable:
             raise click.UsageError(f"--healing-monitors {','.join(unloopable)}: the closed loop runs single-file "
-                                   "monitors (autoencoders, DeepRoad), not white-box or derived kinds yet")
+                                   "monitors (autoencoders, DeepRoad and their trends), not white-box kinds, "
+                                   "their trends or combo yet")
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
         if healing_models:
             study_models = options["models"] or StudyConfig.__dataclass_fields__["models"].default

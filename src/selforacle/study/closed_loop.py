@@ -125,17 +125,18 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     from selforacle.data.recordings import frame_rate, read_log
     from selforacle.monitors.registry import display_name_of
     from selforacle.study.grid import count_episodes
+    from selforacle.study.kinds import closes_the_loop
 
     cfg = study.cfg
     action = check_action(cfg.closed_loop)
-    write_trend_files(study.out / "monitors", monitors)
     # the loop runs a monitor file online: white-box kinds (one file per driving model) and combo cannot close it yet
-    loopable = {k: m for k, m in monitors.items() if (study.out / "monitors" / f"{k}.pt").is_file()}
+    loopable = {k: m for k, m in monitors.items() if closes_the_loop(k)}
     kinds = tuple(cfg.closed_loop_monitors or chosen_monitors(study, loopable))
     missing = [k for k in kinds if k not in loopable]
     if missing:
         raise SelfOracleError(f"--healing-monitors {','.join(missing)}: not a single-file monitor of this study "
                               f"(the closed loop takes {','.join(loopable)})")
+    write_trend_files(study.out / "monitors", {k: monitors[k] for k in kinds})
     study.log(f"closed loop ({action}): monitors {', '.join(kinds)} at epsilon "
               f"{', '.join(f'{e:g}' for e in cfg.closed_loop_epsilons)}")
     runs = [r for r in study.grid_runs() if cfg.closed_loop_models is None or r.model in cfg.closed_loop_models]

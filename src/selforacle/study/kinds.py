@@ -60,6 +60,13 @@ def base_kind(kind: str) -> str:
     return "attention" if kind.startswith("attention") else kind
 
 
+def closes_the_loop(kind: str) -> bool:
+    """True for a kind the closed loop can run online from one file: not a white-box kind (a file per driving
+    model), not its trend and not `combo` (a trend of a one-file kind is saved as its own file)."""
+    base = kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else kind
+    return base not in WHITEBOX_KINDS and kind != COMBO
+
+
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
     """A trend variant needs its base kind in the same study (its scores are derived from the base's); combo its parts."""
     if COMBO in monitors and not set(COMBO_PARTS) <= set(monitors):
