@@ -232,3 +232,20 @@ def test_registered_option_kind_for_the_study():
     assert (m.kind, m.scoring, m.tails) == ("vae", "mse+mahalanobis", "upper")
     assert m.display_name == "VAE-mse+mahalanobis"
     assert make("vae-mahalanobis", scoring="ssim").scoring == "ssim"
+
+
+def test_readme_recommended_line_is_one_command_that_builds_the_study_kind_sae_anisotropy():
+    import re
+    import shlex
+    from pathlib import Path
+
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    section = readme.split("## Recommended monitor", 1)[1]
+    block = re.search(r"```bash\n(.*?)```", section, re.S).group(1).strip().splitlines()
+    assert len(block) == 1
+    words = shlex.split(block[0])
+    assert words[:3] == ["selforacle", "monitor", "train"] and words[-4:] == ["--data", "DIR", "--out", "FILE"]
+    option = dict(zip(words[3:-4:2], words[4:-4:2], strict=True))
+    built = make(option["--kind"], scoring=option["--score"], tails=option["--tails"])
+    kind = make("sae-anisotropy")
+    assert (built.kind, built.scoring, built.tails) == (kind.kind, kind.scoring, kind.tails)
