@@ -39,12 +39,15 @@ DEFAULTS: dict[str, dict[str, Any]] = {"mcdropout": {}, "ensemble": {}, "attenti
 def build(kind: str, model: str, params: dict[str, Any], prepared: np.ndarray):
     """A fitted monitor of `kind` (ensemble: untrained members, no training)."""
     params = {k: v for k, v in params.items() if k not in ("member_epochs", "member_samples_per_epoch")}
+    stride = int(params.pop("score_stride", 1))  # fitted unstrided: a few frames give a study stride no scores
     m = make(base_kind(kind), driving_model=model, calibration_split=0.5, **params)
     if base_kind(kind) == "ensemble":
         m.training_data = ("unused",)
         m.members_ = [build_model(model, **m.driver.params).eval() for _ in range(int(m.members))]
         m._fit = lambda frames, groups, progress: {}  # type: ignore[method-assign]
-    return m.fit(prepared)
+    m.fit(prepared)
+    m.score_stride = stride
+    return m
 
 
 def batch_ms(m, prepared: np.ndarray) -> float:
