@@ -42,11 +42,11 @@ def _drive(args: tuple) -> dict[str, Any]:
     from selforacle.study import grid
     from selforacle.study.closed_loop import distance_m
 
-    open_dir, info, action, laps, seed, window, reaction, healing, lead = args
+    open_dir, info, action, laps, seed, window, reaction, healing, lead, through = args
     torch.set_num_threads(1)
     open_log = read_log(Path(open_dir))
     m = pd.to_numeric(open_log["misbehaviour"], errors="coerce").fillna(0).to_numpy() > 0
-    schedule = foresight_alarms(m, window, reaction + lead)
+    schedule = foresight_alarms(m, window, reaction + lead, through=through)
     out = Path(tempfile.mkdtemp(prefix="bound-"))
     try:
         started = time.perf_counter()
@@ -94,6 +94,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--actions", default="slow,stop", help="Healing actions (comma-separated).")
     ap.add_argument("--workers", type=int, default=2, help="Worker processes.")
     ap.add_argument("--lead", type=int, default=0, help="Extra frames of warning before the anomalous window.")
+    ap.add_argument("--through", action="store_true",
+                    help="Alarm from the anomalous window until the misbehaviour would start (not the window only).")
     ap.add_argument("--name", default="healing-bound", help="Results file benchmarks/results-<name>.md.")
     args = ap.parse_args(argv)
     from selforacle.study.config import StudyConfig
@@ -106,7 +108,7 @@ def main(argv: list[str] | None = None) -> None:
         if info["model"] in models and info["condition"] != "nominal" and info["obes"] + info["crashes"] > 0:
             for action in args.actions.split(","):
                 jobs.append((str(run_json.parent), info, action, info["laps"], cfg.seed, cfg.window, cfg.reaction,
-                             cfg.healing, args.lead))
+                             cfg.healing, args.lead, args.through))
     if not jobs:
         raise SystemExit(f"{args.study}: no open-loop run of {args.models} with a misbehaviour")
     started = time.perf_counter()
@@ -118,9 +120,9 @@ def main(argv: list[str] | None = None) -> None:
     wall = time.perf_counter() - started
     body = (__doc__.split("\n\n", 1)[1].split("Run:")[0].strip() + "\n\n"
             f"{len(jobs)} runs in {wall / 60:.1f} min with {args.workers} workers; window {cfg.window}, reaction "
-            f"{cfg.reaction} + lead {args.lead}, healing {cfg.healing} frames (12 fps).\n\n" + table(rows))
+            f"{cfg.reaction} + lead {args.lead}{', alarms through to the misbehaviour' if args.through else ''}, healing {cfg.healing} frames (12 fps).\n\n" + table(rows))
     cmd = (f"python -m benchmarks.bench_healing_bound --study {args.study} --models {args.models} "
-           f"--actions {args.actions} --workers {args.workers} --lead {args.lead}")
+           f"--actions {args.actions} --workers {args.workers} --lead {args.lead}{' --through' if args.through else ''}")
     print(write_results(args.name, "Closed loop with a perfect monitor (upper bound)", cmd, body))
 
 

@@ -33,3 +33,9 @@ def test_reset_ends_the_episode_but_keeps_the_frame_count():
     assert not oracle.step(frame).healing
     assert not oracle.step(frame).healing
     assert oracle.step(frame).episode_start
+
+
+def test_through_alarms_until_the_misbehaviour_starts():
+    m = np.zeros(200, dtype=bool)
+    m[120:130] = True
+    assert np.flatnonzero(foresight_alarms(m, window=30, reaction=50, through=True)).tolist() == list(range(40, 120))

@@ -12,15 +12,16 @@ from selforacle.alarms import Episodes
 from selforacle.oracle import OracleStep
 
 
-def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int) -> np.ndarray:
+def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int, *, through: bool = False) -> np.ndarray:
     """Per-frame alarm flags of a perfect monitor: True on [t - reaction - window, t - reaction - 1] (clipped at 0)
-    for the start t of each episode of consecutive misbehaviour frames."""
+    for the start t of each episode of consecutive misbehaviour frames; `through`: on [t - reaction - window, t - 1],
+    so that healing lasts until the misbehaviour would have started and `healing_frames` frames beyond."""
     from selforacle.evaluation.labelling import episodes
 
     m = np.asarray(misbehaviour, dtype=bool)
     alarm = np.zeros(len(m), dtype=bool)
     for t in episodes(m)[0]:
-        alarm[max(0, t - reaction - window):max(0, t - reaction)] = True
+        alarm[max(0, t - reaction - window):t if through else max(0, t - reaction)] = True
     return alarm
 
 
