@@ -58,29 +58,29 @@ def _drive(args: tuple) -> dict[str, Any]:
         n = min(first, len(log), len(open_log))
         same = bool(np.allclose(pd.to_numeric(log["cte"]).to_numpy()[:n],
                                 pd.to_numeric(open_log["cte"]).to_numpy()[:n]))
-        fps = frame_rate(log)
+        fps, open_fps = frame_rate(log), frame_rate(open_log)
         healing_col = pd.to_numeric(log.get("healing", pd.Series(0, index=log.index)), errors="coerce").fillna(0)
         return {"run": Path(open_dir).name, "action": action, "open": int(info["obes"]) + int(info["crashes"]),
                 "healed": obes + crashes, "alarm_frames": int(schedule.sum()), "frames": len(log),
                 "healing_share": float((healing_col > 0).mean()), "same_until_first_alarm": same,
                 "m_per_min": distance_m(log, fps) / (len(log) / fps / 60),
-                "open_m_per_min": distance_m(open_log, frame_rate(open_log)) / (len(open_log) / fps / 60),
+                "open_m_per_min": distance_m(open_log, open_fps) / (len(open_log) / open_fps / 60),
                 "wall_s": round(time.perf_counter() - started, 1)}
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
 
 def table(rows: list[dict[str, Any]]) -> str:
+    """Markdown per action: each driven run (all had a misbehaviour open loop) and the total."""
     df = pd.DataFrame(rows).sort_values(["action", "run"])
     lines = []
     for action, part in df.groupby("action", sort=False):
         o, h = int(part["open"].sum()), int(part["healed"].sum())
-        lines += [f"### `{action}`: {o} -> {h} misbehaviours, {1 - h / o:.0%} prevented" if o else f"### `{action}`",
+        lines += [f"### `{action}`: {o} -> {h} misbehaviours, {1 - h / o:.0%} prevented",
                   "", "| run | open loop | healed | prevented | frames under healing | m/min healed (open) | "
                   "identical until first alarm |", "|---|---|---|---|---|---|---|"]
         for r in part.itertuples():
-            prevented = f"{1 - r.healed / r.open:.0%}" if r.open else "-"
-            lines.append(f"| {r.run} | {r.open} | {r.healed} | {prevented} | {r.healing_share:.0%} | "
+            lines.append(f"| {r.run} | {r.open} | {r.healed} | {1 - r.healed / r.open:.0%} | {r.healing_share:.0%} | "
                          f"{r.m_per_min:.0f} ({r.open_m_per_min:.0f}) | {'yes' if r.same_until_first_alarm else 'no'} |")
         lines += [f"| **total** | **{o}** | **{h}** | **{1 - h / o:.0%}** | "
                   f"{(part['healing_share'] * part['frames']).sum() / part['frames'].sum():.0%} | | |", ""]

@@ -109,12 +109,12 @@ def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ..
 def write_trend_files(folder: Path, monitors: dict[str, Any]) -> list[str]:
     """Save each single-file trend variant (`<kind>-trend` of a one-file monitor) as folder/<kind>-trend.pt, so the
     loop can run it online (its stream is the streaming `Trend`); returns the kinds written. Existing files stay."""
-    from selforacle.study.kinds import TREND_SUFFIX, ByDrivingModel
+    from selforacle.study.kinds import closes_the_loop, trend_base
 
     written = []
     for kind, monitor in monitors.items():
         path = Path(folder) / f"{kind}.pt"
-        if kind.endswith(TREND_SUFFIX) and not isinstance(monitor, ByDrivingModel) and not path.is_file():
+        if trend_base(kind) is not None and closes_the_loop(kind) and not path.is_file():
             monitor.save(path)
             written.append(kind)
     return written

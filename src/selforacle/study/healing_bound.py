@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from selforacle.alarms import Episodes
+from selforacle.evaluation.labelling import episodes
 from selforacle.oracle import OracleStep
 
 
@@ -16,8 +17,6 @@ def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int, *, th
     """Per-frame alarm flags of a perfect monitor: True on [t - reaction - window, t - reaction - 1] (clipped at 0)
     for the start t of each episode of consecutive misbehaviour frames; `through`: on [t - reaction - window, t - 1],
     so that healing lasts until the misbehaviour would have started and `healing_frames` frames beyond."""
-    from selforacle.evaluation.labelling import episodes
-
     m = np.asarray(misbehaviour, dtype=bool)
     alarm = np.zeros(len(m), dtype=bool)
     for t in episodes(m)[0]:

@@ -60,11 +60,15 @@ def base_kind(kind: str) -> str:
     return "attention" if kind.startswith("attention") else kind
 
 
+def trend_base(kind: str) -> str | None:
+    """'lstm-trend' -> 'lstm': the kind a trend variant is derived from; None for a kind that is not a trend."""
+    return kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else None
+
+
 def closes_the_loop(kind: str) -> bool:
     """True for a kind the closed loop can run online from one file: not a white-box kind (a file per driving
     model), not its trend and not `combo` (a trend of a one-file kind is saved as its own file)."""
-    base = kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else kind
-    return base not in WHITEBOX_KINDS and kind != COMBO
+    return (trend_base(kind) or kind) not in WHITEBOX_KINDS and kind != COMBO
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
@@ -72,8 +76,9 @@ def check_study_monitors(monitors: tuple[str, ...]) -> None:
     if COMBO in monitors and not set(COMBO_PARTS) <= set(monitors):
         raise DataError(f"--monitors {COMBO} needs {' and '.join(COMBO_PARTS)} too (it combines their values)")
     for kind in monitors:
-        if kind.endswith(TREND_SUFFIX) and kind[: -len(TREND_SUFFIX)] not in monitors:
-            raise DataError(f"--monitors {kind} needs {kind[: -len(TREND_SUFFIX)]} too (its trend is derived from it)")
+        base = trend_base(kind)
+        if base is not None and base not in monitors:
+            raise DataError(f"--monitors {kind} needs {base} too (its trend is derived from it)")
 
 
 class ByDrivingModel:

@@ -238,11 +238,11 @@ class Study:
             COMBO,
             COMBO_PARTS,
             TREND_KINDS,
-            TREND_SUFFIX,
             WHITEBOX_KINDS,
             Combination,
             check_study_monitors,
             train_whitebox,
+            trend_base,
             trend_variant,
         )
 
@@ -253,8 +253,9 @@ class Study:
                 monitors[kind] = train_whitebox(self, kind)
         ordered = {k: monitors[k] for k in wanted if k in monitors}
         for kind in wanted:
-            if kind in TREND_KINDS and kind[: -len(TREND_SUFFIX)] in ordered:
-                ordered[kind] = trend_variant(kind, ordered[kind[: -len(TREND_SUFFIX)]], self.cfg.trend_horizon)
+            base = trend_base(kind)
+            if kind in TREND_KINDS and base in ordered:
+                ordered[kind] = trend_variant(kind, ordered[base], self.cfg.trend_horizon)
         if COMBO in wanted and all(p in ordered for p in COMBO_PARTS):
             ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
         return {k: ordered[k] for k in wanted if k in ordered}
@@ -323,12 +324,12 @@ class Study:
                       run_models: dict[str, str]) -> None:
         """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import COMBO, COMBO_PARTS, TREND_SUFFIX, derived_losses
+        from selforacle.study.kinds import COMBO, COMBO_PARTS, derived_losses, trend_base
 
         everything = {**monitors, **derived}
         for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
             name = display_name_of(variant)
-            parts = COMBO_PARTS if kind == COMBO else (kind[: -len(TREND_SUFFIX)],)
+            parts = COMBO_PARTS if kind == COMBO else (trend_base(kind),)
             part_names = [display_name_of(everything[p]) for p in parts]
             for run, sid in ids.items():
                 if self.store.is_done(f"score/{name}/{run}"):
