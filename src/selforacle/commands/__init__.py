@@ -85,6 +85,15 @@ def conditions() -> Names:
     return Names(names, "condition")
 
 
+def model_runtime_option() -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """`--model-runtime [auto|torch|onnx]` (default torch): where the driving models' networks run."""
+    from selforacle.runtimes import RUNTIMES  # no torch import: the CLI starts fast
+
+    return click.option("--model-runtime", type=click.Choice(RUNTIMES), default="torch", show_default=True,
+                        help="Where a driving model's network runs: torch, onnx (onnxruntime on one thread, "
+                             "faster on one core; needs selforacle[export]) or auto (onnx when installed).")
+
+
 #: `--json` of a command that prints its result: bare, JSON on stdout; `--json FILE` (the old spelling of
 #: `evaluate` and `threshold`) writes FILE, deprecated for `--out FILE`.
 PRINT = "-"

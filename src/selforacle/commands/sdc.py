@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly
+from selforacle.commands import exits_cleanly, model_runtime_option
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs, existing_folders
 
@@ -75,8 +75,9 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
               help="Cap on simulated seconds per run (smoke tests).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulator's randomness.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads.")
+@model_runtime_option()
 @exits_cleanly
-def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, threads) -> None:
+def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, threads, model_runtime) -> None:
     """Drive every model on every track under each condition; write grid.csv/grid.md and the recordings."""
     import torch
 
@@ -91,7 +92,7 @@ def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, t
 
     runs = plan(split(models), split(tracks), list(CONDITIONS) if conditions == "all" else split(conditions),
                 split(directions))
-    table = run_grid(out, runs, laps=laps, max_seconds=max_seconds, seed=seed)
+    table = run_grid(out, runs, laps=laps, max_seconds=max_seconds, seed=seed, runtime=model_runtime)
     click.echo(f"{len(table)}/{len(runs)} runs finished, {int(table['misbehaviours'].sum()) if len(table) else 0} "
                f"misbehaviours; table in {Path(out) / 'grid.md'}")
 

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from selforacle.commands import conditions, exits_cleanly, tracks
+from selforacle.commands import conditions, exits_cleanly, model_runtime_option, tracks
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs
 
@@ -58,6 +58,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
               help="Self-healing action while the oracle's alarm episode lasts (needs --monitor).")
 @click.option("--oracle-runtime", type=click.Choice(["torch", "onnx"]), default="torch", show_default=True,
               help="Per-frame scoring of --monitor on torch or onnxruntime (faster on one core; SAE/DAE/CAE/VAE).")
+@model_runtime_option()
 @click.option("--max-seconds", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="end after this many simulated seconds even if the laps are not done")
 @click.option("--seed", type=int, default=0, show_default=True, help=SEED_HELP)
@@ -66,8 +67,8 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--quiet", is_flag=True, help="No progress bar (as the global `selforacle -q`).")
 @exits_cleanly
 def run(track: str, condition: str, laps: int, agent: str, out: str, direction: str, speed_limit: float,
-        monitor: str | None, epsilon: float, healing: str, oracle_runtime: str, max_seconds: float | None, seed: int, cameras: str,
-        as_json: bool, quiet: bool) -> None:
+        monitor: str | None, epsilon: float, healing: str, oracle_runtime: str, model_runtime: str,
+        max_seconds: float | None, seed: int, cameras: str, as_json: bool, quiet: bool) -> None:
     """Autonomous mode: AGENT drives LAPS laps under CONDITION, every frame recorded."""
     if healing != "none" and monitor is None:
         raise click.UsageError("--healing needs --monitor")
@@ -84,7 +85,7 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
     cams = tuple(c.strip() for c in cameras.split(",") if c.strip())
     summary = run_simulation(track, condition, laps, agent, out, direction=direction, speed_limit=speed_limit,
                              oracle=oracle, healing=healing, max_seconds=max_seconds, seed=seed, cameras=cams,
-                             progress=not quiet and show_progress())
+                             progress=not quiet and show_progress(), model_runtime=model_runtime)
     if as_json:
         click.echo(json.dumps(summary.to_dict(), default=str))
     else:

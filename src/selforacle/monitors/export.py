@@ -26,6 +26,7 @@ from torch import nn
 
 from selforacle.errors import DataError
 from selforacle.fileio import replacing
+from selforacle.runtimes import export_onnx
 
 FORMATS = ("torchscript", "onnx")
 METADATA_KEY = "selforacle"
@@ -106,22 +107,6 @@ def export_monitor(monitor: Any, path: str | os.PathLike, fmt: str) -> dict[str,
     return meta
 
 
-def export_onnx(model: nn.Module, example: torch.Tensor, path: str | os.PathLike | io.BytesIO, *, input_name: str,
-                output_name: str):
-    """torch.onnx.export with a dynamic batch axis (the TorchScript-based exporter); returns the onnx module."""
-    try:
-        import onnx
-    except ImportError:
-        raise DataError("ONNX export needs the onnx package: pip install 'selforacle[export]'") from None
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        warnings.simplefilter("ignore", FutureWarning)
-        target = path if isinstance(path, io.BytesIO) else str(path)
-        torch.onnx.export(model, (example,), target, dynamo=False, input_names=[input_name],
-                          output_names=[output_name], dynamic_axes={input_name: {0: "n"}, output_name: {0: "n"}})
-    return onnx
-
-
 def read_export_metadata(path: str | os.PathLike) -> dict[str, Any]:
     """The metadata of an exported monitor file (TorchScript or ONNX), read without running the graph."""
     path = Path(path)
@@ -153,15 +138,10 @@ class OnnxErrors:
     """
 
     def __init__(self, model: str | os.PathLike | bytes, *, threads: int = 1) -> None:
-        try:
-            import onnxruntime as ort
-        except ImportError:
-            raise DataError("onnxruntime is not installed: pip install 'selforacle[export]'") from None
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = threads
-        options.inter_op_num_threads = 1
-        source = model if isinstance(model, bytes) else str(model)
-        self.session = ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+        from selforacle.runtimes import ort_session, resolve_runtime
+
+        resolve_runtime("onnx")  # DataError when onnx/onnxruntime are missing
+        self.session = ort_session(model if isinstance(model, bytes) else str(model), threads=threads)
         self.metadata = None if isinstance(model, bytes) else read_export_metadata(model)
 
     def __call__(self, frames: np.ndarray) -> np.ndarray:

@@ -6,6 +6,8 @@
     agent = module_agent(my_torch_module)          # any nn.Module taking DAVE-2's preprocessed batch
     steering, throttle = agent(frame, telemetry)   # frame: (160, 320, 3) uint8 RGB; telemetry["speed"] in mph
     agent.reset()                                  # after every simulator restart: forgets the frame history
+    agent = load_agent("dave2", runtime="onnx")    # the network on onnxruntime ('auto': onnx when installed)
+    agent = with_agent_runtime(agent, "torch")     # the same model on another runtime
 
 Throttle follows the paper: throttle = 1 - steering^2 - (speed / speed_limit)^2, clipped to [-1, 1].
 """
@@ -24,12 +26,20 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError, UnknownIdError
+from selforacle.runtimes import OnnxNetwork, check_runtime, resolve_runtime
 from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import MODELS
 from selforacle.sdc.weights import default_weights_path, load_model
 
 #: The speed limit of the throttle rule [mph] (Udacity's top speed).
 SPEED_LIMIT = 30.0
+
+
+def export_agent_network(model: nn.Module, name: str, example: np.ndarray) -> OnnxNetwork:
+    """The ONNX twin of the network an agent runs per frame: `frame_features` for Chauffeur (its LSTM head stays
+    in torch: cheap, and it keeps the frame history), else the model."""
+    method = "frame_features" if name == "chauffeur" else None
+    return OnnxNetwork(model, example, method=method, label=f"driving model {name!r}")
 
 
 def throttle_rule(steering: float, speed: float, speed_limit: float = SPEED_LIMIT) -> float:
@@ -49,12 +59,18 @@ class ModelAgent:
     preprocessing : the crop/resize/YUV step the model was trained with.
     speed_limit : limit of the throttle rule [mph].
     metadata : what the model file says about itself (params, training summary).
+    runtime : where the network runs, one of `selforacle.runtimes.RUNTIMES`: 'torch'; 'onnx' (exported in memory, run on
+        onnxruntime with one thread, checked against torch on a random frame; for Chauffeur only the per-frame
+        CNN, its LSTM head stays in torch); 'auto' (onnx when onnxruntime and onnx import and the export works,
+        else torch). The runtime in use is `.runtime` ('torch' or 'onnx').
     """
 
     def __init__(self, model: nn.Module, name: str, preprocessing: DrivingPreprocessing, *,
-                 speed_limit: float = SPEED_LIMIT, metadata: dict[str, Any] | None = None) -> None:
+                 speed_limit: float = SPEED_LIMIT, metadata: dict[str, Any] | None = None,
+                 runtime: str = "torch") -> None:
         if speed_limit <= 0:
             raise ValueError(f"speed_limit must be positive, got {speed_limit}")
+        check_runtime(runtime)
         self.model = model.eval()
         self.name = name
         self.preprocessing = preprocessing
@@ -63,6 +79,20 @@ class ModelAgent:
         self.sequence_length = int(getattr(model, "sequence_length", 1))
         self._history: deque[torch.Tensor] = deque(maxlen=self.sequence_length)
         self.last_steering = 0.0
+        self._onnx: OnnxNetwork | None = None
+        resolved = resolve_runtime(runtime)
+        if resolved == "onnx":
+            try:
+                self._onnx = export_agent_network(self.model, name, self._example())
+            except DataError:
+                if runtime != "auto":
+                    raise
+        self.runtime = "torch" if self._onnx is None else "onnx"
+
+    def _example(self) -> np.ndarray:
+        """A random frame (160, 320, 3), preprocessed as a batch of one: what the export is checked on."""
+        frame = np.random.default_rng(0).integers(0, 256, (160, 320, 3), dtype=np.uint8)
+        return to_tensor_layout(self.preprocessing(frame))[None]
 
     def reset(self) -> None:
         """Forget the frame history (Chauffeur's LSTM window); call after each simulator restart."""
@@ -74,7 +104,17 @@ class ModelAgent:
         frame = np.asarray(frame)
         if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
             raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
-        x = torch.from_numpy(to_tensor_layout(self.preprocessing(frame))).unsqueeze(0)
+        x = to_tensor_layout(self.preprocessing(frame))[None]
+        if self._onnx is not None:
+            y = self._onnx(x)
+            if self.name == "chauffeur":
+                self._history.append(torch.from_numpy(y[0]))
+                with torch.inference_mode():
+                    steering = float(self.model.head(torch.stack(list(self._history)).unsqueeze(0))[0, -1])
+            else:
+                steering = float(y[0].item())
+            return float(min(1.0, max(-1.0, steering)))
+        x = torch.from_numpy(x)
         with torch.inference_mode():
             if self.name == "chauffeur":
                 self._history.append(self.model.frame_features(x)[0])
@@ -91,7 +131,8 @@ class ModelAgent:
         return steering, throttle_rule(steering, speed, self.speed_limit)
 
     def __repr__(self) -> str:
-        return f"Agent({self.name!r}, speed_limit={self.speed_limit})"
+        runtime = "" if self.runtime == "torch" else f", runtime={self.runtime!r}"
+        return f"Agent({self.name!r}, speed_limit={self.speed_limit}{runtime})"
 
 
 #: The old name of `ModelAgent` (the agent protocol is `selforacle.control.Agent`).
@@ -123,13 +164,37 @@ def torchscript_agent(path: Path, speed_limit: float = SPEED_LIMIT) -> ModelAgen
     return agent
 
 
-def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT) -> Any:
+def with_agent_runtime(agent: Any, runtime: str) -> Any:
+    """`agent` with its network on `runtime` (one of `selforacle.runtimes.RUNTIMES`): a new `ModelAgent` (same model, fresh
+    history) when the runtime changes, else `agent` itself. An agent that is not a `ModelAgent` (a plugin's
+    callable) only runs as it is: DataError for 'onnx', itself for 'torch' and 'auto'."""
+    check_runtime(runtime)
+    if not isinstance(agent, ModelAgent):
+        if runtime == "onnx":
+            raise DataError(f"agent {agent!r} is not a driving-model agent (selforacle.sdc.agent.ModelAgent): "
+                            "its network cannot be moved to onnxruntime; use the model runtime 'torch'")
+        return agent
+    if runtime == agent.runtime or (runtime == "auto" and agent.runtime == "onnx"):
+        return agent
+    return ModelAgent(agent.model, agent.name, agent.preprocessing, speed_limit=agent.speed_limit,
+                      metadata=dict(agent.metadata), runtime=runtime)
+
+
+def load_agent(spec: str | os.PathLike, *, speed_limit: float = SPEED_LIMIT, runtime: str = "torch") -> Any:
     """An Agent from a model name (shipped default weights) or a model file written by `sdc train`; or an agent
-    from a plugin name, 'module:factory' or a TorchScript file (see `selforacle.sdc.plugins`).
+    from a plugin name, 'module:factory' or a TorchScript file (see `selforacle.sdc.plugins`), its network on
+    `runtime` (one of `selforacle.runtimes.RUNTIMES`, see `ModelAgent` and `with_agent_runtime`).
 
     Raises UnknownIdError for a name that is neither a model nor an existing file, DataError for a missing or
-    invalid file (a path-like spec: one with a separator or a .pt suffix).
+    invalid file (a path-like spec: one with a separator or a .pt suffix), an unknown runtime, or 'onnx' where
+    onnxruntime is missing or the network does not export.
     """
+    check_runtime(runtime)
+    return with_agent_runtime(_load_agent(spec, speed_limit), runtime)
+
+
+def _load_agent(spec: str | os.PathLike, speed_limit: float) -> Any:
+    """`load_agent` on torch."""
     from selforacle.sdc import plugins
 
     text = str(spec)

@@ -44,17 +44,20 @@ def is_torch_module(obj: object) -> bool:
 
 
 def make_agent(spec: str | Agent, track: Track, *, speed_limit: float = 30.0, seed: int = 0,
-               fps: float = 12.0, training: bool = False) -> Agent:
+               fps: float = 12.0, training: bool = False, runtime: str = "torch") -> Agent:
     """Turn an agent spec into an `Agent`; an agent (any callable) is returned as it is.
+
+    `runtime` (one of `selforacle.runtimes.RUNTIMES`) is where a driving network runs: it applies
+    to a `torch.nn.Module` and to specs of driving models (see `selforacle.sdc.agent.load_agent`).
 
     A `torch.nn.Module` is a driving network taking the built-in models' preprocessed batch (see
     `selforacle.sdc.agent.module_agent`); 'expert' is the pure-pursuit driver (with edge recoveries only in
     training mode); 'constant:S' steers S; anything else goes to `selforacle.sdc.agent.load_agent`.
     """
     if is_torch_module(spec):
-        from selforacle.sdc.agent import module_agent
+        from selforacle.sdc.agent import module_agent, with_agent_runtime
 
-        return module_agent(spec, speed_limit=speed_limit)
+        return with_agent_runtime(module_agent(spec, speed_limit=speed_limit), runtime)
     if callable(spec):
         return spec
     text = str(spec)
@@ -74,4 +77,4 @@ def make_agent(spec: str | Agent, track: Track, *, speed_limit: float = 30.0, se
     except ImportError as exc:
         raise SelfOracleError(f"agent {text!r} needs a driving model, but selforacle.sdc.agent cannot be "
                               f"imported ({exc}); use 'expert' or 'constant:STEERING'") from None
-    return load_agent(text, speed_limit=speed_limit)
+    return load_agent(text, speed_limit=speed_limit, runtime=runtime)

@@ -95,12 +95,14 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                    *, direction: str = "normal", speed_limit: float | None = 30.0, oracle: Oracle | None = None,
                    healing: str = "none", max_seconds: float | None = None, seed: int = 0,
                    cameras: tuple[str, ...] = ("center",), progress: bool = True, render: bool = True,
-                   fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0) -> RunSummary:
+                   fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0,
+                   model_runtime: str = "torch") -> RunSummary:
     """Autonomous mode: drive `laps` laps of `track` under `condition`, recording every frame to `out_dir`.
 
     `agent` is a callable or a spec ('expert', 'constant:S', a driving-model name or file); `oracle` an
     `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` or `render=False` records nothing (the
-    oracle, if any, needs rendering). Returns a RunSummary.
+    oracle, if any, needs rendering). `model_runtime` is where a driving model's network runs ('torch', 'onnx'
+    or 'auto', see `selforacle.sdc.agent.load_agent`; a callable agent runs as it is). Returns a RunSummary.
     """
     check_action(healing)
     if laps < 1:
@@ -114,7 +116,7 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     t0 = time.perf_counter()
     sim = Simulator(track, condition, direction, seed=seed, fps=fps, cameras=cams or ("center",), render=render,
                     period_s=period_s, daynight_period_s=period_s, restart_pause_s=restart_pause_s)
-    pilot = make_agent(agent, sim.track, speed_limit=speed_limit, seed=seed, fps=fps)
+    pilot = make_agent(agent, sim.track, speed_limit=speed_limit, seed=seed, fps=fps, runtime=model_runtime)
     recorder = SimRecorder(out_dir, monitor=oracle is not None) if out_dir is not None and render else None
     bar = _progress_bar(progress, laps, f"{track}/{condition}/{direction}")
     try:

@@ -29,6 +29,7 @@ from selforacle.data.recordings import read_log
 from selforacle.fileio import atomic_write_csv, atomic_write_json, atomic_write_text
 from selforacle.report.tables import GRID_COLUMNS
 from selforacle.report.tables import grid_markdown as markdown_table
+from selforacle.runtimes import check_runtime
 from selforacle.sdc.agent import load_agent
 from selforacle.sdc.models import MODELS
 from selforacle.sim.conditions import CONDITIONS, check_condition
@@ -101,12 +102,17 @@ def plan(models: Sequence[str] = tuple(MODELS), tracks: Sequence[str] = TRACKS,
 
 def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, max_seconds: float | None = None,
              seed: int = 0, progress: bool = True,
-             agent_factory: Callable[[str], Any] | None = None) -> pd.DataFrame:
-    """Drive every run not yet finished, then write grid.csv / grid.md over all finished runs of `runs`."""
+             agent_factory: Callable[[str], Any] | None = None, runtime: str = "torch") -> pd.DataFrame:
+    """Drive every run not yet finished, then write grid.csv / grid.md over all finished runs of `runs`.
+
+    Agents come from `agent_factory(spec)`, by default `load_agent(spec, runtime=runtime)` (`runtime`: where the
+    driving network runs, one of `selforacle.runtimes.RUNTIMES`; ignored with an `agent_factory`).
+    """
+    check_runtime(runtime)
     out = Path(out)
     rec_root = out / "recordings"
     rec_root.mkdir(parents=True, exist_ok=True)
-    factory = agent_factory or (lambda spec: load_agent(spec))
+    factory = agent_factory or (lambda spec: load_agent(spec, runtime=runtime))
     agents: dict[str, Any] = {}
     bar = tqdm(runs, desc="grid", unit="run", disable=not progress)
     for run in bar:
