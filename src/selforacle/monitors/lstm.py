@@ -133,5 +133,10 @@ class LSTM(ReconstructorMonitor):
             predicted = net.predict(codes[torch.from_numpy(window)])
             yield idx, to_tensor(frames[idx]), predicted, codes[torch.from_numpy(idx - first)] if with_latent else None
 
+    def onnx_parts(self) -> dict[str, torch.Tensor]:
+        """The per-frame encoder and the decoder run on onnxruntime in batched scoring; the LSTM stays in torch."""
+        net: SequenceNet = self.net_  # type: ignore[assignment]
+        return {"net_.encoder": torch.rand(1, *self.image_shape), "net_.decoder": torch.rand(1, *net.grid)}
+
     def _stream(self) -> FrameStream:
         return SequenceStream(self)

@@ -108,6 +108,10 @@ class ReconstructorMonitor(Monitor):
     def display_name(self, value: str) -> None:
         self._display_name = value
 
+    #: The score as one fused function of prepared frames, set by `monitors.onnx_scoring` on an instance whose
+    #: score is the plain per-frame MSE of a single image; None: the torch measures below.
+    error_graph_: ClassVar[Any] = None
+
     @property
     def input_dim(self) -> int:
         return self.height * self.width * 3
@@ -120,6 +124,10 @@ class ReconstructorMonitor(Monitor):
     @abstractmethod
     def build_network(self) -> nn.Module:
         """The untrained network; input (N, 3, H, W) in [0, 1]."""
+
+    def onnx_parts(self) -> dict[str, torch.Tensor]:
+        """Networks that batched scoring may run on onnxruntime (attribute path -> example input)."""
+        return {"net_": torch.rand(1, *self.image_shape)}
 
     def reconstruct(self, x: torch.Tensor) -> torch.Tensor:
         """x' for a batch x, shaped like x."""
@@ -205,6 +213,9 @@ class ReconstructorMonitor(Monitor):
         return out
 
     def _score(self, frames: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        if self.error_graph_ is not None:
+            return np.concatenate([self.error_graph_(frames[start:start + SCORE_BATCH])
+                                   for start in range(0, len(frames), SCORE_BATCH)] or [np.zeros(0)])
         return self.scorer_.combine(self._measures(frames, groups))
 
     @torch.inference_mode()

@@ -1,0 +1,75 @@
+"""Batched scoring on onnxruntime (`monitors.onnx_scoring`): the same scores as torch, or a clear refusal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from selforacle.errors import DataError
+from selforacle.monitors import make
+from selforacle.monitors.onnx_scoring import OnnxModule, onnx_scoring, with_scoring_runtime
+from selforacle.sim.synthetic import road_frames
+
+
+def fitted(kind: str, **params):
+    m = make(kind, epochs=1, batch_size=32, **params)
+    frames = np.stack([m.preprocess(f) for f in road_frames(60, seed=3)])
+    return m.fit(frames), frames
+
+
+@pytest.mark.parametrize(("kind", "params", "fused"), [
+    ("sae", {"hidden": 8}, True),
+    ("cae", {}, True),
+    ("vae", {}, True),
+    ("sae", {"scoring": "hgradient+anisotropy", "tails": "both", "hidden": 8}, False),
+    ("lstm", {}, False),
+])
+def test_onnx_scores_equal_torch(kind, params, fused):
+    m, frames = fitted(kind, **params)
+    expected = m.score_selected(frames)
+    assert with_scoring_runtime(m, "onnx") is m and m.scoring_runtime_ == "onnx"
+    got = m.score_selected(frames)
+    np.testing.assert_array_equal(np.isnan(got), np.isnan(expected))
+    ok = ~np.isnan(expected)
+    np.testing.assert_allclose(got[ok], expected[ok], rtol=1e-4)
+    if fused:  # the plain MSE: one fused graph, the network itself untouched
+        assert m.error_graph_ is not None and not isinstance(m.net_, OnnxModule)
+    else:
+        assert m.error_graph_ is None
+        swapped = [m.net_.encoder, m.net_.decoder] if kind == "lstm" else [m.net_]
+        assert all(isinstance(part, OnnxModule) for part in swapped)
+
+
+def test_torch_runtime_and_kinds_without_parts_are_unchanged():
+    m, frames = fitted("sae", hidden=8)
+    assert with_scoring_runtime(m, "torch") is m and m.error_graph_ is None
+
+    class NoParts:
+        kind = "opaque"
+
+    opaque = NoParts()
+    assert onnx_scoring(opaque) is opaque
+    with pytest.raises(DataError, match="unknown runtime"):
+        with_scoring_runtime(m, "gpu")
+
+
+def test_a_disagreeing_graph_is_refused_and_the_monitor_restored(monkeypatch):
+    from selforacle.monitors import export
+
+    m, frames = fitted("sae", hidden=8)
+    expected = m.score_selected(frames)
+    monkeypatch.setattr(export.OnnxErrors, "__call__", lambda self, x: np.ones(len(x)))
+    with pytest.raises(DataError, match="differ from torch"):
+        onnx_scoring(m)
+    assert m.error_graph_ is None
+    np.testing.assert_array_equal(m.score_selected(frames), expected)
+
+
+def test_missing_onnxruntime_is_a_clear_error(monkeypatch):
+    import sys
+
+    m, _ = fitted("sae", hidden=8)
+    monkeypatch.setitem(sys.modules, "onnxruntime", None)
+    with pytest.raises(DataError, match=r"selforacle\[export\]"):
+        with_scoring_runtime(m, "onnx")
+    assert with_scoring_runtime(m, "auto") is m and m.error_graph_ is None  # auto falls back to torch
