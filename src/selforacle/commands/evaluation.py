@@ -16,6 +16,7 @@ import click
 from selforacle.commands import exits_cleanly, json_destination, json_or_file_option
 from selforacle.monitors.registry import study_kinds
 from selforacle.outputs import check_outputs
+from selforacle.runtimes import RUNTIMES
 
 log = logging.getLogger(__name__)
 
@@ -150,6 +151,9 @@ def _fmt(value: float | None) -> str:
               help="Ray cluster address for --executor ray ('auto', 'ray://HOST:10001'; default: a local Ray).")
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulations and the training.")
+@click.option("--runtime", type=click.Choice(RUNTIMES), default="auto", show_default=True,
+              help="Where the driving models and the monitors' batched scoring run: torch, onnx (onnxruntime, "
+                   "faster on one core; needs selforacle[export]) or auto (onnx when installed).")
 @click.option("--healing", "healing_action", type=click.Choice(["slow", "stop"]), default=None,
               help="Closed loop: drive every run again with the oracle and this healing policy in the loop "
                    "(may run as a second invocation on a finished study folder).")
@@ -161,7 +165,7 @@ def _fmt(value: float | None) -> str:
               help="Driving models whose runs the closed loop drives again (default: every model of the study).")
 @exits_cleanly
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
-          address, quick, seed, healing_action, healing_monitors, healing_epsilons, healing_models) -> None:
+          address, quick, seed, runtime, healing_action, healing_monitors, healing_epsilons, healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
@@ -170,7 +174,8 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
 
     options = {"models": parse_agent_list(models),
                "monitors": parse_list(monitors, study_choices(), "monitor kind"),
-               "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed}
+               "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed,
+               "runtime": runtime}
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")
     if conditions:

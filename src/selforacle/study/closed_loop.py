@@ -51,8 +51,9 @@ def distance_m(log: pd.DataFrame, fps: float) -> float:
 
 def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames: int, action: str, model: str,
                   track: str, condition: str, direction: str, laps: int, max_seconds: float | None,
-                  seed: int) -> str:
-    """Worker: one grid run with the oracle and the healing policy in the loop (skipped when finished)."""
+                  seed: int, runtime: str = "torch") -> str:
+    """Worker: one grid run with the oracle and the healing policy in the loop (skipped when finished); `runtime`
+    is where the driving network runs (see `selforacle.sdc.agent.load_agent`)."""
     import torch
 
     from selforacle.fileio import atomic_write_json
@@ -67,7 +68,7 @@ def _drive_healed(target: str, monitor_file: str, epsilon: float, healing_frames
     partial = final.with_name(f".{final.name}.partial")
     shutil.rmtree(partial, ignore_errors=True)
     oracle = OnlineOracle(load_monitor(monitor_file), epsilon=epsilon, healing_frames=healing_frames)
-    summary = grid.drive(grid.load_agent(model), track, condition, direction, laps, partial,
+    summary = grid.drive(grid.load_agent(model, runtime=runtime), track, condition, direction, laps, partial,
                          max_seconds=max_seconds, seed=seed, oracle=oracle, healing=action)
     shutil.rmtree(final, ignore_errors=True)
     os.replace(partial, final)
@@ -144,7 +145,7 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
             if not study.store.is_done(step_key(action, kind, eps, run.name))]
     jobs = [(str(run_dir(study.out, action, kind, eps, run.name)), str(study.out / "monitors" / f"{kind}.pt"),
              float(eps), int(cfg.healing), action, run.model, run.track, run.condition, run.direction, cfg.laps,
-             cfg.max_seconds, cfg.seed) for kind, eps, run in todo]
+             cfg.max_seconds, cfg.seed, cfg.runtime) for kind, eps, run in todo]
     study._pool(jobs, _drive_healed, f"closed loop ({action})")
     open_root = study.out / "grid" / "recordings"
     for kind, eps, run in todo:

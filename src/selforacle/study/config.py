@@ -34,6 +34,9 @@ class StudyConfig:
     #: Where collection and simulation jobs run: 'local' worker processes or 'ray' (see executors.py).
     executor: str = "local"
     address: str | None = None
+    #: Where the driving models (simulations) and the monitors (batched scoring) run: 'torch', 'onnx'
+    #: (onnxruntime, one thread per worker) or 'auto' (onnx when onnx and onnxruntime import).
+    runtime: str = "auto"
     vgg_weights: str | None = None
     deeproad_standin: str | None = None
     monitor_epochs: dict[str, int] = field(default_factory=dict)

@@ -35,15 +35,15 @@ from selforacle.study.executors import make_executor
 
 
 def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, max_seconds: float | None,
-              seed: int) -> str:
-    """Worker: drive one grid cell (skipped when its recording is finished)."""
+              seed: int, runtime: str = "torch") -> str:
+    """Worker: drive one grid cell (skipped when its recording is finished), the driving model on `runtime`."""
     import torch
 
     from selforacle.study.grid import GridRun, run_grid
 
     torch.set_num_threads(1)
     run_grid(grid_out, [GridRun(model, track, condition)], laps=laps, max_seconds=max_seconds, seed=seed,
-             progress=False)
+             progress=False, runtime=runtime)
     return f"{model}-{track}-{condition}"
 
 
@@ -59,31 +59,81 @@ def _collect(out_dir: str, track: str, laps: int, seed: int) -> str:
     return track
 
 
-#: Monitors loaded by this worker process, by file (path -> (mtime, monitor)): a worker scores many runs.
-_LOADED: dict[str, tuple[float, Any]] = {}
+def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[Path],
+                side_cameras: bool, log: Callable[[str], Any], *, progress: bool = False) -> None:
+    """Fit, save and register each monitor of `specs` (kind, constructor parameters) not yet done; the training
+    frames are decoded once for the group (its monitors share their preprocessing)."""
+    from selforacle.monitors import make
+    from selforacle.monitors.pipeline import load_training_frames
+    from selforacle.monitors.registry import display_name_of
+
+    data = None
+    for kind, params in specs:
+        path = out / "monitors" / f"{kind}.pt"
+        if path.is_file() and store.is_done(f"monitor/{kind}"):
+            continue
+        model = make(kind, **params)
+        if data is None:
+            data = load_training_frames(model, collect_dirs, side_cameras=side_cameras)
+        log(f"training {kind} on {len(data.frames)} centre frames"
+            f" (+{0 if data.side is None else len(data.side)} side-camera)")
+        started = time.perf_counter()
+        model.fit(data.frames, data.groups, extra_training=data.side, progress=progress)
+        fit_s = time.perf_counter() - started
+        model.save(path)
+        name = display_name_of(model)
+        with store.transaction():
+            store.add_seconds(f"cost/train/{name}", fit_s)
+            store.put_monitor(name, kind, file=str(path), params=model.get_params(), provenance=model.provenance_,
+                              gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
+            store.mark_done(f"monitor/{kind}", name=name)
 
 
-def _cached_monitor(path: str) -> Any:
+def _train_group(out_dir: str, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[str],
+                 side_cameras: bool) -> str:
+    """Worker: `train_group` on one thread, beside the simulations."""
+    import torch
+
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    with ResultsStore(out / "results.sqlite") as store:
+        train_group(store, out, specs, [Path(d) for d in collect_dirs], side_cameras,
+                    logging.getLogger(__name__).info)
+    return ",".join(kind for kind, _ in specs)
+
+
+def _study_job(step: str, *args: Any) -> str:
+    """Worker: one job of the shared training-and-simulation pool ('train' or 'simulate')."""
+    return {"train": _train_group, "simulate": _simulate}[step](*args)
+
+
+#: Monitors loaded by this worker process, by (file, runtime) -> (mtime, monitor): a worker scores many runs.
+_LOADED: dict[tuple[str, str], tuple[float, Any]] = {}
+
+
+def _cached_monitor(path: str, runtime: str = "torch") -> Any:
+    """The monitor file, loaded once per worker and set up for batched scoring on `runtime`."""
     from selforacle.monitors import load_monitor
+    from selforacle.monitors.onnx_scoring import with_scoring_runtime
 
     mtime = os.path.getmtime(path)
-    cached = _LOADED.get(path)
+    cached = _LOADED.get((path, runtime))
     if cached is None or cached[0] != mtime:
-        cached = _LOADED[path] = (mtime, load_monitor(path))
+        cached = _LOADED[(path, runtime)] = (mtime, with_scoring_runtime(load_monitor(path), runtime))
     return cached[1]
 
 
 def _score_run(out_dir: str, run: str, setting_id: int,
-               monitor_files: list[tuple[str, str, tuple[float, float] | None]]) -> str:
-    """Worker: score one grid recording with the named monitor files and store the losses; a file with a scale
-    (a, b) stores (loss - a) / b (a white-box kind's common scale over driving models)."""
+               monitor_files: list[tuple[str, str, tuple[float, float] | None]], runtime: str = "torch") -> str:
+    """Worker: score one grid recording with the named monitor files (on `runtime`) and store the losses; a file
+    with a scale (a, b) stores (loss - a) / b (a white-box kind's common scale over driving models)."""
     import torch
 
     torch.set_num_threads(1)
     out = Path(out_dir)
     with ResultsStore(out / "results.sqlite") as store:
         score_run(store, out / "grid" / "recordings" / run, setting_id,
-                  {name: _cached_monitor(path) for name, path, _ in monitor_files},
+                  {name: _cached_monitor(path, runtime) for name, path, _ in monitor_files},
                   scales={name: scale for name, _, scale in monitor_files if scale is not None})
     return run
 
@@ -200,37 +250,43 @@ class Study:
             specs[kind] = params
         return specs
 
-    def train_monitors(self) -> dict[str, Any]:
-        """Train (or reuse) every monitor on the collected nominal data, centre and side cameras."""
-        from selforacle.monitors import load_monitor, make
-        from selforacle.monitors.pipeline import load_training_frames
-        from selforacle.monitors.registry import display_name_of
+    def training_groups(self) -> list[tuple[list[tuple[str, dict[str, Any]]], bool]]:
+        """The monitors still to train, grouped by what they train on (preprocessing, side cameras): each group
+        decodes the training frames once. Largest groups first, so the longest jobs start first."""
+        from selforacle.monitors import make
 
-        monitors = {}
-        loaded: tuple[tuple, Any] | None = None  # the last decoded training frames, shared by the next monitor
+        groups: dict[tuple, list[tuple[str, dict[str, Any]]]] = {}
         for kind, params in self.monitor_specs().items():
-            path = self.out / "monitors" / f"{kind}.pt"
-            if not (path.is_file() and self.store.is_done(f"monitor/{kind}")):
-                model = make(kind, **params)
-                side = self.cfg.side_cameras and kind != "lstm"
-                key = (preprocessing_key(model), side)
-                if loaded is None or loaded[0] != key:
-                    loaded = None  # free the previous frames before decoding the next
-                    loaded = (key, load_training_frames(model, self.collect_dirs, side_cameras=side))
-                data = loaded[1]
-                self.log(f"training {kind} on {len(data.frames)} centre frames"
-                         f" (+{0 if data.side is None else len(data.side)} side-camera)")
-                started = time.perf_counter()
-                model.fit(data.frames, data.groups, extra_training=data.side, progress=show_progress())
-                fit_s = time.perf_counter() - started
-                model.save(path)
-                with self.store.transaction():
-                    self.store.add_seconds(f"cost/train/{display_name_of(model)}", fit_s)
-                    self.store.put_monitor(display_name_of(model), kind, file=str(path), params=model.get_params(), provenance=model.provenance_,
-                                           gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
-                    self.store.mark_done(f"monitor/{kind}", name=display_name_of(model))
-            monitors[kind] = load_monitor(path)
-        return self.train_extra_monitors(monitors)
+            if (self.out / "monitors" / f"{kind}.pt").is_file() and self.store.is_done(f"monitor/{kind}"):
+                continue
+            side = self.cfg.side_cameras and kind != "lstm"
+            groups.setdefault((preprocessing_key(make(kind, **params)), side), []).append((kind, params))
+        return sorted(((specs, key[1]) for key, specs in groups.items()), key=lambda g: -len(g[0]))
+
+    def train_monitors(self) -> dict[str, Any]:
+        """Train (or reuse) every monitor on the collected nominal data, centre and side cameras, in this process."""
+        for specs, side in self.training_groups():
+            train_group(self.store, self.out, specs, self.collect_dirs, side, self.log, progress=show_progress())
+        return self.trained_monitors()
+
+    def trained_monitors(self) -> dict[str, Any]:
+        """Every monitor of the study that is trained, loaded, with the white-box and derived kinds
+        (`train_extra_monitors`)."""
+        from selforacle.monitors import load_monitor
+
+        files = {kind: self.out / "monitors" / f"{kind}.pt" for kind in self.cfg.monitors_or_default()}
+        return self.train_extra_monitors({kind: load_monitor(path) for kind, path in files.items()
+                                          if path.is_file() and self.store.is_done(f"monitor/{kind}")})
+
+    def train_and_simulate(self) -> tuple[dict[str, Any], pd.DataFrame]:
+        """Monitor training and the simulations on the same workers: neither needs the other, so the long LSTM
+        fit runs beside simulations instead of leaving a core idle (each job on one thread). Returns the
+        monitors (`trained_monitors`) and the grid table."""
+        jobs = [("train", str(self.out), specs, [str(d) for d in self.collect_dirs], side)
+                for specs, side in self.training_groups()]
+        jobs += [("simulate", *job) for job in self.simulation_jobs()]
+        self._pool(jobs, _study_job, "monitors and simulations")
+        return self.trained_monitors(), self.grid_table()
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
@@ -260,16 +316,24 @@ class Study:
             ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
         return {k: ordered[k] for k in wanted if k in ordered}
 
-    def simulate(self) -> pd.DataFrame:
-        """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
+    def simulation_jobs(self) -> list[tuple]:
+        """`_simulate` arguments of every grid run not yet finished."""
+        grid_out = self.out / "grid"
+        return [(str(grid_out), r.model, r.track, r.condition, self.cfg.laps, self.cfg.max_seconds, self.cfg.seed,
+                 self.cfg.runtime) for r in self.grid_runs()
+                if not (grid_out / "recordings" / r.name / "run.json").is_file()]
+
+    def grid_table(self) -> pd.DataFrame:
+        """The grid table (OBEs, crashes per run) over the finished runs, written as grid.csv / grid.md."""
         from selforacle.study.grid import run_grid
 
-        grid_out = self.out / "grid"
-        runs = self.grid_runs()
-        jobs = [(str(grid_out), r.model, r.track, r.condition, self.cfg.laps, self.cfg.max_seconds, self.cfg.seed)
-                for r in runs if not (grid_out / "recordings" / r.name / "run.json").is_file()]
-        self._pool(jobs, _simulate, "simulations")
-        return run_grid(grid_out, runs, laps=self.cfg.laps, max_seconds=self.cfg.max_seconds, progress=False)
+        return run_grid(self.out / "grid", self.grid_runs(), laps=self.cfg.laps, max_seconds=self.cfg.max_seconds,
+                        progress=False)
+
+    def simulate(self) -> pd.DataFrame:
+        """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
+        self._pool(self.simulation_jobs(), _simulate, "simulations")
+        return self.grid_table()
 
     def ground_truth(self) -> dict[str, int]:
         """Store each run's frames and misbehaviour flags (once); returns run name -> setting id."""
@@ -316,7 +380,7 @@ class Study:
                     path, scale = self.out / "monitors" / f"{kind}.pt", None
                 pending.append((name, str(path), scale))
             if pending:
-                jobs.append((str(self.out), run, sid, pending))
+                jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
         self._pool(jobs, _score_run, "scoring")
         self.score_derived(derived, framed, ids, run_models)
 
@@ -366,8 +430,7 @@ class Study:
         """All steps, then the report; returns the report's path."""
         started = time.perf_counter()
         self._timed("collect", self.collect)
-        monitors = self._timed("train monitors", self.train_monitors)
-        grid = self._timed("simulations", self.simulate)
+        monitors, grid = self._timed("train monitors and simulations", self.train_and_simulate)
         ids = self._timed("ground truth", self.ground_truth)
         self._timed("scoring", self.score, monitors, ids)
         if self.cfg.closed_loop:
