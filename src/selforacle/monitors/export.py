@@ -160,16 +160,22 @@ class OnnxStream:
         return value if np.isfinite(value) else None
 
 
+def fused_errors(monitor: Any, *, threads: int = 1) -> OnnxErrors:
+    """The error graph of a single-image reconstructor (`error_model`), exported in memory, on onnxruntime;
+    DataError for other kinds and scores."""
+    buffer = io.BytesIO()
+    export_onnx(error_model(monitor), torch.rand(1, *monitor.image_shape), buffer, input_name="frames",
+                output_name="error")
+    return OnnxErrors(buffer.getvalue(), threads=threads)
+
+
 class OnnxMonitor:
     """A fitted single-image reconstructor whose online scoring runs on onnxruntime (benchmarks/results-export.md:
     faster on one core); thresholds, filter k and preprocessing stay the monitor's. What `OnlineOracle` needs."""
 
     def __init__(self, monitor: Any, *, threads: int = 1) -> None:
-        buffer = io.BytesIO()
-        export_onnx(error_model(monitor), torch.rand(1, *monitor.image_shape), buffer, input_name="frames",
-                    output_name="error")
         self.monitor = monitor
-        self.errors = OnnxErrors(buffer.getvalue(), threads=threads)
+        self.errors = fused_errors(monitor, threads=threads)
         self.kind, self.filter_k_, self.preprocess = monitor.kind, monitor.filter_k_, monitor.preprocess
 
     def threshold(self, epsilon: float) -> float:

@@ -10,7 +10,6 @@ measures, filters, thresholds) stays the monitor's own torch/numpy code, so the 
 from __future__ import annotations
 
 import contextlib
-import io
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,7 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError
-from selforacle.runtimes import OnnxNetwork, export_onnx, resolve_runtime
+from selforacle.runtimes import OnnxNetwork, resolve_runtime
 
 
 class OnnxModule(nn.Module):
@@ -64,7 +63,7 @@ def onnx_scoring(monitor: Any, *, check_frames: int = 4, rtol: float = 1e-4) -> 
     after; DataError (and the monitor restored) when they differ by more than `rtol` (relative), so a graph the
     exporter gets wrong never scores a study.
     """
-    from selforacle.monitors.export import OnnxErrors, error_model, single_image_reconstructor
+    from selforacle.monitors.export import fused_errors, single_image_reconstructor
 
     parts = monitor.onnx_parts() if hasattr(monitor, "onnx_parts") else {}
     if not parts:
@@ -77,11 +76,9 @@ def onnx_scoring(monitor: Any, *, check_frames: int = 4, rtol: float = 1e-4) -> 
     fused = None
     if single_image_reconstructor(monitor):
         with contextlib.suppress(DataError):  # the plain MSE: one fused graph (network and error) is fastest
-            fused = error_model(monitor)
+            fused = fused_errors(monitor)
     if fused is not None:
-        buffer = io.BytesIO()
-        export_onnx(fused, torch.rand(1, *monitor.image_shape), buffer, input_name="frames", output_name="error")
-        monitor.error_graph_ = OnnxErrors(buffer.getvalue())
+        monitor.error_graph_ = fused
     else:
         for path, example in parts.items():
             _swap(monitor, path, OnnxModule(originals[path], example, label=f"kind {monitor.kind!r} {path}"))
