@@ -280,11 +280,15 @@ class Study:
 
     def train_and_simulate(self) -> tuple[dict[str, Any], pd.DataFrame]:
         """Monitor training and the simulations on the same workers: neither needs the other, so the long LSTM
-        fit runs beside simulations instead of leaving a core idle (each job on one thread). Returns the
-        monitors (`trained_monitors`) and the grid table."""
+        fit runs beside simulations instead of leaving a core idle (each job on one thread). With no simulation
+        left (a resumed study), training runs in this process on all its threads instead. Returns the monitors
+        (`trained_monitors`) and the grid table."""
+        simulations = self.simulation_jobs()
+        if not simulations:
+            return self.train_monitors(), self.grid_table()
         jobs = [("train", str(self.out), specs, [str(d) for d in self.collect_dirs], side)
                 for specs, side in self.training_groups()]
-        jobs += [("simulate", *job) for job in self.simulation_jobs()]
+        jobs += [("simulate", *job) for job in simulations]
         self._pool(jobs, _study_job, "monitors and simulations")
         return self.trained_monitors(), self.grid_table()
 
