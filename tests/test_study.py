@@ -139,3 +139,27 @@ def test_score_run_shares_one_decode_and_matches_each_monitor(tmp_path):
             np.testing.assert_allclose(stored, expected, rtol=1e-5, equal_nan=True)
             assert store.is_done(f"score/{name}/rec") and store.step_info(f"cost/score/{name}")["seconds"] > 0
         assert np.isfinite(store.scores("DR")["loss"].to_numpy()).sum() == 8  # every 5th frame of 40
+
+
+def test_training_shares_the_pool_only_while_simulations_are_pending(tmp_path):
+    from selforacle.study.orchestrator import Study
+
+    write_recording(tmp_path / "data" / "collect-lake", road_frames(20, seed=1))
+    study = Study(config(tmp_path, monitors=("sae", "dae", "lstm")), log=lambda text: None)
+    pooled, in_process = [], []
+    study._pool = lambda jobs, func, desc: pooled.append(jobs)
+    study.train_monitors = lambda: in_process.append(True) or {}
+    study.trained_monitors = lambda: {}
+    study.grid_table = lambda: None
+    study.train_and_simulate()
+    (jobs,) = pooled
+    steps = [job[0] for job in jobs]
+    assert steps == ["train", "train", "simulate", "simulate"] and not in_process
+    assert [kind for kind, _ in jobs[0][2]] == ["sae", "dae"]  # one group per training data, largest first
+    assert [kind for kind, _ in jobs[1][2]] == ["lstm"]
+    for run in ("dave2-lake-nominal", "dave2-lake-fog"):  # every simulation finished: train here, on all threads
+        (tmp_path / "grid" / "recordings" / run).mkdir(parents=True)
+        (tmp_path / "grid" / "recordings" / run / "run.json").write_text("{}")
+    pooled.clear()
+    study.train_and_simulate()
+    assert pooled == [] and in_process == [True]
