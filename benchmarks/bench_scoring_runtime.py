@@ -4,7 +4,7 @@
 
 Each monitor file of the study folder (DIR/monitors/<kind>.pt) scores the first `frames` frames of one grid
 recording (decoded once per monitor, not timed), first on torch (torch.set_num_threads(1)), then on onnxruntime
-(one intra-op thread); the table gives ms per scored frame, the speed-up and the largest relative difference
+(one intra-op thread), each after a warm-up call on 64 frames; the table gives ms per scored frame, the speed-up and the largest relative difference
 of the scores. Writes benchmarks/results-scoring-runtime.md.
 """
 
@@ -31,10 +31,12 @@ def bench(path: Path, recording, frames: int) -> str:
     mask = monitor.score_mask(np.zeros(len(recording), dtype=np.int64))
     mask[frames:] = False
     batch, rows = load_frames_shared(recording, {"m": (monitor.preprocess, mask)})["m"]
+    monitor.score_selected(batch[:64])  # warm-up: the first call allocates
     started = time.perf_counter()
     expected = monitor.score_selected(batch)
     torch_ms = (time.perf_counter() - started) * 1e3 / len(rows)
     onnx_scoring(monitor)
+    monitor.score_selected(batch[:64])
     started = time.perf_counter()
     got = monitor.score_selected(batch)
     onnx_ms = (time.perf_counter() - started) * 1e3 / len(rows)
@@ -57,7 +59,9 @@ def main() -> None:
     rows = [bench(args.study / "monitors" / f"{kind}.pt", recording, args.frames) for kind in args.kinds.split(",")]
     body = "\n".join([
         f"The first {args.frames} frames of `{args.run}`; one thread on each runtime; decoding not "
-        "timed. DeepRoad's VGG19 is left on torch: on onnxruntime it was 1.02-1.09x (42 ms a frame either way).",
+        "timed; each runtime warmed up on 64 frames first. DeepRoad's VGG19 is left on torch: on onnxruntime it was 1.02-1.09x (42 ms a frame either way). "
+        "The machine's speed varies: within one session SAE on torch took 0.73 to 1.31 ms a frame in different runs, "
+        "onnxruntime 0.35 to 0.49, so compare the two columns of a row, not rows of different runs.",
         "",
         "| monitor | frames | torch ms/frame | onnx ms/frame | speed-up | max relative difference | on onnxruntime |",
         "|---|---|---|---|---|---|---|",
