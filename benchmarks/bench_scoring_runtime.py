@@ -23,10 +23,14 @@ from benchmarks.common import write_results  # noqa: E402
 from selforacle.data.recordings import load_frames_shared, read_recording  # noqa: E402
 from selforacle.monitors import load_monitor  # noqa: E402
 from selforacle.monitors.onnx_scoring import onnx_scoring  # noqa: E402
+from selforacle.report.tables import markdown_rows  # noqa: E402
+
+HEAD = ("monitor", "frames", "torch ms/frame", "onnx ms/frame", "speed-up", "max relative difference",
+        "on onnxruntime")
 
 
-def bench(path: Path, recording, frames: int) -> str:
-    """One table row: torch and onnx ms per scored frame of the monitor file at `path`."""
+def bench(path: Path, recording, frames: int) -> tuple[str, ...]:
+    """One table row (HEAD): torch and onnx ms per scored frame of the monitor file at `path`."""
     monitor = load_monitor(path)
     mask = monitor.score_mask(np.zeros(len(recording), dtype=np.int64))
     mask[frames:] = False
@@ -43,8 +47,8 @@ def bench(path: Path, recording, frames: int) -> str:
     ok = ~np.isnan(expected)
     diff = float(np.max(np.abs(got[ok] - expected[ok]) / np.maximum(np.abs(expected[ok]), 1e-12)))
     how = "fused error graph" if monitor.error_graph_ is not None else "parts: " + ", ".join(monitor.onnx_parts())
-    return (f"| {path.stem} | {len(rows)} | {torch_ms:.2f} | {onnx_ms:.2f} | {torch_ms / onnx_ms:.2f}x | "
-            f"{diff:.1e} | {how} |")
+    return (path.stem, str(len(rows)), f"{torch_ms:.2f}", f"{onnx_ms:.2f}", f"{torch_ms / onnx_ms:.2f}x",
+            f"{diff:.1e}", how)
 
 
 def main() -> None:
@@ -63,9 +67,7 @@ def main() -> None:
         "The machine's speed varies: within one session SAE on torch took 0.73 to 1.31 ms a frame in different runs, "
         "onnxruntime 0.35 to 0.49, so compare the two columns of a row, not rows of different runs.",
         "",
-        "| monitor | frames | torch ms/frame | onnx ms/frame | speed-up | max relative difference | on onnxruntime |",
-        "|---|---|---|---|---|---|---|",
-        *rows,
+        *markdown_rows(HEAD, rows),
     ])
     print(body)
     write_results("scoring-runtime", "Batched scoring: torch against onnxruntime, one core",

@@ -26,6 +26,7 @@ from sklearn.preprocessing import StandardScaler
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import write_results  # noqa: E402
+from selforacle.report.tables import markdown_rows  # noqa: E402
 
 DEFAULT_KINDS = "MCDROPOUT-TREND,LSTM-TREND,ATTENTION-TREND,MCDROPOUT,ATTENTION,SAE-hgradient+anisotropy-2tailed,LSTM"
 
@@ -61,15 +62,13 @@ def main() -> None:
     y = table["y"].to_numpy()
     rows = [("learned (logistic regression, leave one track out)", held_out)]
     rows += [(name, table[name].to_numpy()) for name in ["COMBO", *kinds]]
-    lines = [f"| {name} | {roc_auc_score(y, s):.3f} | {average_precision_score(y, s):.3f} |" for name, s in rows]
+    cells = [(name, f"{roc_auc_score(y, s):.3f}", f"{average_precision_score(y, s):.3f}") for name, s in rows]
     body = "\n".join([
         f"{len(table)} strict windows ({int(y.sum())} anomalous) that every listed monitor scored, of the "
         f"unexpected-condition runs of `{args.study}`; AUCs over the held-out tracks' windows (scikit-learn; "
         "AUC-PRC as average precision, so it differs slightly from the report's trapezoid).",
         "",
-        "| score | AUC-ROC | AUC-PRC |",
-        "|---|---|---|",
-        *lines,
+        *markdown_rows(("score", "AUC-ROC", "AUC-PRC"), cells),
     ])
     print(body)
     write_results("learned-combination", "A learned combination, picked on two tracks, reported on the third",
