@@ -181,7 +181,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
     for model in cfg.models:
         name = f"{kind}-{model}"
         path = study.out / "monitors" / f"{name}.pt"
-        if not (path.is_file() and study.store.is_done(f"monitor/{name}")):
+        if not study.is_trained(name):
             monitor = make(base_kind(kind), **whitebox_params(kind, model, seed=cfg.seed, quick=cfg.quick,
                                                               training_data=[str(d) for d in study.collect_dirs]))
             data = load_training_frames(monitor, study.collect_dirs, fraction=(0.6, 1.0))

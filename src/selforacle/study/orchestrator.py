@@ -59,6 +59,11 @@ def _collect(out_dir: str, track: str, laps: int, seed: int) -> str:
     return track
 
 
+def is_trained(store: ResultsStore, out: Path, name: str) -> bool:
+    """Whether monitor file OUT/monitors/<name>.pt exists and the store marks its training done."""
+    return (out / "monitors" / f"{name}.pt").is_file() and store.is_done(f"monitor/{name}")
+
+
 def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[Path],
                 side_cameras: bool, log: Callable[[str], Any], *, progress: bool = False) -> None:
     """Fit, save and register each monitor of `specs` (kind, constructor parameters) not yet done; the training
@@ -69,9 +74,9 @@ def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str,
 
     data = None
     for kind, params in specs:
-        path = out / "monitors" / f"{kind}.pt"
-        if path.is_file() and store.is_done(f"monitor/{kind}"):
+        if is_trained(store, out, kind):
             continue
+        path = out / "monitors" / f"{kind}.pt"
         model = make(kind, **params)
         if data is None:
             data = load_training_frames(model, collect_dirs, side_cameras=side_cameras)
@@ -206,6 +211,10 @@ class Study:
         self.timings[name] = elapsed
         return result
 
+    def is_trained(self, name: str) -> bool:
+        """Whether this study's monitor file `name` is trained (see `is_trained`)."""
+        return is_trained(self.store, self.out, name)
+
     def _pool(self, jobs: list[tuple], func, desc: str) -> None:
         if jobs:
             self.executor.run(func, jobs, desc)
@@ -257,7 +266,7 @@ class Study:
 
         groups: dict[tuple, list[tuple[str, dict[str, Any]]]] = {}
         for kind, params in self.monitor_specs().items():
-            if (self.out / "monitors" / f"{kind}.pt").is_file() and self.store.is_done(f"monitor/{kind}"):
+            if self.is_trained(kind):
                 continue
             side = self.cfg.side_cameras and kind != "lstm"
             groups.setdefault((preprocessing_key(make(kind, **params)), side), []).append((kind, params))
@@ -274,9 +283,8 @@ class Study:
         (`train_extra_monitors`)."""
         from selforacle.monitors import load_monitor
 
-        files = {kind: self.out / "monitors" / f"{kind}.pt" for kind in self.cfg.monitors_or_default()}
-        return self.train_extra_monitors({kind: load_monitor(path) for kind, path in files.items()
-                                          if path.is_file() and self.store.is_done(f"monitor/{kind}")})
+        return self.train_extra_monitors({kind: load_monitor(self.out / "monitors" / f"{kind}.pt")
+                                          for kind in self.cfg.monitors_or_default() if self.is_trained(kind)})
 
     def train_and_simulate(self) -> tuple[dict[str, Any], pd.DataFrame]:
         """Monitor training and the simulations on the same workers: neither needs the other, so the long LSTM
