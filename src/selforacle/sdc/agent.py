@@ -105,22 +105,17 @@ class ModelAgent:
         if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
             raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
         x = to_tensor_layout(self.preprocessing(frame))[None]
-        if self._onnx is not None:
-            y = self._onnx(x)
-            if self.name == "chauffeur":
-                self._history.append(torch.from_numpy(y[0]))
-                with torch.inference_mode():
-                    steering = float(self.model.head(torch.stack(list(self._history)).unsqueeze(0))[0, -1])
-            else:
-                steering = float(y[0].item())
-            return float(min(1.0, max(-1.0, steering)))
-        x = torch.from_numpy(x)
+        chauffeur = self.name == "chauffeur"
         with torch.inference_mode():
-            if self.name == "chauffeur":
-                self._history.append(self.model.frame_features(x)[0])
+            if self._onnx is not None:  # the network that sees the frame (Chauffeur: its per-frame CNN)
+                y = torch.from_numpy(self._onnx(x))
+            else:
+                y = (self.model.frame_features if chauffeur else self.model)(torch.from_numpy(x))
+            if chauffeur:
+                self._history.append(y[0])
                 steering = float(self.model.head(torch.stack(list(self._history)).unsqueeze(0))[0, -1])
             else:
-                steering = float(self.model(x)[0])
+                steering = float(y[0])
         return float(min(1.0, max(-1.0, steering)))
 
     def __call__(self, frame: np.ndarray, telemetry: Mapping[str, Any]) -> tuple[float, float]:
