@@ -85,13 +85,14 @@ def conditions() -> Names:
     return Names(names, "condition")
 
 
-def model_runtime_option() -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """`--model-runtime [auto|torch|onnx]` (default torch): where the driving models' networks run."""
+def runtime_option(flag: str = "--model-runtime", default: str = "torch",
+                   what: str = "a driving model's network runs") -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """`FLAG [auto|torch|onnx]`: where networks run (`selforacle.runtimes`); `what` completes "Where ..."."""
     from selforacle.runtimes import RUNTIMES  # no torch import: the CLI starts fast
 
-    return click.option("--model-runtime", type=click.Choice(RUNTIMES), default="torch", show_default=True,
-                        help="Where a driving model's network runs: torch, onnx (onnxruntime on one thread, "
-                             "faster on one core; needs selforacle[export]) or auto (onnx when installed).")
+    return click.option(flag, type=click.Choice(RUNTIMES), default=default, show_default=True,
+                        help=f"Where {what}: torch, onnx (onnxruntime on one thread, faster on one core; needs "
+                             "selforacle[export]) or auto (onnx when installed).")
 
 
 #: `--json` of a command that prints its result: bare, JSON on stdout; `--json FILE` (the old spelling of

@@ -13,10 +13,9 @@ from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly, json_destination, json_or_file_option
+from selforacle.commands import exits_cleanly, json_destination, json_or_file_option, runtime_option
 from selforacle.monitors.registry import study_kinds
 from selforacle.outputs import check_outputs
-from selforacle.runtimes import RUNTIMES
 
 log = logging.getLogger(__name__)
 
@@ -151,9 +150,7 @@ def _fmt(value: float | None) -> str:
               help="Ray cluster address for --executor ray ('auto', 'ray://HOST:10001'; default: a local Ray).")
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulations and the training.")
-@click.option("--runtime", type=click.Choice(RUNTIMES), default="auto", show_default=True,
-              help="Where the driving models and the monitors' batched scoring run: torch, onnx (onnxruntime, "
-                   "faster on one core; needs selforacle[export]) or auto (onnx when installed).")
+@runtime_option("--runtime", "auto", "the driving models and the monitors' batched scoring run")
 @click.option("--healing", "healing_action", type=click.Choice(["slow", "stop"]), default=None,
               help="Closed loop: drive every run again with the oracle and this healing policy in the loop "
                    "(may run as a second invocation on a finished study folder).")

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly, model_runtime_option
+from selforacle.commands import exits_cleanly, runtime_option
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs, existing_folders
 
@@ -75,7 +75,7 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
               help="Cap on simulated seconds per run (smoke tests).")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulator's randomness.")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads.")
-@model_runtime_option()
+@runtime_option()
 @exits_cleanly
 def grid(out, laps, models, tracks, conditions, directions, max_seconds, seed, threads, model_runtime) -> None:
     """Drive every model on every track under each condition; write grid.csv/grid.md and the recordings."""

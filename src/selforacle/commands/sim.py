@@ -6,7 +6,7 @@ import json
 
 import click
 
-from selforacle.commands import conditions, exits_cleanly, model_runtime_option, tracks
+from selforacle.commands import conditions, exits_cleanly, runtime_option, tracks
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs
 
@@ -58,7 +58,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
               help="Self-healing action while the oracle's alarm episode lasts (needs --monitor).")
 @click.option("--oracle-runtime", type=click.Choice(["torch", "onnx"]), default="torch", show_default=True,
               help="Per-frame scoring of --monitor on torch or onnxruntime (faster on one core; SAE/DAE/CAE/VAE).")
-@model_runtime_option()
+@runtime_option()
 @click.option("--max-seconds", type=click.FloatRange(min=0.0, min_open=True), default=None,
               help="end after this many simulated seconds even if the laps are not done")
 @click.option("--seed", type=int, default=0, show_default=True, help=SEED_HELP)

@@ -110,7 +110,7 @@ class ReconstructorMonitor(Monitor):
 
     #: The score as one fused function of prepared frames, set by `monitors.onnx_scoring` on an instance whose
     #: score is the plain per-frame MSE of a single image; None: the torch measures below.
-    error_graph_: ClassVar[Any] = None
+    error_graph_: Any = None
 
     @property
     def input_dim(self) -> int:
