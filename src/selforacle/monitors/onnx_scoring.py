@@ -1,7 +1,7 @@
 """Batched scoring on onnxruntime: a fitted monitor's heavy networks swapped for ONNX twins, in memory.
 
-Why: on one core onnxruntime runs these small convolutional networks 1.4-2.2x faster than torch
-(benchmarks/results-export.md), and the study scores ~280k frames with six monitors. Each monitor kind names its
+Why: on one core onnxruntime scores these small convolutional reconstructors 1.6-2.6x faster than torch
+(benchmarks/results-scoring-runtime.md), and the study scores ~280k frames with six monitors. Each monitor kind names its
 parts to swap (`onnx_parts`: attribute path -> example input); everything else (preprocessing, the score's
 measures, filters, thresholds) stays the monitor's own torch/numpy code, so the scores are the same to ~1e-6
 (checked on random frames when the parts are swapped). Kinds that need gradients (white-box) name no parts.
