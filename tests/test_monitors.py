@@ -23,6 +23,8 @@ def prepared():
 def test_fit_score_save_load_stream(kind, prepared, tmp_path):
     frames, raw = prepared
     m = make(kind, epochs=2, batch_size=32).fit(frames)
+    if hasattr(m, "net_"):  # trained in the channels-last layout, kept in the default one
+        assert all(p.is_contiguous() for p in m.net_.parameters())
     s = m.score(frames)
     assert s.shape == (len(frames),)
     finite = s[np.isfinite(s)]

@@ -110,6 +110,8 @@ def test_training_loss_falls(stripe_recording, name: str, params: dict) -> None:
     assert len(losses) == 4
     assert losses[-1] < 0.6 * losses[0]
     assert summary["val_samples"] > 0 and math.isfinite(summary["best_val_loss"])
+    # trained in the channels-last layout (runtimes.channels_last), returned in the default one
+    assert all(p.is_contiguous() for p in model.parameters())
 
 
 def test_training_is_seeded(stripe_recording) -> None:

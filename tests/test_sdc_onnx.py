@@ -166,3 +166,15 @@ def test_run_grid_loads_agents_on_its_runtime(tmp_path, monkeypatch: pytest.Monk
     with pytest.raises(_Stop):
         grid.run_grid(tmp_path, runs, progress=False, runtime="onnx", agent_factory=factory_calls.append)
     assert factory_calls == ["dave2"] and len(calls) == 2
+
+
+def test_channels_last_restores_the_default_layout_even_on_error() -> None:
+    from selforacle.runtimes import channels_last
+
+    net = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.Flatten(), torch.nn.Linear(4 * 6 * 6, 1))
+    weight = net[0].weight
+    with pytest.raises(RuntimeError, match="inside"):
+        with channels_last(net):
+            assert weight.is_contiguous(memory_format=torch.channels_last) and not weight.is_contiguous()
+            raise RuntimeError("inside")
+    assert net[0].weight is weight and weight.is_contiguous()

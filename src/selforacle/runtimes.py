@@ -11,6 +11,8 @@ from __future__ import annotations
 import io
 import os
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -29,6 +31,23 @@ RTOL, ATOL = 1e-4, 1e-5
 RUNTIMES = ("auto", "torch", "onnx")
 
 INSTALL_HINT = "pip install 'selforacle[export]'"
+
+
+@contextmanager
+def channels_last(module: nn.Module) -> Iterator[nn.Module]:
+    """Train `module` with its 4-D weights in the channels-last layout, then put them back in the default one.
+
+    oneDNN's channels-last convolutions are faster on a CPU: 20-35% less time per training batch for DAVE-2,
+    Epoch, Chauffeur and the LSTM monitor here (benchmarks/results.md, session 9); the results agree to float
+    rounding. Saved weights and later inference keep the default layout.
+    """
+    import torch
+
+    module.to(memory_format=torch.channels_last)
+    try:
+        yield module
+    finally:
+        module.to(memory_format=torch.contiguous_format)
 
 
 def onnx_available() -> bool:

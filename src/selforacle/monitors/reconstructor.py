@@ -22,6 +22,7 @@ from selforacle.data.augmentation import Augmenter
 from selforacle.errors import DataError
 from selforacle.monitors.base import Monitor
 from selforacle.monitors.scores import MEASURES, ScoreFunction, per_frame_mse
+from selforacle.runtimes import channels_last
 
 SCORE_BATCH = 256
 __all__ = ["ReconstructorMonitor", "per_frame_mse", "to_tensor"]
@@ -176,19 +177,20 @@ class ReconstructorMonitor(Monitor):
         losses: list[float] = []
         bar = tqdm(total=self.epochs * n_batches, desc=f"train {self.kind}", unit="batch", disable=not progress)
         self.net_.train()
-        for epoch in range(self.epochs):
-            order = rng.permutation(items)[:per_epoch]
-            total = 0.0
-            for b in range(n_batches):
-                idx = order[b * self.batch_size:(b + 1) * self.batch_size]
-                loss = self.training_loss(self.make_batch(frames, idx, augmenter))
-                optimiser.zero_grad()
-                loss.backward()
-                optimiser.step()
-                total += float(loss.detach()) * len(idx)
-                bar.update(1)
-            losses.append(total / per_epoch)
-            bar.set_postfix(epoch=epoch + 1, loss=f"{losses[-1]:.5f}")
+        with channels_last(self.net_):
+            for epoch in range(self.epochs):
+                order = rng.permutation(items)[:per_epoch]
+                total = 0.0
+                for b in range(n_batches):
+                    idx = order[b * self.batch_size:(b + 1) * self.batch_size]
+                    loss = self.training_loss(self.make_batch(frames, idx, augmenter))
+                    optimiser.zero_grad()
+                    loss.backward()
+                    optimiser.step()
+                    total += float(loss.detach()) * len(idx)
+                    bar.update(1)
+                losses.append(total / per_epoch)
+                bar.set_postfix(epoch=epoch + 1, loss=f"{losses[-1]:.5f}")
         bar.close()
         self.net_.eval()
         return {"epochs": self.epochs, "samples_per_epoch": per_epoch, "loss_per_epoch": losses, "augmented": bool(self.augment)}

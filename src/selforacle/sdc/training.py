@@ -28,6 +28,7 @@ from tqdm import tqdm
 from selforacle.data.augmentation import Augmenter
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
+from selforacle.runtimes import channels_last
 from selforacle.sdc.model_input import DrivingPreprocessing, rgb_to_yuv, to_tensor_layout
 from selforacle.sdc.models import build_model, check_model_name, count_parameters
 from selforacle.sdc.weights import save_model
@@ -218,37 +219,38 @@ def _train_seeded(name: str, data: DrivingData, cfg: TrainingConfig, **model_par
     else:
         train_p, val_w = None, np.ones(len(val_rows))
     started = time.perf_counter()
-    for epoch in range(1, cfg.epochs + 1):
-        model.train()
-        if train_p is None:
-            chosen = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
-        else:
-            chosen = train_rows[rng.choice(len(train_rows), size=per_epoch, replace=True, p=train_p)]
-        total, seen = 0.0, 0
-        batches = range(0, len(chosen), cfg.batch_size)
-        bar = tqdm(batches, desc=f"{name} epoch {epoch}/{cfg.epochs}", unit="batch", disable=not cfg.progress,
-                   leave=False)
-        for start in bar:
-            x, y = _batch(data, chosen[start:start + cfg.batch_size], cfg.augment_p, rng)
-            loss = nn.functional.mse_loss(_predict(model, x, sequence), y)
-            optimiser.zero_grad()
-            loss.backward()
-            optimiser.step()
-            total += loss.item() * len(y)
-            seen += len(y)
-            bar.set_postfix(loss=f"{total / seen:.4f}")
-        val = _evaluate(model, data, val_rows, cfg, sequence, val_w)
-        history.append({"epoch": epoch, "train_loss": total / seen, "val_loss": val})
-        if cfg.progress:
-            tqdm.write(f"{name} epoch {epoch}: train {total / seen:.4f}  val {val:.4f}")
-        score = val if math.isfinite(val) else total / seen
-        if score < best - 1e-6:
-            best, bad_epochs = score, 0
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        else:
-            bad_epochs += 1
-            if bad_epochs >= cfg.patience:
-                break
+    with channels_last(model):
+        for epoch in range(1, cfg.epochs + 1):
+            model.train()
+            if train_p is None:
+                chosen = train_rows[rng.permutation(len(train_rows))[:per_epoch]]
+            else:
+                chosen = train_rows[rng.choice(len(train_rows), size=per_epoch, replace=True, p=train_p)]
+            total, seen = 0.0, 0
+            batches = range(0, len(chosen), cfg.batch_size)
+            bar = tqdm(batches, desc=f"{name} epoch {epoch}/{cfg.epochs}", unit="batch", disable=not cfg.progress,
+                       leave=False)
+            for start in bar:
+                x, y = _batch(data, chosen[start:start + cfg.batch_size], cfg.augment_p, rng)
+                loss = nn.functional.mse_loss(_predict(model, x, sequence), y)
+                optimiser.zero_grad()
+                loss.backward()
+                optimiser.step()
+                total += loss.item() * len(y)
+                seen += len(y)
+                bar.set_postfix(loss=f"{total / seen:.4f}")
+            val = _evaluate(model, data, val_rows, cfg, sequence, val_w)
+            history.append({"epoch": epoch, "train_loss": total / seen, "val_loss": val})
+            if cfg.progress:
+                tqdm.write(f"{name} epoch {epoch}: train {total / seen:.4f}  val {val:.4f}")
+            score = val if math.isfinite(val) else total / seen
+            if score < best - 1e-6:
+                best, bad_epochs = score, 0
+                best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+            else:
+                bad_epochs += 1
+                if bad_epochs >= cfg.patience:
+                    break
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
