@@ -41,9 +41,12 @@ REFERENCE_EPSILON = 0.05
 #: estimates are in benchmarks/results-whitebox.md); the causal filter carries each scored frame's value to the
 #: frames after it (a 30-frame window holds 2-3 scored MC-Dropout frames). Chauffeur needs the features of a
 #: scored frame's 9 predecessors, so its cost falls with the stride only once the stride exceeds its window.
+#: The ensemble's members train one epoch of 2,000 samples (was two): on DAVE-2's runs two epochs gave no better
+#: prediction (strict AUC-ROC 0.566 against 0.601, benchmarks/results-ensemble-budget.md), and one halves the
+#: study's longest white-box step (Chauffeur's members).
 STUDY_PARAMS: dict[str, dict[str, Any]] = {
     "mcdropout": {"passes": 32, "scope": "last", "score_stride": 12},
-    "ensemble": {"members": 5, "member_epochs": 2, "member_samples_per_epoch": 2000, "score_stride": 60},
+    "ensemble": {"members": 5, "member_epochs": 1, "member_samples_per_epoch": 2000, "score_stride": 60},
     "attention": {"map_score": "mean", "smoothgrad_samples": 4, "score_stride": 48},
     "attention-derivative": {"map_score": "derivative", "smoothgrad_samples": 4, "score_stride": 72},
 }
