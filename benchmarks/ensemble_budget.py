@@ -91,7 +91,8 @@ def measure(study: Path, model: str, budget: str, runs: pd.DataFrame, frames: pd
     anomalous = int((windows["kind"] == "anomalous").sum())
     return {"budget": budget, "train batches": int(np.ceil(parse_budget(budget)["member_samples_per_epoch"] / 64))
             * parse_budget(budget)["member_epochs"] * parse_budget(budget)["members"],
-            "training s": round(fit_s, 1), "scoring s": round(score_s, 1), "filter k": int(monitor.filter_k_),
+            "training s": round(fit_s, 1), "members from cache": int(monitor.training_["members_from_cache"]),
+            "scoring s": round(score_s, 1), "filter k": int(monitor.filter_k_),
             "strict AUC-ROC": round(float(roc), 3), "strict AUC-PRC": round(float(prc), 3),
             "anomalous / windows": f"{anomalous} / {len(windows)}"}
 
@@ -111,7 +112,8 @@ def reference(study: Path, model: str, name: str, runs: pd.DataFrame, frames: pd
     windows = label_scores(table[["run", "frame", "misbehaviour", "loss"]].reset_index(drop=True), filter_k=filter_k)
     roc, prc = auc_scores(windows)
     anomalous = int((windows["kind"] == "anomalous").sum())
-    return {"budget": f"{name} (the study's, for reference)", "train batches": "", "training s": "", "scoring s": "",
+    return {"budget": f"{name} (the study's, for reference)", "train batches": "", "training s": "",
+            "members from cache": "", "scoring s": "",
             "filter k": filter_k, "strict AUC-ROC": round(float(roc), 3), "strict AUC-PRC": round(float(prc), 3),
             "anomalous / windows": f"{anomalous} / {len(windows)}"}
 
@@ -136,7 +138,9 @@ def main(argv: list[str] | None = None) -> None:
     body = (f"The ensemble of `{args.model}` trained at each budget (members x epochs x samples per epoch), scored "
             f"at stride 60 on its {int((runs['condition'] != 'nominal').sum())} unexpected-condition runs of "
             f"`{args.study.name}`; strict-protocol AUCs. Training and scoring are wall seconds on the idle "
-            "2-core machine (training on both threads, scoring on one).\n\n"
+            "2-core machine (training on both threads, scoring on one). Members are cached by seed and budget, so a "
+            "budget that shares them with an earlier row (3x2x2000 takes the first three of 5x2x2000) trains "
+            "none: `members from cache`.\n\n"
             + "\n".join(markdown_rows(list(table.columns), [[str(v) for v in r] for r in table.itertuples(index=False)])))
     path = write_results("ensemble-budget", "Deep ensemble: training budget against prediction quality",
                          f"python -m benchmarks.ensemble_budget --study {args.study} --model {args.model} "
