@@ -163,3 +163,31 @@ def test_training_shares_the_pool_only_while_simulations_are_pending(tmp_path):
     pooled.clear()
     study.train_and_simulate()
     assert pooled == [] and in_process == [True]
+
+
+def test_collection_runs_one_job_per_direction_and_joins_them_in_driving_order(tmp_path, monkeypatch):
+    """Each direction is collected as its own job (seeded as one 'both' collection seeds it); the track's folder
+    holds the normal laps, then the reverse ones, and a finished direction is not collected again."""
+    import selforacle.sim.runner as runner
+    from selforacle.data.recordings import RecordingWriter, read_log
+    from selforacle.study.orchestrator import Study, collect_part
+
+    calls = []
+
+    def fake_collect(track, laps, out_dir, *, direction, seed, progress):
+        calls.append((track, direction, seed))
+        with RecordingWriter(out_dir, ("frame", "direction")) as w:
+            for i, f in enumerate(road_frames(3 if direction == "normal" else 2, seed=seed)):
+                w.write(f, steering=0.0, throttle=1.0, brake=0.0, speed=0.0, frame=i, direction=direction)
+
+    monkeypatch.setattr(runner, "collect", fake_collect)
+    study = Study(config(tmp_path, tracks=("lake", "jungle"), seed=5), log=lambda text: None)
+    lake = study.collect_dirs[0]
+    fake_collect("lake", 1, collect_part(lake, "normal"), direction="normal", seed=5, progress=False)  # done before
+    calls.clear()
+    study.collect()
+    assert sorted(calls) == [("jungle", "normal", 5), ("jungle", "reverse", 6), ("lake", "reverse", 6)]
+    log = read_log(lake)
+    assert list(log["direction"]) == ["normal"] * 3 + ["reverse"] * 2 and list(log["frame"]) == [0, 1, 2, 0, 1]
+    assert list(log["center"]) == [f"IMG/center_{i:06d}.jpg" for i in range(5)]
+    assert sorted(p.name for p in tmp_path.joinpath("data").iterdir()) == ["collect-jungle", "collect-lake"]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import io
 import os
+import shutil
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -362,3 +363,48 @@ def frame_rate(log: pd.DataFrame) -> float:
     dt = np.diff(pd.to_numeric(log["time_s"], errors="coerce").to_numpy())
     dt = dt[np.isfinite(dt) & (dt > 0)]
     return float(1.0 / np.median(dt)) if len(dt) else 12.0
+
+
+def concatenate_recordings(parts: Sequence[str | os.PathLike], out: str | os.PathLike) -> int:
+    """Join recordings written by `RecordingWriter` into a new folder `out`, exactly as one writer would have
+    written them in order: rows appended, images renumbered (the writer's default names). Returns the row count.
+
+    Lets parallel jobs write the parts of one recording (the study's collection: one job per direction). The
+    images are hard-linked (copied across file systems), so the parts stay whole until the caller removes them.
+    """
+    out = Path(out)
+    if out.exists():
+        raise DataError(f"{out} exists: recordings are joined into a new folder")
+    (out / IMAGE_DIR).mkdir(parents=True)
+    header: list[str] | None = None
+    count = 0
+    with open(out / LOG_NAME, "w", newline="", encoding="utf-8") as fh:
+        writer = csv.writer(fh)
+        for part in map(Path, parts):
+            with open(part / LOG_NAME, newline="", encoding="utf-8") as src:
+                rows = csv.reader(src)
+                columns = next(rows, None)
+                if header is None and columns is not None:
+                    header = columns
+                    writer.writerow(header)
+                elif columns != header:
+                    raise DataError(f"{part}: columns {columns} differ from the first part's {header}")
+                cameras = [i for i, c in enumerate(header or ()) if c in ("center", "left", "right")]
+                for row in rows:
+                    for i in cameras:
+                        if row[i]:
+                            rel = f"{IMAGE_DIR}/{header[i]}_{count:06d}.jpg"  # type: ignore[index]
+                            _link_or_copy(part / row[i], out / rel)
+                            row[i] = rel
+                    writer.writerow(row)
+                    count += 1
+        fh.flush()
+        os.fsync(fh.fileno())
+    return count
+
+
+def _link_or_copy(src: Path, dst: Path) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copyfile(src, dst)

@@ -20,7 +20,7 @@ from selforacle.healing import SLOW_MPH, HealingPolicy, check_action, limit_spee
 from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
-from selforacle.sim.tracks import lap_seconds
+from selforacle.sim.tracks import DIRECTIONS, lap_seconds
 
 
 @dataclass
@@ -136,21 +136,28 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                        "distance_m": sim.progress})
 
 
+def both_directions_seed(seed: int, direction: str) -> int:
+    """The seed of one direction of a 'both' collection: `seed` for the normal laps, seed + 1 for the reverse
+    ones (so a direction collected on its own with this seed gives the same frames)."""
+    return seed + DIRECTIONS.index(direction)
+
+
 def collect(track: str, laps: int, out_dir: str | os.PathLike, *, direction: str = "normal", seed: int = 0,
             progress: bool = True, fps: float = 12.0) -> list[RunSummary]:
     """Training mode: the expert (with noise and edge recoveries) drives nominal laps, all three cameras.
 
     `direction` 'both' drives the laps in the normal direction, then in reverse, into one recording (the
-    `direction` column tells them apart).
+    `direction` column tells them apart), each direction seeded by `both_directions_seed`.
     """
-    directions = ("normal", "reverse") if direction == "both" else (direction,)
+    directions = DIRECTIONS if direction == "both" else (direction,)
     recorder = SimRecorder(out_dir)
     summaries = []
     try:
-        for k, d in enumerate(directions):
+        for d in directions:
             t0 = time.perf_counter()
-            sim = Simulator(track, "nominal", d, seed=seed + k, fps=fps, cameras=CAMERAS)
-            expert = make_agent("expert", sim.track, seed=seed + k, fps=fps, training=True)
+            run_seed = both_directions_seed(seed, d) if direction == "both" else seed
+            sim = Simulator(track, "nominal", d, seed=run_seed, fps=fps, cameras=CAMERAS)
+            expert = make_agent("expert", sim.track, seed=run_seed, fps=fps, training=True)
             bar = _progress_bar(progress, laps, f"collect {track}/{d}")
             try:
                 counts = drive(sim, expert, laps, recorder=recorder, progress=bar)

@@ -47,16 +47,36 @@ def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, 
     return f"{model}-{track}-{condition}"
 
 
-def _collect(out_dir: str, track: str, laps: int, seed: int) -> str:
-    """Worker: nominal training data of one track, both directions, into a folder renamed when complete."""
-    from selforacle.sim.runner import collect
+def _collect(part_dir: str, track: str, direction: str, laps: int, seed: int) -> str:
+    """Worker: one direction of a track's nominal training data, into a folder renamed when complete."""
+    from selforacle.sim.runner import both_directions_seed, collect
 
-    final = Path(out_dir)
-    partial = final.with_name(f".{final.name}.partial")
+    final = Path(part_dir)
+    partial = final.with_name(f"{final.name}.partial")
     shutil.rmtree(partial, ignore_errors=True)
-    collect(track, laps, partial, direction="both", seed=seed, progress=False)
+    collect(track, laps, partial, direction=direction, seed=both_directions_seed(seed, direction), progress=False)
     os.replace(partial, final)
-    return track
+    return f"{track}/{direction}"
+
+
+def collect_part(collect_dir: Path, direction: str) -> Path:
+    """Where one direction of a track's collection is written before the two are joined."""
+    return collect_dir.with_name(f".{collect_dir.name}-{direction}")
+
+
+def join_collection(collect_dir: Path) -> None:
+    """The track's folder from its two direction parts, normal laps first: the recording one job driving both
+    directions writes (`sim.runner.collect(direction='both')`); the parts are removed once it is in place."""
+    from selforacle.data.recordings import concatenate_recordings
+    from selforacle.sim.tracks import DIRECTIONS
+
+    parts = [collect_part(collect_dir, d) for d in DIRECTIONS]
+    partial = collect_dir.with_name(f".{collect_dir.name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    concatenate_recordings(parts, partial)
+    os.replace(partial, collect_dir)
+    for part in parts:
+        shutil.rmtree(part)
 
 
 def is_trained(store: ResultsStore, out: Path, name: str) -> bool:
@@ -230,10 +250,18 @@ class Study:
 
     # -- steps --------------------------------------------------------------------------------------------
     def collect(self) -> None:
-        """Nominal training data of every track (the expert, both directions, three cameras)."""
-        jobs = [(str(d), t, self.cfg.collect_laps, self.cfg.seed)
-                for d, t in zip(self.collect_dirs, self.cfg.tracks, strict=True) if not d.is_dir()]
+        """Nominal training data of every track (the expert, both directions, three cameras). Each direction is
+        a job of its own, longest tracks first, so both workers stay busy; the two are then joined into the
+        track's folder (`join_collection`)."""
+        from selforacle.sim.tracks import DIRECTIONS, get_track
+
+        pending = [(d, t) for d, t in zip(self.collect_dirs, self.cfg.tracks, strict=True) if not d.is_dir()]
+        jobs = [(str(collect_part(d, direction)), t, direction, self.cfg.collect_laps, self.cfg.seed)
+                for d, t in sorted(pending, key=lambda p: -get_track(p[1]).length) for direction in DIRECTIONS
+                if not collect_part(d, direction).is_dir()]
         self._pool(jobs, _collect, "collect nominal data")
+        for d, _ in pending:
+            join_collection(d)
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
