@@ -51,12 +51,9 @@ def score_recording(monitor, recording: Path) -> np.ndarray:
     from selforacle.data.recordings import load_frames_shared, read_recording
 
     rec = read_recording(recording)
-    mask = monitor.score_mask(np.zeros(len(rec), dtype=np.int64))
-    batch, rows = load_frames_shared(rec, {"m": (monitor.preprocess, mask)})["m"]
-    loss = np.full(len(rec), np.nan)
-    if len(rows):
-        loss[rows] = monitor.score_selected(batch)
-    return loss
+    groups = np.zeros(len(rec), dtype=np.int64)
+    batch, rows = load_frames_shared(rec, {"m": (monitor.preprocess, monitor.score_mask(groups))})["m"]
+    return monitor.score_rows(batch, rows, groups)
 
 
 def measure(study: Path, model: str, budget: str, runs: pd.DataFrame, frames: pd.DataFrame) -> dict[str, object]:

@@ -3,8 +3,8 @@ import pytest
 
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.data.recordings import (
-    concatenate_recordings,
     RecordingWriter,
+    concatenate_recordings,
     load_frames,
     load_frames_shared,
     read_log,
@@ -133,7 +133,7 @@ def _write(root, frames, start, side):
 def test_concatenated_parts_equal_one_writer(tmp_path, side):
     frames = road_frames(5, seed=2)
     with RecordingWriter(tmp_path / "one2", ("frame",)) as w:  # one writer, two parts written in order
-        for k, (part, start) in enumerate(((frames[:3], 0), (frames[3:], 0))):
+        for part, start in ((frames[:3], 0), (frames[3:], 0)):
             for i, f in enumerate(part):
                 w.write(f, f[::-1] if side else None, f[:, ::-1] if side else None, steering=0.1 * i,
                         throttle=1.0, brake=0.0, speed=float(start + i), frame=start + i)

@@ -173,8 +173,7 @@ def test_channels_last_restores_the_default_layout_even_on_error() -> None:
 
     net = torch.nn.Sequential(torch.nn.Conv2d(3, 4, 3), torch.nn.Flatten(), torch.nn.Linear(4 * 6 * 6, 1))
     weight = net[0].weight
-    with pytest.raises(RuntimeError, match="inside"):
-        with channels_last(net):
-            assert weight.is_contiguous(memory_format=torch.channels_last) and not weight.is_contiguous()
-            raise RuntimeError("inside")
+    with pytest.raises(RuntimeError, match="inside"), channels_last(net):
+        assert weight.is_contiguous(memory_format=torch.channels_last) and not weight.is_contiguous()
+        raise RuntimeError("inside")
     assert net[0].weight is weight and weight.is_contiguous()

@@ -155,3 +155,24 @@ def test_cli_white_box_train_info_and_mismatch(tmp_path, raw_frames):
                  ["--kind", "attention", "--driving-model", "dave2", "--passes", "3"]):
         r = runner.invoke(main, ["monitor", "train", *args, "--data", str(rec), "--out", str(tmp_path / "x.pt")])
         assert r.exit_code == 2, (args, r.output)
+
+
+@pytest.mark.parametrize("kind,extra", [
+    ("mcdropout", {"driving_model": "chauffeur", "passes": 3, "scope": "last", "score_stride": 12}),
+    ("attention", {"map_score": "derivative", "smoothgrad_samples": 2, "score_stride": 6}),
+])
+def test_scoring_from_the_frames_read_equals_scoring_every_frame(kind, extra, trained_dave2, raw_frames):
+    """The study decodes only `score_mask`'s frames of a run (the scored ones and their predecessors)."""
+    extra = dict(extra)
+    stride = extra.pop("score_stride")
+    m = make(kind, **{"driving_model": str(trained_dave2), "calibration_split": 0.5, **extra})
+    frames = _prepared(m, raw_frames)
+    groups = np.repeat([0, 1], 24)
+    m.fit(frames)
+    m.score_stride = stride  # calibrated on every frame (too few strided ones here), scored at the stride
+    mask = m.score_mask(groups)
+    assert 0 < mask.sum() < len(frames) // 2
+    np.testing.assert_allclose(m.score_rows(frames[mask], np.flatnonzero(mask), groups), m.score(frames, groups),
+                               rtol=1e-6, equal_nan=True)
+    with pytest.raises(NotImplementedError, match="score_rows"):
+        m.score_selected(frames[mask])

@@ -401,16 +401,25 @@ class Monitor(ABC):
         return trend_by_group(errors, groups, self.smooth_k_, int(self.trend_horizon), int(self.trend_window))
 
     def score_mask(self, groups: np.ndarray) -> np.ndarray:
-        """True for the frames that `score` gives a value (all by default; a strided monitor scores fewer).
+        """True for the frames that scoring needs prepared (all by default; a strided monitor needs fewer).
 
-        With `score_selected`, a caller can prepare only these frames: `score_selected(frames[mask])` equals
-        `score(frames, groups)[mask]`.
+        A caller can prepare only these frames and score them with `score_rows`, which gives what `score`
+        gives on all the frames.
         """
         return np.ones(len(groups), dtype=bool)
 
     def score_selected(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
-        """Scores of the prepared frames that `score_mask` selected (every frame given is scored)."""
+        """Scores of the prepared frames that `score_mask` selected, for a monitor that scores each selected frame
+        from the frames given: `score_selected(frames[mask])` equals `score(frames, groups)[mask]`."""
         return self.score(frames, groups)
+
+    def score_rows(self, frames: np.ndarray, rows: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """Scores of all the frames of `groups` (NaN where not scored) from only the prepared frames at `rows`,
+        the ones `score_mask(groups)` selects: equal to `score(all frames, groups)`."""
+        out = np.full(len(groups), np.nan)
+        if len(rows):
+            out[rows] = self.score_selected(frames)
+        return out
 
     def threshold(self, epsilon: float) -> float:
         """theta at false-alarm rate epsilon (from the stored table, else computed by the threshold method)."""

@@ -189,6 +189,25 @@ class WhiteBoxMonitor(Monitor):
             mask &= ok
         return np.flatnonzero(mask)
 
+    def score_mask(self, groups: np.ndarray) -> np.ndarray:
+        """The frames scoring reads: each scored item (`scored_items`) and the `context_frames` before it, so a
+        study decodes and prepares a twelfth to a sixtieth of a run's frames at the study's strides."""
+        idx = self.scored_items(groups)
+        mask = np.zeros(len(groups), dtype=bool)
+        for back in range(self.context_frames + 1):
+            mask[idx - back] = True
+        return mask
+
+    def score_selected(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
+        raise NotImplementedError("a white-box kind's scored frames read their predecessors: use score_rows")
+
+    def score_rows(self, frames: np.ndarray, rows: np.ndarray, groups: np.ndarray) -> np.ndarray:
+        """`score` of the run, given its frames at `rows` (`score_mask`): they are put at their rows of a
+        run-sized array whose other frames scoring never reads (np.zeros leaves their memory unallocated)."""
+        full = np.zeros((len(groups), *np.shape(frames)[1:]), dtype=np.asarray(frames).dtype)
+        full[rows] = frames
+        return self.score(full, groups)
+
     def windows(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(frames needed, (len(idx), L) positions into them): each item's window of L = sequence_length frames."""
         length = self.driver.sequence_length

@@ -168,7 +168,8 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
     """Score one recording with every monitor not yet done for it and store each one's losses with its cost.
 
     Each frame is decoded once; monitors with the same preprocessing and the same scored frames share one
-    prepared copy, and a strided monitor (DeepRoad) has only the frames it scores prepared. `scales` maps a
+    prepared copy, and a strided monitor (DeepRoad, the white-box kinds) has only the frames it reads decoded
+    and prepared (`score_mask`, `score_rows`). `scales` maps a
     name to (a, b): its losses are stored as (loss - a) / b.
     """
     scales = scales or {}
@@ -191,10 +192,8 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
     for i, names in enumerate(shared.values()):
         batch, rows = prepared[str(i)]
         for name in names:
-            loss = np.full(len(rec), np.nan)
             started = time.perf_counter()
-            if len(rows):
-                loss[rows] = pending[name].score_selected(batch)
+            loss = pending[name].score_rows(batch, rows, groups)
             if name in scales:
                 a, b = scales[name]
                 loss = (loss - a) / b
