@@ -20,8 +20,7 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.common import write_results  # noqa: E402
-from selforacle.report.tables import markdown_rows  # noqa: E402
+from benchmarks.common import publish  # noqa: E402
 
 HEAD = ("monitor file", "runs", "frames", "frames read", "all frames s", "frames read s", "speed-up",
         "max abs difference")
@@ -72,14 +71,11 @@ def main(argv: list[str] | None = None) -> None:
             rows.append((path.name, str(len(recordings)), f"{frames:,}", f"{read:,}", f"{all_s:.1f}", f"{read_s:.1f}",
                          f"{all_s / read_s:.1f}x", f"{worst:.1e}"))
             print(rows[-1], flush=True)
-    body = ("Decoding, preparing and scoring a run's frames with a white-box monitor file of the study, one thread: "
+    publish("whitebox-decode", "White-box kinds: decoding only the frames they read",
+            f"python -m benchmarks.bench_whitebox_decode --study {args.study} --runs {args.runs} --kinds {args.kinds}",
+            "Decoding, preparing and scoring a run's frames with a white-box monitor file of the study, one thread: "
             "every frame (as before session 9) against only `score_mask`'s frames (`score_rows`). Seconds summed "
-            "over the runs; the scores are compared frame by frame.\n\n" + "\n".join(markdown_rows(HEAD, rows)))
-    path = write_results("whitebox-decode", "White-box kinds: decoding only the frames they read",
-                         f"python -m benchmarks.bench_whitebox_decode --study {args.study} --runs {args.runs} "
-                         f"--kinds {args.kinds}", body)
-    print(f"wrote {path}")
-
+            "over the runs; the scores are compared frame by frame.", HEAD, rows)
 
 if __name__ == "__main__":
     main()

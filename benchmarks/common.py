@@ -32,3 +32,14 @@ def write_results(name: str, title: str, command: str, body: str) -> Path:
     text = f"# {title}\n\nMeasured on: {machine()}\n\nCommand: `{command}`\n\n{body.strip()}\n"
     atomic_write_text(path, text)
     return path
+
+
+def publish(name: str, title: str, command: str, intro: str, head: list[str] | tuple[str, ...],
+            rows: list) -> Path:
+    """Write benchmarks/results-<name>.md: `intro`, then the table of `rows` under `head`; say where it went."""
+    from selforacle.report.tables import markdown_rows
+
+    table = markdown_rows(list(head), [[str(v) for v in row] for row in rows])
+    path = write_results(name, title, command, intro.strip() + "\n\n" + "\n".join(table))
+    print(f"wrote {path}")
+    return path

@@ -26,8 +26,7 @@ import numpy as np
 import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.common import write_results  # noqa: E402
-from selforacle.report.tables import markdown_rows  # noqa: E402
+from benchmarks.common import publish  # noqa: E402
 
 
 def parse_budget(text: str) -> dict[str, int]:
@@ -131,19 +130,14 @@ def main(argv: list[str] | None = None) -> None:
         for budget in args.budgets.split(","):
             rows.append(measure(args.study, args.model, budget, runs, frames))
             print(rows[-1], flush=True)
-    table = pd.DataFrame(rows)
-    body = (f"The ensemble of `{args.model}` trained at each budget (members x epochs x samples per epoch), scored "
+    publish("ensemble-budget", "Deep ensemble: training budget against prediction quality",
+            f"python -m benchmarks.ensemble_budget --study {args.study} --model {args.model} --budgets {args.budgets}",
+            f"The ensemble of `{args.model}` trained at each budget (members x epochs x samples per epoch), scored "
             f"at stride 60 on its {int((runs['condition'] != 'nominal').sum())} unexpected-condition runs of "
             f"`{args.study.name}`; strict-protocol AUCs. Training and scoring are wall seconds on the idle "
             "2-core machine (training on both threads, scoring on one). Members are cached by seed and budget, so a "
             "budget that shares them with an earlier row (3x2x2000 takes the first three of 5x2x2000) trains "
-            "none: `members from cache`.\n\n"
-            + "\n".join(markdown_rows(list(table.columns), [[str(v) for v in r] for r in table.itertuples(index=False)])))
-    path = write_results("ensemble-budget", "Deep ensemble: training budget against prediction quality",
-                         f"python -m benchmarks.ensemble_budget --study {args.study} --model {args.model} "
-                         f"--budgets {args.budgets}", body)
-    print(f"wrote {path}")
-
+            "none: `members from cache`.", list(rows[0]), [list(r.values()) for r in rows])
 
 if __name__ == "__main__":
     main()
