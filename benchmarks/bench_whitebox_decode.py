@@ -1,6 +1,6 @@
 """What reading only the frames a white-box kind scores saves, on a finished study's recordings.
 
-    .venv/bin/python -m benchmarks.bench_whitebox_decode --study DIR [--runs 3] [--kinds ensemble,attention]
+    .venv/bin/python -m benchmarks.bench_whitebox_decode --study DIR [--runs 3] [--kinds ensemble,attention,mcdropout]
 
 The study scores a run by decoding and preparing the frames a monitor's `score_mask` selects and calling
 `score_rows` (`study.orchestrator.score_run`). Before session 9 a white-box kind's mask was every frame; now it
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", type=Path, required=True, help="A finished study folder with white-box monitors.")
     ap.add_argument("--runs", type=int, default=3, help="Grid recordings per monitor file (its model's first).")
-    ap.add_argument("--kinds", default="ensemble,attention,mcdropout", help="White-box kinds (comma-separated).")
+    ap.add_argument("--kinds", default="ensemble", help="White-box kinds (comma-separated).")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     rows = []
