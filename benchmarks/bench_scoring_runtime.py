@@ -19,11 +19,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.common import write_results  # noqa: E402
+from benchmarks.common import publish  # noqa: E402
 from selforacle.data.recordings import load_frames_shared, read_recording  # noqa: E402
 from selforacle.monitors import load_monitor  # noqa: E402
 from selforacle.monitors.onnx_scoring import onnx_scoring  # noqa: E402
-from selforacle.report.tables import markdown_rows  # noqa: E402
 
 HEAD = ("monitor", "frames", "torch ms/frame", "onnx ms/frame", "speed-up", "max relative difference",
         "on onnxruntime")
@@ -61,18 +60,12 @@ def main() -> None:
     torch.set_num_threads(1)
     recording = read_recording(args.study / "grid" / "recordings" / args.run)
     rows = [bench(args.study / "monitors" / f"{kind}.pt", recording, args.frames) for kind in args.kinds.split(",")]
-    body = "\n".join([
-        f"The first {args.frames} frames of `{args.run}`; one thread on each runtime; decoding not "
-        "timed; each runtime warmed up on 64 frames first. DeepRoad's VGG19 is left on torch: on onnxruntime it was 1.02-1.09x (42 ms a frame either way). "
-        "The machine's speed varies: within one session SAE on torch took 0.73 to 1.31 ms a frame in different runs, "
-        "onnxruntime 0.35 to 0.49, so compare the two columns of a row, not rows of different runs.",
-        "",
-        *markdown_rows(HEAD, rows),
-    ])
-    print(body)
-    write_results("scoring-runtime", "Batched scoring: torch against onnxruntime, one core",
-                  "python -m benchmarks.bench_scoring_runtime " + " ".join(sys.argv[1:]), body)
-
+    publish("scoring-runtime", "Batched scoring: torch against onnxruntime, one core",
+            "python -m benchmarks.bench_scoring_runtime " + " ".join(sys.argv[1:]),
+            f"The first {args.frames} frames of `{args.run}`; one thread on each runtime; decoding not "
+            "timed; each runtime warmed up on 64 frames first. DeepRoad's VGG19 is left on torch: on onnxruntime it was 1.02-1.09x (42 ms a frame either way). "
+            "The machine's speed varies: within one session SAE on torch took 0.73 to 1.31 ms a frame in different runs, "
+            "onnxruntime 0.35 to 0.49, so compare the two columns of a row, not rows of different runs.", HEAD, rows)
 
 if __name__ == "__main__":
     main()

@@ -36,10 +36,12 @@ def write_results(name: str, title: str, command: str, body: str) -> Path:
 
 def publish(name: str, title: str, command: str, intro: str, head: list[str] | tuple[str, ...],
             rows: list) -> Path:
-    """Write benchmarks/results-<name>.md: `intro`, then the table of `rows` under `head`; say where it went."""
+    """Write benchmarks/results-<name>.md: `intro`, then the table of `rows` under `head`; print it and where
+    it went."""
     from selforacle.report.tables import markdown_rows
 
-    table = markdown_rows(list(head), [[str(v) for v in row] for row in rows])
-    path = write_results(name, title, command, intro.strip() + "\n\n" + "\n".join(table))
+    body = intro.strip() + "\n\n" + "\n".join(markdown_rows(list(head), [[str(v) for v in row] for row in rows]))
+    print(body)
+    path = write_results(name, title, command, body)
     print(f"wrote {path}")
     return path

@@ -25,8 +25,7 @@ from sklearn.pipeline import make_pipeline
 from sklearn.preprocessing import StandardScaler
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from benchmarks.common import write_results  # noqa: E402
-from selforacle.report.tables import markdown_rows  # noqa: E402
+from benchmarks.common import publish  # noqa: E402
 
 DEFAULT_KINDS = "MCDROPOUT-TREND,LSTM-TREND,ATTENTION-TREND,MCDROPOUT,ATTENTION,SAE-hgradient+anisotropy-2tailed,LSTM"
 
@@ -63,17 +62,12 @@ def main() -> None:
     rows = [("learned (logistic regression, leave one track out)", held_out)]
     rows += [(name, table[name].to_numpy()) for name in ["COMBO", *kinds]]
     cells = [(name, f"{roc_auc_score(y, s):.3f}", f"{average_precision_score(y, s):.3f}") for name, s in rows]
-    body = "\n".join([
-        f"{len(table)} strict windows ({int(y.sum())} anomalous) that every listed monitor scored, of the "
-        f"unexpected-condition runs of `{args.study}`; AUCs over the held-out tracks' windows (scikit-learn; "
-        "AUC-PRC as average precision, so it differs slightly from the report's trapezoid).",
-        "",
-        *markdown_rows(("score", "AUC-ROC", "AUC-PRC"), cells),
-    ])
-    print(body)
-    write_results("learned-combination", "A learned combination, picked on two tracks, reported on the third",
-                  "python -m benchmarks.learned_combination " + " ".join(sys.argv[1:]), body)
-
+    publish("learned-combination", "A learned combination, picked on two tracks, reported on the third",
+            "python -m benchmarks.learned_combination " + " ".join(sys.argv[1:]),
+            f"{len(table)} strict windows ({int(y.sum())} anomalous) that every listed monitor scored, of the "
+            f"unexpected-condition runs of `{args.study}`; AUCs over the held-out tracks' windows (scikit-learn; "
+            "AUC-PRC as average precision, so it differs slightly from the report's trapezoid).",
+            ("score", "AUC-ROC", "AUC-PRC"), cells)
 
 if __name__ == "__main__":
     main()
