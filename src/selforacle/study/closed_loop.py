@@ -143,7 +143,7 @@ def run_closed_loop(study: Study, monitors: dict[str, Any]) -> pd.DataFrame:
     runs = [r for r in study.grid_runs() if cfg.closed_loop_models is None or r.model in cfg.closed_loop_models]
     todo = [(kind, eps, run) for kind in kinds for eps in cfg.closed_loop_epsilons for run in runs
             if not study.store.is_done(step_key(action, kind, eps, run.name))]
-    jobs = [(str(run_dir(study.out, action, kind, eps, run.name)), str(study.out / "monitors" / f"{kind}.pt"),
+    jobs = [(str(run_dir(study.out, action, kind, eps, run.name)), str(study.monitor_file(kind)),
              float(eps), int(cfg.healing), action, run.model, run.track, run.condition, run.direction, cfg.laps,
              cfg.max_seconds, cfg.seed, cfg.runtime) for kind, eps, run in todo]
     study._pool(jobs, _drive_healed, f"closed loop ({action})")

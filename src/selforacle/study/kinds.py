@@ -183,7 +183,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
     members = {}
     for model in cfg.models:
         name = f"{kind}-{model}"
-        path = study.out / "monitors" / f"{name}.pt"
+        path = study.monitor_file(name)
         if not study.is_trained(name):
             monitor = make(base_kind(kind), **whitebox_params(kind, model, seed=cfg.seed, quick=cfg.quick,
                                                               training_data=[str(d) for d in study.collect_dirs]))

@@ -79,9 +79,14 @@ def join_collection(collect_dir: Path) -> None:
         shutil.rmtree(part)
 
 
+def monitor_file(out: Path, name: str) -> Path:
+    """Where a study keeps monitor `name` ('sae', a white-box kind's 'mcdropout-dave2'): OUT/monitors/<name>.pt."""
+    return out / "monitors" / f"{name}.pt"
+
+
 def is_trained(store: ResultsStore, out: Path, name: str) -> bool:
-    """Whether monitor file OUT/monitors/<name>.pt exists and the store marks its training done."""
-    return (out / "monitors" / f"{name}.pt").is_file() and store.is_done(f"monitor/{name}")
+    """Whether the monitor file of `name` exists and the store marks its training done."""
+    return monitor_file(out, name).is_file() and store.is_done(f"monitor/{name}")
 
 
 def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[Path],
@@ -96,7 +101,7 @@ def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str,
     for kind, params in specs:
         if is_trained(store, out, kind):
             continue
-        path = out / "monitors" / f"{kind}.pt"
+        path = monitor_file(out, kind)
         model = make(kind, **params)
         if data is None:
             data = load_training_frames(model, collect_dirs, side_cameras=side_cameras)
@@ -230,6 +235,10 @@ class Study:
         self.timings[name] = elapsed
         return result
 
+    def monitor_file(self, name: str) -> Path:
+        """This study's file of monitor `name` (see `monitor_file`)."""
+        return monitor_file(self.out, name)
+
     def is_trained(self, name: str) -> bool:
         """Whether this study's monitor file `name` is trained (see `is_trained`)."""
         return is_trained(self.store, self.out, name)
@@ -310,7 +319,7 @@ class Study:
         (`train_extra_monitors`)."""
         from selforacle.monitors import load_monitor
 
-        return self.train_extra_monitors({kind: load_monitor(self.out / "monitors" / f"{kind}.pt")
+        return self.train_extra_monitors({kind: load_monitor(self.monitor_file(kind))
                                           for kind in self.cfg.monitors_or_default() if self.is_trained(kind)})
 
     def train_and_simulate(self) -> tuple[dict[str, Any], pd.DataFrame]:
@@ -414,9 +423,9 @@ class Study:
                 if isinstance(monitor, ByDrivingModel):
                     model = run_models[run]
                     monitor.member(model)  # a clear error when the kind has no monitor for this driving model
-                    path, scale = self.out / "monitors" / f"{kind}-{model}.pt", tuple(monitor.scale_[model])
+                    path, scale = self.monitor_file(f"{kind}-{model}"), tuple(monitor.scale_[model])
                 else:
-                    path, scale = self.out / "monitors" / f"{kind}.pt", None
+                    path, scale = self.monitor_file(kind), None
                 pending.append((name, str(path), scale))
             if pending:
                 jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
