@@ -122,23 +122,25 @@ def test_shared_decode_names_a_corrupt_row(tmp_path):
         load_frames_shared(read_recording(tmp_path), {"all": (Preprocessing(0, 0, 8, 8), None)})
 
 
-def _write(root, frames, start, side):
+def _rows(writer, frames, side):
+    for i, f in enumerate(frames):
+        writer.write(f, f[::-1] if side else None, f[:, ::-1] if side else None, steering=0.1 * i, throttle=1.0,
+                     brake=0.0, speed=float(i), frame=i)
+
+
+def _write(root, frames, side):
     with RecordingWriter(root, ("frame",)) as w:
-        for i, f in enumerate(frames):
-            w.write(f, f[::-1] if side else None, f[:, ::-1] if side else None, steering=0.1 * i, throttle=1.0,
-                    brake=0.0, speed=float(start + i), frame=start + i)
+        _rows(w, frames, side)
 
 
 @pytest.mark.parametrize("side", [True, False])
 def test_concatenated_parts_equal_one_writer(tmp_path, side):
     frames = road_frames(5, seed=2)
     with RecordingWriter(tmp_path / "one2", ("frame",)) as w:  # one writer, two parts written in order
-        for part, start in ((frames[:3], 0), (frames[3:], 0)):
-            for i, f in enumerate(part):
-                w.write(f, f[::-1] if side else None, f[:, ::-1] if side else None, steering=0.1 * i,
-                        throttle=1.0, brake=0.0, speed=float(start + i), frame=start + i)
-    _write(tmp_path / "a", frames[:3], 0, side)
-    _write(tmp_path / "b", frames[3:], 0, side)
+        _rows(w, frames[:3], side)
+        _rows(w, frames[3:], side)
+    _write(tmp_path / "a", frames[:3], side)
+    _write(tmp_path / "b", frames[3:], side)
     assert concatenate_recordings([tmp_path / "a", tmp_path / "b"], tmp_path / "joined") == 5
     expected, joined = tmp_path / "one2", tmp_path / "joined"
     assert (joined / "driving_log.csv").read_bytes() == (expected / "driving_log.csv").read_bytes()
@@ -150,7 +152,7 @@ def test_concatenated_parts_equal_one_writer(tmp_path, side):
 
 
 def test_concatenation_refuses_mismatched_parts_and_an_existing_folder(tmp_path):
-    _write(tmp_path / "a", road_frames(2), 0, False)
+    _write(tmp_path / "a", road_frames(2), False)
     with RecordingWriter(tmp_path / "b", ("frame", "cte")) as w:
         w.write(road_frames(1)[0], steering=0.0, throttle=0.0, brake=0.0, speed=0.0, frame=0, cte=0.0)
     with pytest.raises(DataError, match="columns"):
