@@ -1,4 +1,4 @@
-"""Hardening (issue 14): no command destroys its own input, fails only after the work, or trusts an inconsistent
+"""Hardening: no command destroys its own input, fails only after the work, or trusts an inconsistent
 file; every case ends in exit status 2 with one line naming the file and the problem, inputs unchanged."""
 
 from __future__ import annotations
@@ -169,6 +169,47 @@ def test_inconsistent_monitor_files_exit_2_naming_the_field(monitor_file, tmp_pa
     if field in ("gamma", "state", "params.bogus", "thresholds[0]", "state.net"):  # every refusal: how to retrain
         assert "train it again with `selforacle monitor train" in result.output
     assert digest(bad) == before
+
+
+#: Kinds that take an SAE's parameters and network as they are (they score the same network differently).
+SAE_LIKE = {"sae", "sae-gradient", "sae-anisotropy"}
+
+
+@pytest.mark.parametrize("kind", ["dae", "cae", "vae", "lstm", "deeproad", "vae-mahalanobis", "mcdropout",
+                                  "ensemble", "attention", "attention-derivative"])
+def test_a_kind_that_does_not_match_the_parameters_exits_2_in_one_line(monitor_file, tmp_path, kind):
+    from selforacle.monitors import kinds
+
+    assert kind in kinds() and kind not in SAE_LIKE
+    bad = _mutate(monitor_file, tmp_path / "bad.pt", lambda p: p.update(kind=kind))
+    result = run("monitor", "info", bad)
+    assert_refused(result, str(bad), "field '")
+    assert "Traceback" not in result.output and "not iterable" not in result.output
+
+
+def test_an_lstm_file_with_an_sae_network_names_the_network(monitor_file, tmp_path):
+    bad = _mutate(monitor_file, tmp_path / "bad.pt", lambda p: p.update(kind="lstm"))
+    assert_refused(run("monitor", "info", bad), "field 'state.net'", "kind 'lstm'")
+
+
+def test_a_dae_file_with_an_sae_hidden_size_names_params_hidden(monitor_file, tmp_path):
+    bad = _mutate(monitor_file, tmp_path / "bad.pt", lambda p: p.update(kind="dae"))
+    assert_refused(run("monitor", "info", bad), "field 'params.hidden'", "must be a list", "got int 8")
+
+
+WRONG_TYPES = {"hidden": [8], "augment": "yes", "filter": 3, "scoring": 1.5, "learning_rate": "fast",
+               "trend_window": 2.5, "epochs": None, "threshold_method": ["gamma"], "crop_top": True}
+
+
+@pytest.mark.parametrize("name", list(WRONG_TYPES))
+def test_parameters_of_the_wrong_type_exit_2_naming_the_parameter(monitor_file, tmp_path, name):
+    bad = _mutate(monitor_file, tmp_path / "bad.pt", lambda p: p["params"].update({name: WRONG_TYPES[name]}))
+    assert_refused(run("monitor", "info", bad), str(bad), "field 'params")
+
+
+def test_a_value_outside_the_kinds_choices_is_refused_at_load(monitor_file, tmp_path):
+    bad = _mutate(monitor_file, tmp_path / "bad.pt", lambda p: p["params"].update(filter="median"))
+    assert_refused(run("monitor", "info", bad), "field 'params'", "filter must be one of")
 
 
 def test_a_valid_monitor_file_still_loads_and_info_prints_the_files_version(monitor_file, tmp_path):

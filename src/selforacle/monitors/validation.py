@@ -9,11 +9,12 @@ and the field.
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Mapping
 from typing import Any
 
-from selforacle.errors import SelfOracleError
+from selforacle.errors import DataError, SelfOracleError
 from selforacle.filecheck import FileContentError
 from selforacle.filecheck import check_int as _check_int
 from selforacle.filecheck import check_number as _check_number
@@ -46,14 +47,49 @@ FLOAT_RANGES: dict[str, tuple[float, float, bool]] = {
 MAX_FILTER_K = INT_RANGES["filter_k"][1]
 
 
+#: A parameter's type, named as a message says it, by the type of the constructor's default.
+TYPE_NAMES: tuple[tuple[type, tuple[type, ...], str], ...] = (
+    (bool, (bool,), "true or false"), (int, (int,), "an integer"), (float, (int, float), "a number"),
+    (str, (str,), "a string"), (list, (list, tuple), "a list"), (tuple, (list, tuple), "a list"),
+    (dict, (dict,), "a dict"),
+)
+
+
+def param_defaults(cls: type) -> dict[str, Any]:
+    """Each keyword parameter of the kind's constructors (most derived first) and its default."""
+    defaults: dict[str, Any] = {}
+    for klass in cls.__mro__:
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.kind == p.KEYWORD_ONLY and p.name not in defaults:
+                defaults[p.name] = None if p.default is p.empty else p.default
+    return defaults
+
+
+def check_param_type(path: str | os.PathLike, cls: type, name: str, value: Any, default: Any) -> None:
+    """A parameter of the type of its default (a list where the kind takes a list, an integer where an integer):
+    a file whose kind does not match its parameters fails here, naming the parameter."""
+    if default is None or (value is None and name in OPTIONAL):
+        return
+    for of, accepted, words in TYPE_NAMES:
+        if isinstance(default, of):
+            if isinstance(value, bool) != (of is bool) or not isinstance(value, accepted):
+                raise _fail(path, f"params.{name}", f"must be {words} for kind {cls.kind!r}, got "
+                                                    f"{type(value).__name__} {value!r:.40}")
+            return
+
+
 def check_params(path: str | os.PathLike, cls: type, params: Mapping[str, Any]) -> None:
     """Parameters known to the kind's constructor, each of the right type and in range."""
-    known = cls._param_names()
-    unknown = sorted(set(params) - set(known))
+    defaults = param_defaults(cls)
+    unknown = sorted(set(params) - set(defaults))
     if unknown:
         raise _fail(path, "params", f"unknown parameter(s) {', '.join(map(str, unknown))} for kind {cls.kind!r}")
     for name, value in params.items():
         field = f"params.{name}"
+        check_param_type(path, cls, name, value, defaults[name])
         if name in INT_RANGES:
             if value is None and name in OPTIONAL:
                 continue
@@ -123,10 +159,17 @@ def _checked_monitor(path: str | os.PathLike, payload: Mapping[str, Any]) -> Any
     check_thresholds(path, payload["thresholds"])
     try:
         monitor = cls(**payload["params"])
+        monitor._check_params()
     except (TypeError, ValueError, SelfOracleError) as exc:
         raise _fail(path, "params", str(exc).splitlines()[0]) from None
     if payload["preprocessing"] != monitor.preprocessing.to_dict():
         raise _fail(path, "preprocessing", f"{payload['preprocessing']} does not match the parameters "
                                            f"({monitor.preprocessing.to_dict()})")
-    monitor._check_state(path, payload["state"])
+    try:
+        monitor._check_state(path, payload["state"])
+    except (TypeError, ValueError, AttributeError, KeyError, IndexError, RuntimeError) as exc:
+        if isinstance(exc, DataError):
+            raise
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise _fail(path, "kind", f"the parameters do not build a {payload['kind']!r} monitor ({first})") from None
     return monitor
