@@ -1,4 +1,4 @@
-"""What healing could prevent with a perfect monitor: an upper bound for the closed loop (issue 13).
+"""What healing could prevent with a perfect monitor: an upper bound for the closed loop.
 
 The closed loop with the study's monitors prevents ~12% of the misbehaviours. Is that the monitors' fault (their
 alarms follow the weather) or the healing policy's (slowing down does not fix a wrong steering angle)? This drives

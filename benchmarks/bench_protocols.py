@@ -1,4 +1,4 @@
-"""Time the three protocols and their bootstrap intervals on a synthetic window table of study size (issue 11).
+"""Time the three protocols and their bootstrap intervals on a synthetic window table of study size.
 
 A full study has ~300k frames per monitor, about 10k scored windows. This builds 10k windows in 72 runs (3% of
 them anomalous, scores drifting up within each run as a condition would) and 1.5k normal windows in 12 nominal

@@ -3,8 +3,8 @@
     .venv/bin/python -m benchmarks.bench_whitebox_decode --study DIR [--runs 3] [--kinds ensemble,attention,mcdropout]
 
 The study scores a run by decoding and preparing the frames a monitor's `score_mask` selects and calling
-`score_rows` (`study.orchestrator.score_run`). Before session 9 a white-box kind's mask was every frame; now it
-is the scored frames and their predecessors. For each white-box monitor file of the study (the model that drove
+`score_rows` (`study.orchestrator.score_run`). A white-box kind's mask is the scored frames and their
+predecessors, not every frame. For each white-box monitor file of the study (the model that drove
 each run), this times both ways on the first `--runs` grid recordings, one thread, and checks that the scores
 agree. Writes benchmarks/results-whitebox-decode.md.
 """
@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> None:
     publish("whitebox-decode", "White-box kinds: decoding only the frames they read",
             f"python -m benchmarks.bench_whitebox_decode --study {args.study} --runs {args.runs} --kinds {args.kinds}",
             "Decoding, preparing and scoring a run's frames with a white-box monitor file of the study, one thread: "
-            "every frame (as before session 9) against only `score_mask`'s frames (`score_rows`). Seconds summed "
+            "every frame against only `score_mask`'s frames (`score_rows`). Seconds summed "
             "over the runs; the scores are compared frame by frame.", HEAD, rows)
 
 if __name__ == "__main__":

@@ -2,8 +2,7 @@
 
     .venv/bin/python -m benchmarks.ensemble_budget --study DIR [--model dave2] [--budgets 5x2x2000,5x1x2000,...]
 
-Issue 12 asks the study to choose its white-box settings by measuring, on a subset, what each cheaper choice
-costs. The ensemble's cost is the training of its members (M members x E epochs x S samples per epoch), so this
+The study chooses its white-box settings by measuring, on a subset, what each cheaper choice costs. The ensemble's cost is the training of its members (M members x E epochs x S samples per epoch), so this
 trains the ensemble of one driving model at each budget `MxExS`, exactly as the study does (`study/kinds.py`:
 calibrated on the last 40% of the study's collected nominal recordings, score stride 60), scores that model's
 grid recordings, and gives the strict-protocol AUCs over its unexpected-condition runs (window 30, reaction 50,

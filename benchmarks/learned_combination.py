@@ -2,7 +2,7 @@
 
     .venv/bin/python -m benchmarks.learned_combination --study DIR [--kinds NAME,NAME,...]
 
-Issue 12 asks for combinations measured honestly: chosen on a subset, reported on the rest. This reads the
+A combination is measured honestly when chosen on a subset and reported on the rest. This reads the
 strict-protocol windows each monitor stored (unexpected-condition runs, window 30, reaction 50, healing 60
 frames), joins the monitors' window scores by window, and fits a logistic regression (scikit-learn, features
 standardised on the training tracks) on two tracks. It then scores the held-out track's windows; the AUCs are

@@ -1,5 +1,5 @@
 """The layout reads as the pipeline: no import circles between modules or packages, and nothing below the study
-imports from it (issue 16). Function-level imports count (a lazy import is still a dependency); type-only imports
+imports from it. Function-level imports count (a lazy import is still a dependency); type-only imports
 under `if TYPE_CHECKING:` do not."""
 
 from __future__ import annotations

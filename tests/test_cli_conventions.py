@@ -1,4 +1,4 @@
-"""CLI conventions (issue 17 item 5): one meaning of --json, choices read from their one list, help on every
+"""CLI conventions: one meaning of --json, choices read from their one list, help on every
 option, a global --verbose/--quiet on the `selforacle` logger."""
 
 from __future__ import annotations

@@ -31,7 +31,7 @@ def test_closed_loop_on_a_finished_study_drives_each_run_again_reports_and_resum
     report = run_study(cfg, log=lambda text: None)
     text = report.read_text()
     for heading in ("## Closed loop", "### SAE, epsilon 0.05, healing 'slow'", "### SAE, epsilon 0.01, healing 'slow'",
-                    "| **total** |", "Goal (best monitor at epsilon 0.05", "closed loop"):
+                    "| **total** |", "**Best closed loop.** SAE at epsilon", "closed loop"):
         assert heading in text
     assert (report.parent / "closed_loop.png").is_file()
 

@@ -14,7 +14,7 @@ from selforacle.evaluation.metrics import METRIC_KEYS, evaluate_scores
 
 KEYS = ["tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "auc_roc", "auc_prc", "anomalous_windows",
         "normal_windows"]
-#: What evaluate adds after today's keys (issue 11).
+#: What evaluate adds after the paper's keys.
 EXTRA = ["f3", "protocol", "protocols"]
 
 

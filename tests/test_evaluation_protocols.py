@@ -1,4 +1,4 @@
-"""The three protocols against naive loop-by-loop versions of their rules (issue 11), on random window tables."""
+"""The three protocols against naive loop-by-loop versions of their rules, on random window tables."""
 
 from __future__ import annotations
 

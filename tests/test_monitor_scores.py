@@ -1,4 +1,4 @@
-"""Score options of the reconstructors (issue 15): contrast loss, two-sided tails, latent density, files, options."""
+"""Score options of the reconstructors: contrast loss, two-sided tails, latent density, files, options."""
 
 import json
 
@@ -58,7 +58,7 @@ def test_scores_rise_with_contrast_loss_where_the_pixel_error_falls(data, sae):
     train, test = data
     low_contrast = towards_mean(test, train.mean(axis=0))
     plain_clean, plain_bad = sae.score(test), sae.score(low_contrast)
-    assert np.median(plain_bad) < np.median(plain_clean)  # the failure of issue 15: an easier frame
+    assert np.median(plain_bad) < np.median(plain_clean)  # the pixel error's blind spot: an easier frame
     for scoring, tails in [("mse", "both"), ("mahalanobis", "upper"), ("mse+mahalanobis", "upper")]:
         m = make("sae", epochs=4, batch_size=32, seed=0, scoring=scoring, tails=tails).fit(train, pretrained=sae)
         assert auc(m.score(test), m.score(low_contrast)) >= 0.9, (scoring, tails)

@@ -4,6 +4,7 @@ checked in a real headless browser when one is installed (else with html.parser,
 from __future__ import annotations
 
 import base64
+import html
 import json
 import re
 import shutil
@@ -132,6 +133,22 @@ class _Page(HTMLParser):
             self.heads[-1][-1] += data
 
 
+#: Headless Chromium at 1,400 px wide, with a fresh profile and nothing fetched from outside.
+BROWSER_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--window-size=1400,1000")
+#: Appended to a copy of the page: opens every collapsible section, then writes the page's and each table's
+#: scroll width beside the width it has into the DOM, for --dump-dom to carry out.
+MEASURE = """<script>
+document.querySelectorAll('details').forEach(d => { d.open = true; });
+const box = e => ({scroll: e.scrollWidth, client: e.clientWidth});
+const out = {viewport: window.innerWidth, page: box(document.documentElement),
+             tables: [...document.querySelectorAll('table')].map(t => box(t.parentElement))};
+const pre = document.createElement('pre'); pre.id = 'widths'; pre.textContent = JSON.stringify(out);
+document.body.appendChild(pre);
+</script>"""
+
+
 def _browser() -> str | None:
     return next((b for b in ("chromium", "chromium-browser", "google-chrome") if shutil.which(b)), None)
 
@@ -143,7 +160,7 @@ def _rendered_dom(page: Path) -> str:
         warnings.warn("no headless browser (chromium) on PATH: the HTML report is checked with html.parser only",
                       stacklevel=2)
         return page.read_text()
-    done = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--dump-dom", page.as_uri()],
+    done = subprocess.run([browser, *BROWSER_FLAGS, "--dump-dom", page.as_uri()],
                           capture_output=True, text=True, timeout=120, check=True)
     print(f"HTML report rendered by {browser}")
     return done.stdout
@@ -224,3 +241,48 @@ def test_markdown_blocks_of_the_report_subset():
     assert [b.kind for b in blocks] == ["heading", "paragraph", "table", "figure", "list"]
     assert blocks[1].text == "some *x* more" and blocks[2].head == ["a", "b"] and blocks[2].rows == [["1", "**2**"]]
     assert blocks[3].src == "p.png" and blocks[4].items == ["one", "two"]
+
+
+def _estimated_widths(page: str) -> list[float]:
+    """Without a browser: each table's width in px from its longest cell per column (0.85rem text, about 7.5 px a
+    character, 15 px of padding and border a cell)."""
+    widths = []
+    for table in re.findall(r"<table.*?</table>", page, flags=re.S):
+        rows = [[re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<t[hd][^>]*>(.*?)</t[hd]>", r, flags=re.S)]
+                for r in re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)]
+        columns = max(len(r) for r in rows)
+        longest = [max(len(html.unescape(r[i])) for r in rows if i < len(r)) for i in range(columns)]
+        widths.append(sum(7.5 * n + 15 for n in longest))
+    return widths
+
+
+def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_1400_px(study, tmp_path):
+    assert _run_report(study).exit_code == 0
+    text = (study / "report" / "report.md").read_text()
+    lines = text.splitlines()
+    assert lines[0] == "# SelfOracle study report" and lines[2].startswith("- **Scope.** 3 runs")
+    summary = lines[2:lines.index("", 2)]
+    assert 4 <= len(summary) <= 10 and all(line.startswith("- **") for line in summary)
+    assert any("Best, strict" in line and "chance AUC-PRC" in line for line in summary)
+    assert any("Best per condition" in line and "fog" in line and "snow" in line for line in summary)
+    assert any("Closed loop" in line for line in summary) and summary[-1].startswith("- **Time.**")
+    compact = [h for h in _markdown_tables(text) if h[:3] == ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]"]]
+    assert len(compact) == 3 and all(len(h) <= 8 for h in compact)  # Table 1 under each protocol, compact
+    assert "<details>" in text and "| **total** |" in text
+    page = (study / "report" / "report.html").read_text()
+    assert page.index('class="summary"') < page.index('class="toc"') < page.index("<h2")  # the answer first
+    assert page.count("<figcaption>Read: ") == len(re.findall(r"^!\[", text, flags=re.M))  # every plot explained
+    browser = _browser()
+    if browser is None:
+        warnings.warn("no headless browser (chromium) on PATH: table widths are estimated from the text", stacklevel=1)
+        assert max(_estimated_widths(page)) <= 1200  # the page's max-width
+        return
+    probe = tmp_path / "report.html"
+    probe.write_text(page.replace("</body>", MEASURE + "</body>"))
+    done = subprocess.run([browser, *BROWSER_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
+                           probe.as_uri()], capture_output=True, text=True, timeout=120, check=True)
+    widths = json.loads(html.unescape(re.search(r'<pre id="widths">(.*?)</pre>', done.stdout, flags=re.S).group(1)))
+    assert widths["viewport"] == 1400 and widths["tables"], widths
+    assert widths["page"]["scroll"] <= widths["page"]["client"], widths  # no horizontal scroll bar on the page
+    for table in widths["tables"]:
+        assert table["scroll"] <= table["client"], widths  # nor on any table

@@ -38,7 +38,7 @@ def resolve_device(device: str | None):
     except RuntimeError:
         raise DataError(f"unknown device {device!r}: use 'cpu', 'cuda', 'cuda:N' or 'auto'") from None
     if dev.type == "cuda" and not torch.cuda.is_available():
-        raise DataError(f"device {device!r} was asked for, but this torch ({torch.__version__}, CUDA "
+        raise DataError(f"device {device!r} was requested, but this torch ({torch.__version__}, CUDA "
                         f"{torch.version.cuda or 'not built in'}) sees no CUDA GPU; install a CUDA build of torch "
                         "(see the README) or use device='cpu'")
     if dev.type not in ("cpu", "cuda"):

@@ -18,7 +18,7 @@ class NotFittedError(SelfOracleError, RuntimeError):
 
 
 class ThresholdNotInferredError(SelfOracleError, RuntimeError):
-    """A threshold was asked for before the gamma distribution was fitted."""
+    """A threshold was requested before the gamma distribution was fitted."""
 
 
 class UnknownIdError(SelfOracleError, KeyError):

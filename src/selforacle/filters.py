@@ -56,7 +56,7 @@ class CausalMean:
         self._window.clear()
 
 
-#: Defaults of the trend filter (issue 12): 10 filtered values now against 10 values 60 frames (5 s) earlier.
+#: Defaults of the trend filter: 10 filtered values now against 10 values 60 frames (5 s) earlier.
 TREND_WINDOW = 10
 TREND_HORIZON = 60
 

@@ -38,7 +38,7 @@ def channels_last(module: nn.Module) -> Iterator[nn.Module]:
     """Train `module` with its 4-D weights in the channels-last layout, then put them back in the default one.
 
     oneDNN's channels-last convolutions are faster on a CPU: 20-35% less time per training batch for DAVE-2,
-    Epoch, Chauffeur and the LSTM monitor here (benchmarks/results.md, session 9); the results agree to float
+    Epoch, Chauffeur and the LSTM monitor here (benchmarks/results.md); the results agree to float
     rounding. Saved weights and later inference keep the default layout.
     """
     import torch

@@ -2,7 +2,7 @@
 
 The paper fits the gamma by maximum likelihood with location 0: the rate equation gives scale = mean / shape,
 and Newton's method solves log(shape) - digamma(shape) = log(mean(e)) - mean(log(e)) for the shape. (The paper
-writes the pdf with a rate beta but then solves beta = mean/alpha, which is a scale: we store scipy's shape and
+writes the pdf with a rate beta but then solves beta = mean/alpha, which is a scale: SelfOracle stores scipy's shape and
 scale, scale = 1 / rate.)
 """
 

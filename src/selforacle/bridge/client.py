@@ -217,7 +217,7 @@ def drive_simulator(url: str, track: str, condition: str = "nominal", laps: int 
                     reply_timeout: float = 10.0, connect_timeout: float = 30.0) -> RunSummary:
     """Drive the embedded simulator with the commands of the drive server at `url` for `laps` laps (or
     `max_seconds`): the simulator's runner with a `RemoteAgent` (the server's command applied as it is, no
-    speed limit of our own). `alarms` counts the frames the server answered with confidence -1; `extra` adds
+    speed limit of its own). `alarms` counts the frames the server answered with confidence -1; `extra` adds
     url, manual_replies and rtt_ms (mean, median, p95, max).
 
     Raises BridgeError when the server cannot be reached or a reply does not come within `reply_timeout` s.

@@ -26,7 +26,7 @@ FRAME_SHAPE: tuple[int, int, int] = (160, 320, 3)
 MAX_IMAGE_CHARS = 2_000_000
 #: Fields every data-carrying telemetry packet has.
 REQUIRED_FIELDS: tuple[str, ...] = ("steering_angle", "throttle", "speed", "image")
-#: Optional numeric fields: simulator name -> our name. The first six come from the paper's modified
+#: Optional numeric fields: simulator name -> SelfOracle name. The first six come from the paper's modified
 #: simulator; the rest are sent by the embedded simulator (`sim connect`) so its recordings are complete.
 OPTIONAL_NUMBERS: dict[str, str] = {
     "brake": "brake", "currentWayPoint": "waypoint", "lapNumber": "lap", "crash": "crash",
@@ -59,7 +59,7 @@ class Telemetry:
     ----------
     image : uint8 (160, 320, 3) RGB centre-camera frame.
     steering, throttle, speed : what the simulator applied [-1, 1], [-1, 1], and its speed [mph].
-    extra : the optional fields that were present, under our names (see `OPTIONAL_NUMBERS`, `OPTIONAL_TEXT`).
+    extra : the optional fields that were present, under SelfOracle names (see `OPTIONAL_NUMBERS`, `OPTIONAL_TEXT`).
     """
 
     image: np.ndarray

@@ -16,7 +16,7 @@ from selforacle.bridge.protocol import Telemetry
 from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
 from selforacle.oracle import OracleStep
 
-#: Columns the bridge adds after `SIM_COLUMNS` (+ `MONITOR_COLUMNS`): the simulator's counters and what we sent.
+#: Columns the bridge adds after `SIM_COLUMNS` (+ `MONITOR_COLUMNS`): the simulator's counters and what the bridge sent.
 BRIDGE_COLUMNS: tuple[str, ...] = ("tot_obes", "tot_crashes", "waypoint", "confidence")
 
 

@@ -1,4 +1,4 @@
-"""Split one recorded run into labelled anomalous and normal windows (paper section 5.5.1, issue 5 rules 1-6).
+"""Split one recorded run into labelled anomalous and normal windows (paper section 5.5.1; docs/evaluation.md, rules 1-6).
 
 Positions t = 0 .. n-1 are the frames of one run in order of frame number; m[t] = 1 marks a misbehaviour frame.
 The labels depend on m only (`label_run`), so they are computed once per run and reaction period and then scored

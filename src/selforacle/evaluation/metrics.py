@@ -1,4 +1,4 @@
-"""Count labelled windows at a threshold and compute the paper's metrics (section 5.5.2, issue 5 rules 6-8).
+"""Count labelled windows at a threshold and compute the paper's metrics (section 5.5.2; docs/evaluation.md, rules 6-8).
 
 A window raises an alarm by the rule of `selforacle.alarms` (score at or above theta). Anomalous windows are TP (alarm) or FN. Normal windows, in
 order within a run, are TN (no alarm) or FP (alarm), except that an alarming normal window whose predecessor is a

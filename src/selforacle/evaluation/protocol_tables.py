@@ -1,4 +1,4 @@
-"""The three protocols (issue 11) as the report needs them: Table 1 cells under each with bootstrap intervals, RQ2
+"""The three protocols (docs/evaluation.md) as the report needs them: Table 1 cells under each with bootstrap intervals, RQ2
 under each, and the numbers that explain why they differ (rendered by `selforacle.report`).
 """
 

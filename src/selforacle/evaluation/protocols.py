@@ -1,4 +1,4 @@
-"""The three evaluation protocols in use (issue 11): `strict`, `paper` and `nominal`.
+"""The three evaluation protocols: `strict`, `paper` and `nominal`.
 
 * `strict` (this project's default): scikit-learn AUCs over every window of the runs, anomalous = 1, and the
   counts of `selforacle.evaluation.metrics` (a normal window is suppressed after an *adjacent* alarming one).

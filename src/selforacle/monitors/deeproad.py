@@ -10,7 +10,7 @@ scikit-learn's IncrementalPCA, `pca_batch` frames at a time), never held all at 
 training points are then computed in a second pass. Nearest neighbours use scikit-learn's KD-tree.
 
 Weights: real DeepRoad needs torchvision's VGG19 ImageNet state dict (`vgg_weights=PATH`). Without it the
-monitor refuses to fit unless a documented stand-in is asked for (`standin=`, see `STANDINS`); a stand-in is
+monitor refuses to fit unless a documented stand-in is chosen (`standin=`, see `STANDINS`); a stand-in is
 labelled as such in `display_name`, `label`, `info()` and the training summary, never as "DeepRoad".
 
 Cost: `score_stride` N scores only every N-th frame of each run (the others are NaN = not scored); the filter
@@ -195,7 +195,7 @@ class DeepRoad(Monitor):
     # -- labelling --------------------------------------------------------------------------------------
     @property
     def is_standin(self) -> bool:
-        """True when the features are not VGG19 ImageNet features (a stand-in was asked for)."""
+        """True when the features are not VGG19 ImageNet features (a stand-in was chosen)."""
         return self.vgg_weights is None
 
     @property

@@ -37,7 +37,7 @@ def load_training_frames(
     monitor: Monitor, dirs: Sequence[str | os.PathLike], *, side_cameras: bool = False, skip_bad: bool = False,
     fraction: tuple[float, float] = (0.0, 1.0),
 ) -> TrainingFrames:
-    """Decode and prepare the centre frames of each recording (and the side cameras when asked).
+    """Decode and prepare the centre frames of each recording (and the side cameras when chosen).
 
     `fraction` selects a contiguous part of every recording, e.g. (0, 0.7) for its first 70%.
     """

@@ -109,12 +109,12 @@ register("vae", "selforacle.monitors.vae:VAE", in_study=True, description="varia
 register("lstm", "selforacle.monitors.lstm:LSTM", in_study=True, description="sequence-based: previous k frames predict the current")
 register("deeproad", "selforacle.monitors.deeproad:DeepRoad", in_study=True, description="DeepRoad baseline: VGG19 content+style features, PCA to 3-D, mean k-NN distance")
 register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalanobis",
-         description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
+         description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean")
 register("sae-gradient", "selforacle.monitors.sae:SAE", scoring="gradient", tails="both", in_study=True,
-         description="SAE scored by the error of image gradients, both tails (sees a loss of contrast: issue 15)")
+         description="SAE scored by the error of image gradients, both tails (sees a loss of contrast)")
 register("sae-anisotropy", "selforacle.monitors.sae:SAE", scoring="hgradient+anisotropy", tails="both", in_study=True,
          description="SAE scored by its horizontal gradient error and the horizontal/vertical ratio, both tails "
-                     "(also sees rain's vertical smear and streaks: issue 15)")
+                     "(also sees rain's vertical smear and streaks)")
 register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True, white_box=True,
          description="white-box: variance of the driving model's steering over N passes with dropout on")
 register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True, white_box=True,

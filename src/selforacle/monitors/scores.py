@@ -1,7 +1,7 @@
 """Score options of the reconstructors: which per-frame measure(s) of (x, x', latent code) become the score.
 
-Fog and snow lower the contrast, so a frame with less detail is *easier* to reconstruct and the pixel error falls
-(issue 15). The options here see that too. A score is a `+`-joined list of measures:
+Fog and snow lower the contrast, so a frame with less detail is *easier* to reconstruct and the pixel error falls.
+The options here see that too. A score is a `+`-joined list of measures:
 
 - `mse`: mean squared pixel error d(x, x') (the paper's score; the default);
 - `ssim`: 1 - SSIM(x, x') (structural error: local luminance, contrast and structure; pytorch-msssim);

@@ -17,8 +17,6 @@ import pandas as pd
 
 from selforacle.report.plots import tradeoff_plot
 
-#: The goal of issue 13: at epsilon 0.05 with 'slow', this share prevented at most this false healing.
-GOAL_PREVENTED, GOAL_FALSE_PER_10MIN = 0.5, 1.0
 
 def _pct(value: float | None) -> str:
     return "n.a." if value is None or not math.isfinite(value) else f"{value:.0%}"
@@ -67,32 +65,28 @@ def closed_loop_markdown(tables: list[dict], report_dir: Path) -> list[str]:
     pts = pd.DataFrame([{"action": t["action"], "monitor": t["monitor"], "epsilon": t["epsilon"], **t["total"]}
                         for t in tables])
     pts = pts.astype({c: float for c in ("prevented", "false_per_10min", "open_misbehaviours", "misbehaviours")})
-    lines += [f"![prevented vs false healing]({tradeoff_plot(pts, report_dir / 'closed_loop.png')})", ""]
-    lines += goal_lines(pts)
-    return lines
+    lines += [f"![prevented vs false healing]({tradeoff_plot(pts, report_dir / 'closed_loop.png')})",
+              "*Read: each monitor's share of misbehaviours prevented against its false healing per 10 min of "
+              "nominal driving, one point per epsilon; higher and further left is better.*", ""]
+    return lines + [f"**Best closed loop.** {headline(tables)}"]
 
 
-def goal_lines(points: pd.DataFrame) -> list[str]:
-    """Whether the best monitor at epsilon 0.05 with 'slow' reaches the goal, with what it reached."""
-    cand = points[(points["action"] == "slow") & (points["epsilon"].round(6) == 0.05)]
-    if cand.empty:
-        return ["Goal (epsilon 0.05, 'slow'): not measured in this study."]
-    best = cand.sort_values("prevented", ascending=False, na_position="last").iloc[0]
-    reached = (math.isfinite(best["prevented"]) and best["prevented"] >= GOAL_PREVENTED
-               and math.isfinite(best["false_per_10min"]) and best["false_per_10min"] <= GOAL_FALSE_PER_10MIN)
-    why = []
-    if not math.isfinite(best["prevented"]):
-        why.append("the open-loop runs had no misbehaviour to prevent")
-    elif best["prevented"] < GOAL_PREVENTED:
-        why.append(f"healing prevented {_pct(best['prevented'])} of the misbehaviours, "
-                   f"not {GOAL_PREVENTED:.0%}")
-    if not math.isfinite(best["false_per_10min"]):
-        why.append("no nominal run was driven with healing")
-    elif best["false_per_10min"] > GOAL_FALSE_PER_10MIN:
-        why.append(f"{best['false_per_10min']:.2f} false healing episodes per 10 minutes, above "
-                   f"{GOAL_FALSE_PER_10MIN:g}")
-    verdict = "reached" if reached else "not reached: " + "; ".join(why)
-    return [f"Goal (best monitor at epsilon 0.05 with 'slow' prevents >= {GOAL_PREVENTED:.0%} of the misbehaviours "
-            f"with <= {GOAL_FALSE_PER_10MIN:g} false healing per 10 min): {best['monitor']} prevented "
-            f"{_pct(best['prevented'])} ({best['open_misbehaviours']:.0f} -> {best['misbehaviours']:.0f}) with "
-            f"{_num(best['false_per_10min'], 2)} false healing per 10 min: {verdict}."]
+def headline(tables: list[dict]) -> str | None:
+    """The closed loop in one sentence: the monitor, epsilon and action that prevented the largest share of the
+    misbehaviours, with its false healing on nominal runs (None without closed-loop runs)."""
+    totals = [(t, t["total"]) for t in tables]
+    scored = [(t, s) for t, s in totals if s.get("prevented") is not None and math.isfinite(s["prevented"])]
+    if not scored:
+        return ("Driven with healing, but the open-loop runs had no misbehaviour to prevent." if totals else None)
+
+    def rank(item: tuple[dict, dict]) -> tuple[float, float]:
+        false = item[1].get("false_per_10min")
+        return (item[1]["prevented"], -(false if false is not None and math.isfinite(false) else math.inf))
+
+    table, total = max(scored, key=rank)
+    false = total.get("false_per_10min")
+    return (f"{table['monitor']} at epsilon {table['epsilon']:g} with healing '{table['action']}' prevented "
+            f"{_pct(total['prevented'])} of the misbehaviours ({total['open_misbehaviours']:.0f} open loop -> "
+            f"{total['misbehaviours']:.0f}), with "
+            + (f"{_num(false, 2)} false healing episodes per 10 min of nominal driving."
+               if false is not None and math.isfinite(false) else "no nominal run driven with healing."))

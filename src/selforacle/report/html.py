@@ -1,8 +1,9 @@
 """report/report.html: the Markdown report as one self-contained HTML page (Jinja2 template, plots embedded).
 
 The page is made from the same text as report.md, so it holds every section, table and plot of it: the Markdown
-is read into blocks (headings, tables, figures, lists, paragraphs) that the template `templates/report.html.j2`
-lays out; each figure is embedded as a data URI of its SVG (its PNG when no SVG is beside it).
+is read into blocks (headings, tables, figures with their caption line, lists, paragraphs, `<details>` sections)
+that the template `templates/report.html.j2` lays out; the list right under the title is the summary, shown before
+the contents; each figure is embedded as a data URI of its SVG (its PNG when no SVG is beside it).
 """
 
 from __future__ import annotations
@@ -17,13 +18,16 @@ from jinja2 import Environment, PackageLoader, select_autoescape
 from markupsafe import Markup
 
 IMAGE = re.compile(r"^!\[(?P<alt>[^\]]*)\]\((?P<src>[^)]+)\)$")
+CAPTION = re.compile(r"^\*(?P<text>[^*].*[^*])\*$")
+SUMMARY = re.compile(r"^<summary>(?P<text>.*)</summary>$")
 NUMERIC = re.compile(r"^(n\.a\.|n/a|[-+]?[\d,]*\.?\d+(e[-+]?\d+)?%?( \[[^\]]*\])?|\d+/\d+)$")
 INLINE = re.compile(r"\*\*(?P<strong>[^*]+)\*\*|`(?P<code>[^`]+)`|\*(?P<em>[^*\s][^*]*)\*")
 
 
 @dataclass
 class Block:
-    """One block of the page: kind heading (level, text), table (head, rows), figure (alt, src), list (items),
+    """One block of the page: kind heading (level, text), table (head, rows), figure (alt, src, caption), list
+    (items), summary (items: the list under the title), details (text: its summary line), end-details,
     paragraph (text)."""
 
     kind: str
@@ -34,6 +38,7 @@ class Block:
     items: list[str] = field(default_factory=list)
     src: str = ""
     anchor: str = ""
+    caption: str = ""
 
 
 def inline(text: str) -> Markup:
@@ -88,7 +93,16 @@ def parse_markdown(text: str) -> list[Block]:
                 [_cells(r) for r in table[1:]]
             blocks.append(Block("table", head=_cells(table[0]), rows=body))
         elif m := IMAGE.match(line.strip()):
-            blocks.append(Block("figure", text=m.group("alt"), src=m.group("src")))
+            caption = CAPTION.match(lines[i + 1].strip()) if i + 1 < len(lines) else None
+            blocks.append(Block("figure", text=m.group("alt"), src=m.group("src"),
+                                caption=caption.group("text") if caption else m.group("alt")))
+            i += 2 if caption else 1
+        elif line.strip() == "<details>":
+            summary = SUMMARY.match(lines[i + 1].strip()) if i + 1 < len(lines) else None
+            blocks.append(Block("details", text=summary.group("text") if summary else "Details"))
+            i += 2 if summary else 1
+        elif line.strip() == "</details>":
+            blocks.append(Block("end-details"))
             i += 1
         elif line.startswith("- "):
             items = []
@@ -102,7 +116,7 @@ def parse_markdown(text: str) -> list[Block]:
         else:
             para = [line]
             i += 1
-            while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\||- |!\[)", lines[i]):
+            while i < len(lines) and lines[i].strip() and not re.match(r"^(#|\||- |!\[|</?details>)", lines[i]):
                 para.append(lines[i].rstrip())
                 i += 1
             blocks.append(Block("paragraph", text=" ".join(para)))
@@ -130,4 +144,9 @@ def render_html(markdown: str, report_dir: Path) -> str:
             b.src = data_uri(report_dir, b.src)
     title = next((b.text for b in blocks if b.kind == "heading" and b.level == 1), "SelfOracle study report")
     toc = [b for b in blocks if b.kind == "heading" and b.level == 2]
-    return env.get_template("report.html.j2").render(title=title, blocks=blocks, toc=toc)
+    first = next((i for i, b in enumerate(blocks) if b.kind == "heading" and b.level == 1), None)
+    toc_after = first
+    if first is not None and first + 1 < len(blocks) and blocks[first + 1].kind == "list":
+        blocks[first + 1].kind = "summary"
+        toc_after = first + 1
+    return env.get_template("report.html.j2").render(title=title, blocks=blocks, toc=toc, toc_after=toc_after)

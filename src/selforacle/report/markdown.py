@@ -13,10 +13,10 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.store import ResultsStore
-from selforacle.evaluation.targets import families, target_lines
 from selforacle.report import plots
 from selforacle.report.closed_loop import closed_loop_markdown
 from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_differ
+from selforacle.report.summary import summary_lines
 from selforacle.report.tables import (
     GRID_COLUMNS,
     TITLES,
@@ -26,11 +26,26 @@ from selforacle.report.tables import (
     monitors_lines,
     obe_crash_lines,
     per_condition_lines,
+    protocol_counts_markdown,
     protocol_table_markdown,
     step_seconds,
 )
 
 PROTOCOLS = ("strict", "paper", "nominal")
+#: What to read from each plot: the line under it.
+CAPTIONS = {
+    "per_condition": "Read: a bar above its condition's chance mark tells that condition's anomalous windows from the "
+                     "normal ones; the higher, the better.",
+    "obe_vs_crash": "Read: the share of windows before OBEs and before crashes that alarm at epsilon 0.05, per "
+                    "monitor; a gap shows which kind of misbehaviour a monitor foresees.",
+    "rq2": "Read: how AUC-PRC changes as the monitor must warn earlier (a longer reaction period); a flatter line "
+           "predicts further ahead.",
+    "k": "Read: AUC-PRC and F1 at epsilon 0.05 against the filter length k; a peak marks the k that suits a monitor.",
+    "curves": "Read: a curve above the dotted chance line separates anomalous from normal windows; ROC left, "
+              "precision-recall right.",
+    "timeline": "Read: each monitor's filtered score over its threshold along the run; a crossing before a red span "
+                "is a prediction, one in calm driving a false alarm.",
+}
 
 
 def _csv(path: Path) -> pd.DataFrame:
@@ -78,10 +93,15 @@ def timelines(results: dict[str, Any], store: ResultsStore, report_dir: Path) ->
     return names
 
 
+def figure_lines(alt: str, name: str, caption: str) -> list[str]:
+    """A plot and its one-line caption (the caption line directly under the image)."""
+    return [f"![{alt}]({name})", f"*{caption}*"]
+
+
 def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
     cfg, lab = results.get("config", {}), results["labelling"]
     times = step_seconds(steps, "time/")
-    lines = ["# SelfOracle study report", ""]
+    lines = ["## Study", ""]
     if cfg:
         lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
                      f"{', '.join(cfg['conditions'])}; {cfg['laps']} lap(s) per run"
@@ -89,27 +109,44 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
                      + f"; quick: {cfg['quick']}.")
     lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
               f"{results['fps']:.1f} fps; each monitor's own filter k.", "",
-              "Wall time per step (summed over sessions): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
+              "Wall time per step (summed over the study's invocations): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
               + f"; total {sum(times.values()):.0f} s.", ""]
     return lines + cost_lines(steps, sum(times.values()))
 
 
+def table1_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Table 1, compact under each protocol, then its counts and both epsilons in a collapsible section."""
+    lines = ["## Table 1", "",
+             "The same windows under the three protocols (docs/evaluation.md): AUCs with 95% bootstrap intervals "
+             "(resampling runs), TPR, FPR and F3 at epsilon 0.05 over the unexpected-condition runs; strict also gives "
+             "the nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
+    for protocol in PROTOCOLS:
+        lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol), ""]
+    lines += ["<details>", "<summary>Table 1 in full: counts and rates at each epsilon (also in "
+              "report/table1.csv)</summary>", ""]
+    for protocol in PROTOCOLS:
+        for eps in EPSILONS:
+            lines += [f"### Table 1 counts, {TITLES[protocol]}, epsilon {eps}", "",
+                      protocol_counts_markdown(rows, protocol, eps), ""]
+    return lines + ["</details>", ""]
+
+
 def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> str:
-    """The whole report as Markdown (the plots are written beside it)."""
+    """The whole report as Markdown (the plots are written beside it): the summary first, then the tables."""
     rows, rq2 = results["rows"], pd.DataFrame(results["rq2"])
     fig = figures(results, store, report_dir)
-    lines = header_lines(results, store.steps())
+    steps = store.steps()
+    lines = ["# SelfOracle study report", "", *summary_lines(results, steps, PROTOCOLS), ""]
+    lines += header_lines(results, steps)
     lines += monitors_lines(results["monitors"])
-    lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), "",
-              "## Table 1", "",
-              "The same windows under the three protocols (docs/evaluation.md): AUCs with 95% bootstrap intervals "
-              "(resampling runs), counts at each epsilon over the unexpected-condition runs; strict also gives the "
-              "nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
-    for protocol in PROTOCOLS:
-        lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol, EPSILONS), ""]
-    lines += target_lines(rows, families(results["monitors"]))
-    lines += per_condition_lines(results["per_condition"], fig.get("per_condition"))
-    lines += [""] + obe_crash_lines(results["obe_vs_crash"], fig.get("obe_vs_crash"))
+    lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), ""]
+    lines += table1_lines(rows)
+    lines += per_condition_lines(results["per_condition"], None)
+    if "per_condition" in fig:
+        lines += [""] + figure_lines("per-condition AUC-PRC", fig["per_condition"], CAPTIONS["per_condition"])
+    lines += [""] + obe_crash_lines(results["obe_vs_crash"], None)
+    if "obe_vs_crash" in fig:
+        lines += [""] + figure_lines("OBE vs crash", fig["obe_vs_crash"], CAPTIONS["obe_vs_crash"])
     lines += ["", "## Nominal runs: per-frame alarm rate and false alarms per minute beside epsilon", "",
               "Per-frame rate: frames with filtered score >= theta among the scored frames of the nominal runs. False "
               "alarms per minute: starts of alarm streaks on the filtered scores per minute of nominal driving (each "
@@ -123,15 +160,17 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     if "rq2" in fig:
         lines += ["", "## RQ2: prediction capability as the reaction period grows", "",
                   "AUC-PRC against the reaction period under each protocol (`report/rq2.csv`).", "",
-                  f"![RQ2]({fig['rq2']})"]
+                  *figure_lines("RQ2", fig["rq2"], CAPTIONS["rq2"])]
     if "k" in fig:
-        lines += ["", "## Filter k sweep", "", f"![k sweep]({fig['k']})"]
+        lines += ["", "## Filter k sweep", "", *figure_lines("k sweep", fig["k"], CAPTIONS["k"])]
     if "curves" in fig:
         lines += ["", "## ROC and precision-recall curves (windows, total)", "",
                   "The dotted lines are chance: the diagonal (ROC) and the anomalous windows' share (PR).", "",
-                  f"![curves]({fig['curves']})"]
+                  *figure_lines("curves", fig["curves"], CAPTIONS["curves"])]
     if fig["timelines"]:
-        lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in fig["timelines"]]
+        lines += ["", "## Timelines (paper, Figure 1)"]
+        for t in fig["timelines"]:
+            lines += ["", *figure_lines(t, t, CAPTIONS["timeline"])]
     lines += [""] + closed_loop_markdown(results["closed_loop"], report_dir)
     lines += [""] + why_they_differ(rows, dict(results["left_out"])) + comparison_markdown(rows, rq2)
     lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md; these results under its step "

@@ -1,4 +1,4 @@
-"""`render_report`: the study folder's report in each asked format, from the stored results only."""
+"""`render_report`: the study folder's report in each chosen format, from the stored results only."""
 
 from __future__ import annotations
 

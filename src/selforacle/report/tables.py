@@ -48,26 +48,53 @@ def markdown_rows(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[st
     return ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def protocol_table_markdown(rows: list[dict[str, Any]], protocol: str, epsilons: tuple[float, ...]) -> str:
-    """Table 1 under one protocol: per scope and monitor, the AUCs with intervals and the counts per epsilon."""
-    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]"]
-    for eps in epsilons:
-        head += [f"{k.upper() if len(k) <= 3 else k.capitalize()} ({eps})" for k in PROTOCOL_COUNTS]
-        if protocol == "strict":
-            head.append(f"nominal FPR ({eps})")
+#: The compact Table 1 at this epsilon: AUCs with intervals, then these rates.
+COMPACT_EPSILON = 0.05
+COMPACT_RATES = ("tpr", "fpr", "f3")
+
+
+def _head(key: str, eps: float) -> str:
+    return f"{key.upper() if len(key) <= 3 else key.capitalize()} ({eps})"
+
+
+def _scoped(rows: list[dict[str, Any]], head: list[str], cells: Any) -> str:
+    """A table with a bold row naming each scope (driving model or total) before its monitors' rows."""
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     scope = None
     for row in rows:
         if row["scope"] != scope:
             scope = row["scope"]
             lines.append(f"| **{scope}** |" + " |" * (len(head) - 1))
-        cells = [row["monitor"], with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc")]
-        for eps in epsilons:
-            cells += [fmt(row.get(f"{protocol}/{k}@{eps}")) for k in PROTOCOL_COUNTS]
-            if protocol == "strict":
-                cells.append(fmt(row.get(f"nominal_fpr@{eps}")))
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join([row["monitor"], *cells(row)]) + " |")
     return "\n".join(lines)
+
+
+def protocol_table_markdown(rows: list[dict[str, Any]], protocol: str, epsilon: float = COMPACT_EPSILON) -> str:
+    """Table 1 under one protocol, compact: per scope and monitor, the AUCs with intervals and TPR, FPR and F3 at
+    one epsilon (strict also the FPR over the nominal runs)."""
+    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]", *(_head(k, epsilon) for k in COMPACT_RATES)]
+    if protocol == "strict":
+        head.append(f"nominal FPR ({epsilon})")
+
+    def cells(row: dict[str, Any]) -> list[str]:
+        out = [with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc")]
+        out += [fmt(row.get(f"{protocol}/{k}@{epsilon}")) for k in COMPACT_RATES]
+        return out + ([fmt(row.get(f"nominal_fpr@{epsilon}"))] if protocol == "strict" else [])
+
+    return _scoped(rows, head, cells)
+
+
+def protocol_counts_markdown(rows: list[dict[str, Any]], protocol: str, epsilon: float) -> str:
+    """Table 1's counts and rates under one protocol at one epsilon (the collapsible part of the report)."""
+    head = ["monitor", *(_head(k, epsilon) for k in PROTOCOL_COUNTS)]
+    if protocol == "strict":
+        head.append(f"nominal FPR ({epsilon})")
+
+    def cells(row: dict[str, Any]) -> list[str]:
+        out = [fmt(row.get(f"{protocol}/{k}@{epsilon}")) for k in PROTOCOL_COUNTS]
+        return out + ([fmt(row.get(f"nominal_fpr@{epsilon}"))] if protocol == "strict" else [])
+
+    return _scoped(rows, head, cells)
 
 
 def grid_markdown(table: pd.DataFrame) -> str:
@@ -129,7 +156,7 @@ def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
     if not cost:
         return []
     lines = ["## Cost per monitor", "",
-             "Seconds of wall time on this machine, summed over sessions: training (fit and calibration), decoding "
+             "Seconds of wall time on this machine, summed over the study's invocations: training (fit and calibration), decoding "
              "the recordings for scoring (split between the monitors sharing a decode) and scoring; share of the "
              "whole study's time.", ""]
     rows = []

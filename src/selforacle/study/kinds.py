@@ -226,7 +226,7 @@ def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray)
 COMBO = "combo"
 COMBO_PARTS = ("mcdropout-trend", "lstm-trend")
 #: Derived kinds of the default full study: the trends of the best white-box kind and the best autoencoder in
-#: the 24-run mountain check (issue 12), and their combination.
+#: a 24-run check on the mountain track, and their combination.
 DEFAULT_DERIVED = (*COMBO_PARTS, COMBO)
 
 
