@@ -428,8 +428,8 @@ def test_data_takes_several_folders_or_repeats(tmp_path, monitor_file):
         assert list(pd.read_csv(tmp_path / "s.csv")["run"].unique()) == ["a", "b"]
     assert_refused(run("monitor", "score", "--monitor", monitor_file, "--data", a, a, "--out", tmp_path / "s.csv"),
                    "given twice")
-    readme = (__import__("pathlib").Path(__file__).parents[1] / "README.md").read_text()
-    assert "--data DIR [DIR ...]" in readme
+    readme = (__import__("pathlib").Path(__file__).parents[1] / "docs" / "cli.md").read_text()
+    assert "--data DIR [DIR ...]" in readme  # the command table
 
 
 def test_other_commands_check_their_outputs_up_front(rec, tmp_path):
