@@ -75,12 +75,12 @@ def tracks() -> Names:
 
 
 def conditions() -> Names:
-    """Condition names of the simulator (one of the paper's eight)."""
+    """Condition names of the simulator: the paper's eight and the stressors."""
 
     def names() -> tuple[str, ...]:
-        from selforacle.sim.conditions import CONDITIONS
+        from selforacle.sim.conditions import ALL_CONDITIONS
 
-        return tuple(CONDITIONS)
+        return tuple(ALL_CONDITIONS)
 
     return Names(names, "condition")
 

@@ -133,7 +133,10 @@ def _fmt(value: float | None) -> str:
 @click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
               help="Driving models: names, plugin agents, module:factory or model/TorchScript files (comma-separated).")
 @click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
-@click.option("--conditions", default=None, help="Conditions (default: the paper's eight).")
+@click.option("--conditions", default=None,
+              help="Conditions (default: the paper's eight); the stressors speed and delay are taken too.")
+@click.option("--stressors", default=None,
+              help="Stressors whose runs are added to the grid (speed,delay: the image stays nominal).")
 @click.option("--monitors", default=None,
               help=f"Monitor kinds, comma-separated: the registry's (`selforacle monitor kinds`), <kind>-trend and "
                    f"combo (default: {','.join(study_kinds())}, the study's default trends and their combo; --quick "
@@ -161,11 +164,11 @@ def _fmt(value: float | None) -> str:
 @click.option("--healing-models", default=None,
               help="Driving models whose runs the closed loop drives again (default: every model of the study).")
 @exits_cleanly
-def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
+def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
           address, quick, seed, runtime, healing_action, healing_monitors, healing_epsilons, healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.sdc.plugins import parse_agent_list
-    from selforacle.sim.conditions import CONDITIONS
+    from selforacle.sim.conditions import ALL_CONDITIONS, STRESSORS
     from selforacle.sim.tracks import TRACKS
     from selforacle.study import StudyConfig, parse_list, run_study, study_choices
 
@@ -176,7 +179,9 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     if tracks:
         options["tracks"] = parse_list(tracks, TRACKS, "track")
     if conditions:
-        options["conditions"] = parse_list(conditions, CONDITIONS, "condition")
+        options["conditions"] = parse_list(conditions, ALL_CONDITIONS, "condition")
+    if stressors:
+        options["stressors"] = parse_list(stressors, STRESSORS, "stressor")
     if laps:
         options["laps"] = laps
     for given, name in ((healing_monitors, "--healing-monitors"), (healing_models, "--healing-models")):

@@ -4,7 +4,12 @@ A condition is evaluated at a simulated time into an `Environment` (what the run
 particle rate) and an `Appearance` (what the renderer draws: light, sky and fog colours, fog density, wetness,
 snow cover, headlights). Both are plain numbers, so they are testable without Panda3D.
 
-Timing: weather intensity goes from its minimum (t = 0) to its maximum (t = period/2) and back (t = period),
+Stressors (`STRESSORS`) are conditions that leave the rendered image nominal and change the car instead, on the
+weather's intensity schedule: `speed` makes the car cover up to `STRESSOR_MAX['speed']` more ground per second
+than its speedometer (and so the driving models' throttle rule, trained at 30 mph) reads, and `delay` makes the
+steering command reach the wheels up to `STRESSOR_MAX['delay']` seconds late (actuator latency).
+
+Timing: weather and stressor intensity goes from its minimum (t = 0) to its maximum (t = period/2) and back (t = period),
 ``I(t) = lo + (hi - lo) (1 - cos(2 pi t / period)) / 2``. The day/night cycle starts at noon and passes sunset
 (period/4), night (period/2) and sunrise (3 period/4); sun elevation is ``cos(2 pi t / period)``.
 """
@@ -20,6 +25,14 @@ from selforacle.errors import UnknownIdError
 CONDITIONS: tuple[str, ...] = (
     "nominal", "daynight", "rain", "snow", "fog", "daynight+rain", "daynight+snow", "daynight+fog",
 )
+#: Conditions that leave the image nominal: the car's speed over the ground, the steering's latency.
+STRESSORS: tuple[str, ...] = ("speed", "delay")
+#: Each stressor at full intensity: `speed` the extra ground speed (1.0: twice the speedometer's), `delay` the
+#: steering latency [s]. The one place of the stressors' parameters; benchmarks/results-stressors.md gives the
+#: maxima tried and the misbehaviours each gave.
+STRESSOR_MAX: dict[str, float] = {"speed": 1.0, "delay": 1.5}
+#: Every condition the simulator runs: the paper's eight, then the stressors.
+ALL_CONDITIONS: tuple[str, ...] = CONDITIONS + STRESSORS
 #: Particle emission rates [particles/s] at minimum and maximum intensity (paper, section 5.3.1).
 RATES: dict[str, tuple[float, float]] = {"rain": (100.0, 10000.0), "snow": (100.0, 800.0), "fog": (100.0, 2000.0)}
 #: Exponential fog density [1/m] at minimum and maximum intensity, per weather ('none': light haze).
@@ -30,14 +43,20 @@ Colour = tuple[float, float, float]
 
 
 def check_condition(name: str) -> str:
-    """Return `name` if it is one of CONDITIONS, else raise UnknownIdError listing them."""
-    if name not in CONDITIONS:
-        raise UnknownIdError("condition", name, CONDITIONS)
+    """Return `name` if it is one of ALL_CONDITIONS (the paper's eight or a stressor), else UnknownIdError."""
+    if name not in ALL_CONDITIONS:
+        raise UnknownIdError("condition", name, ALL_CONDITIONS)
     return name
 
 
+def is_stressor(name: str) -> bool:
+    """True for a condition that leaves the image nominal (one of `STRESSORS`)."""
+    return name in STRESSORS
+
+
 def parse_condition(name: str) -> tuple[bool, str]:
-    """Split a condition name into (day/night cycle on, weather: 'none', 'rain', 'snow' or 'fog')."""
+    """Split a condition name into (day/night cycle on, weather: 'none', 'rain', 'snow' or 'fog'); a stressor has
+    neither."""
     check_condition(name)
     parts = name.split("+")
     daynight = "daynight" in parts
@@ -47,7 +66,8 @@ def parse_condition(name: str) -> tuple[bool, str]:
 
 @dataclass(frozen=True)
 class Environment:
-    """Context at one instant: daylight [0 night .. 1 day], weather, its intensity [0, 1] and rate [1/s]."""
+    """Context at one instant: daylight [0 night .. 1 day], weather, its intensity [0, 1] and rate [1/s], and a
+    stressor's intensity [0, 1] (0 unless the condition is a stressor)."""
 
     condition: str
     time_s: float
@@ -56,15 +76,28 @@ class Environment:
     weather: str
     weather_intensity: float
     rate: float
+    stressor_intensity: float = 0.0
 
     @property
     def intensity(self) -> float:
-        """The recorded intensity: weather intensity, or 1 - daylight for the plain day/night cycle."""
+        """The recorded intensity: weather or stressor intensity, or 1 - daylight for the plain day/night cycle."""
         if self.weather != "none":
             return self.weather_intensity
+        if is_stressor(self.condition):
+            return self.stressor_intensity
         if self.condition == "daynight":
             return 1.0 - self.daylight
         return 0.0
+
+    @property
+    def speed_factor(self) -> float:
+        """Ground speed over the speedometer's reading: 1 + STRESSOR_MAX['speed'] x intensity under `speed`."""
+        return 1.0 + STRESSOR_MAX["speed"] * self.stressor_intensity if self.condition == "speed" else 1.0
+
+    @property
+    def steering_delay_s(self) -> float:
+        """How late the steering command reaches the wheels [s]: STRESSOR_MAX['delay'] x intensity under `delay`."""
+        return STRESSOR_MAX["delay"] * self.stressor_intensity if self.condition == "delay" else 0.0
 
 
 @dataclass(frozen=True)
@@ -103,7 +136,8 @@ def environment_at(condition: str, t: float, *, period_s: float = 60.0, daynight
     intensity = loop_intensity(t, period_s, min_intensity, max_intensity) if weather != "none" else 0.0
     lo, hi = RATES.get(weather, (0.0, 0.0))
     rate = lo + (hi - lo) * intensity if weather != "none" else 0.0
-    return Environment(condition, t, daylight, elevation, weather, intensity, rate)
+    stress = loop_intensity(t, period_s, min_intensity, max_intensity) if is_stressor(condition) else 0.0
+    return Environment(condition, t, daylight, elevation, weather, intensity, rate, stress)
 
 
 def _mix(a: Colour, b: Colour, t: float) -> Colour:

@@ -4,11 +4,16 @@ One `step` is one camera frame (1/fps s, physics in `substeps` finer steps). Aft
 crash) the car stops; every frame from the detection to the restart, inclusive, is flagged. After
 `restart_pause_s` the car is put back on the centre line at the nearest point, facing the driving direction,
 at rest, and the run goes on (the restart frame is the last flagged one; ``telemetry['restarted']`` is True).
+
+Under a stressor (`selforacle.sim.conditions.STRESSORS`) the image stays nominal: `speed` scales the car's
+ground speed over its speedometer's reading (`Environment.speed_factor`), `delay` applies each substep the
+latest steering command issued at least `Environment.steering_delay_s` before it (a delay line of commands).
 """
 
 from __future__ import annotations
 
 import math
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -46,12 +51,14 @@ class Simulator:
     substeps : physics steps per frame.
     obe_margin : extra distance beyond the curb before an OBE is declared [m].
     start_s : arc length of the start point along the driving direction [m].
+    min_intensity, max_intensity : range of the weather's or stressor's intensity loop (1, 1: always full).
     """
 
     def __init__(self, track: str = "lake", condition: str = "nominal", direction: str = "normal", seed: int = 0,
                  fps: float = 12.0, cameras: tuple[str, ...] | list[str] = ("center",), render: bool = True, *,
                  period_s: float = 60.0, daynight_period_s: float = 60.0, restart_pause_s: float = 1.0,
-                 substeps: int = 4, obe_margin: float = 0.0, start_s: float = 0.0) -> None:
+                 substeps: int = 4, obe_margin: float = 0.0, start_s: float = 0.0, min_intensity: float = 0.0,
+                 max_intensity: float = 1.0) -> None:
         self.condition = check_condition(condition)
         self.direction = check_direction(direction)
         self.track = get_track(track, direction)
@@ -61,6 +68,9 @@ class Simulator:
                 raise UnknownIdError("camera", cam, CAMERAS)
         if fps <= 0 or substeps < 1 or period_s <= 0 or daynight_period_s <= 0 or restart_pause_s < 0:
             raise ValueError("fps, substeps and periods must be positive and restart_pause_s >= 0")
+        if not 0.0 <= min_intensity <= max_intensity <= 1.0:
+            raise ValueError(f"need 0 <= min_intensity <= max_intensity <= 1, got {min_intensity}, {max_intensity}")
+        self.intensity_range = (float(min_intensity), float(max_intensity))
         self.cameras = tuple(cameras)
         self.seed = seed
         self.fps = float(fps)
@@ -90,6 +100,7 @@ class Simulator:
         self.progress = 0.0
         self._applied = (0.0, 0.0, 0.0)
         self._restarted = False
+        self._commands: deque[tuple[float, float]] = deque()  # (time issued [s], steering): the delay line
         self.telemetry = self._telemetry()
         return self.observe(), self.telemetry
 
@@ -112,7 +123,8 @@ class Simulator:
 
     def _telemetry(self) -> Telemetry:
         env = environment_at(self.condition, self.time_s, period_s=self.period_s,
-                             daynight_period_s=self.daynight_period_s)
+                             daynight_period_s=self.daynight_period_s, min_intensity=self.intensity_range[0],
+                             max_intensity=self.intensity_range[1])
         self.environment = env
         st, t, p = self.state, self.track, self._proj
         z = float(t.z[p.index])
@@ -120,7 +132,7 @@ class Simulator:
         return {
             "frame": self.frame, "time_s": self.time_s, "speed": st.speed / MPH,
             "x": st.x, "y": st.y, "z": z, "yaw": st.yaw, "position": (st.x, st.y, z),
-            "cte": p.cte, "s": p.s, "progress": self.progress, "heading_error": _wrap(st.yaw - float(t.yaw[p.index])),
+            "ground_speed": st.speed * env.speed_factor / MPH, "cte": p.cte, "s": p.s, "progress": self.progress, "heading_error": _wrap(st.yaw - float(t.yaw[p.index])),
             "lap": self.laps_completed + 1, "laps_completed": self.laps_completed,
             "crashed": int(kind == "crash"), "obe": int(kind == "obe"), "misbehaviour": int(kind != "none"),
             "restarted": self._restarted, "obes": self.obes, "crashes": self.crashes,
@@ -134,6 +146,8 @@ class Simulator:
         """Advance one frame of physics and ACODS without rendering; return the telemetry."""
         steering, throttle, brake = clip(steering, -1, 1), clip(throttle, -1, 1), clip(brake, 0, 1)
         self._applied = (steering, throttle, brake)
+        issued = self.time_s
+        self._commands.append((issued, steering))
         self.frame += 1
         self.time_s = self.frame * self.dt
         self._restarted = False
@@ -143,17 +157,28 @@ class Simulator:
                 self._place(self._proj.index)
                 self._restarted = True
         else:
-            self._physics(steering, throttle, brake)
+            self._physics(issued, throttle, brake)
         self.telemetry = self._telemetry()
         if self._restarted:
             self._kind = "none"
         return self.telemetry
 
-    def _physics(self, steering: float, throttle: float, brake: float) -> None:
+    def _delayed_steering(self, at: float, delay: float) -> float:
+        """The latest steering command issued at or before `at - delay` (the oldest one kept if none is)."""
+        due = at - delay + 1e-9
+        commands = self._commands
+        while len(commands) > 1 and commands[1][0] <= due:
+            commands.popleft()  # a later command is already due: the older one will never be applied again
+        return commands[0][1]
+
+    def _physics(self, issued: float, throttle: float, brake: float) -> None:
         t = self.track
         h = self.dt / self.substeps
-        for _ in range(self.substeps):
-            self.state = step_vehicle(self.state, steering, throttle, brake, h, TOP_SPEED)
+        env = self.environment
+        delay, factor = env.steering_delay_s, env.speed_factor
+        for j in range(self.substeps):
+            steering = self._delayed_steering(issued + j * h, delay)
+            self.state = step_vehicle(self.state, steering, throttle, brake, h, TOP_SPEED, factor)
             proj = t.project(self.state.x, self.state.y, self._hint)
             ds = (proj.s - self._proj.s + t.length / 2) % t.length - t.length / 2
             self.progress += ds

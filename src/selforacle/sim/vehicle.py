@@ -25,6 +25,9 @@ COAST_DECEL = 0.3
 #: Half the car's length and width, for collision footprints [m].
 HALF_LENGTH = 2.2
 HALF_WIDTH_CAR = 0.95
+#: Lateral grip: the largest lateral acceleration the tyres hold [m/s^2] (1 g, dry asphalt). Beyond it the car
+#: understeers: it turns no tighter than this acceleration allows. Nominal driving at 30 mph stays below it.
+MAX_LATERAL_ACCEL = 9.81
 #: Fastest steering change, full lock to full lock in about 0.4 s [1/s] (steering units per second).
 STEER_RATE = 5.0
 
@@ -48,8 +51,11 @@ def clip(value: float, lo: float, hi: float) -> float:
 
 
 def step_vehicle(state: VehicleState, steering: float, throttle: float, brake: float, dt: float,
-                 top_speed: float = TOP_SPEED) -> VehicleState:
-    """Advance the bicycle model by `dt` seconds (rear-axle reference, semi-implicit Euler)."""
+                 top_speed: float = TOP_SPEED, ground_factor: float = 1.0) -> VehicleState:
+    """Advance the bicycle model by `dt` seconds (rear-axle reference, semi-implicit Euler).
+
+    `ground_factor` is the car's speed over the ground per unit of `state.speed` (the speedometer's reading):
+    above 1 the car moves and turns faster than its speedometer says (the `speed` stressor)."""
     steering = clip(steering, -1.0, 1.0)
     throttle = clip(throttle, -1.0, 1.0)
     brake = clip(brake, 0.0, 1.0)
@@ -61,9 +67,13 @@ def step_vehicle(state: VehicleState, steering: float, throttle: float, brake: f
     accel = throttle * MAX_ACCEL * max(0.0, 1.0 - v / top_speed) - COAST_DECEL * (1.0 - throttle)
     accel -= brake * MAX_BRAKE
     v = max(0.0, min(top_speed, v + accel * dt))
-    yaw_rate = -v * math.tan(applied * MAX_STEER) / WHEELBASE
+    ground = v * ground_factor
+    turn = math.tan(applied * MAX_STEER)
+    if ground * ground * abs(turn) > MAX_LATERAL_ACCEL * WHEELBASE:  # the tyres saturate: understeer
+        turn = math.copysign(MAX_LATERAL_ACCEL * WHEELBASE / (ground * ground), turn)
+    yaw_rate = -ground * turn / WHEELBASE
     yaw = state.yaw + yaw_rate * dt
     yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
-    x = state.x + v * math.cos(yaw) * dt
-    y = state.y + v * math.sin(yaw) * dt
+    x = state.x + ground * math.cos(yaw) * dt
+    y = state.y + ground * math.sin(yaw) * dt
     return VehicleState(x, y, yaw, v, applied)

@@ -25,6 +25,8 @@ class StudyConfig:
     models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
     tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
+    #: Stressor conditions (`selforacle.sim.conditions.STRESSORS`) whose runs are added to `conditions`.
+    stressors: tuple[str, ...] = ()
     #: None: the registry's study kinds (`monitors.study_kinds()`) and the derived defaults (`monitors_or_default`).
     monitors: tuple[str, ...] | None = None
     laps: int = 2
@@ -80,9 +82,10 @@ class StudyConfig:
         return (*study_kinds(), *DEFAULT_DERIVED)
 
     def conditions_or_all(self) -> tuple[str, ...]:
+        """`conditions` (default: the paper's eight), then the `stressors` not among them."""
         from selforacle.sim.conditions import CONDITIONS
 
-        return tuple(self.conditions or CONDITIONS)
+        return tuple(dict.fromkeys((*(self.conditions or CONDITIONS), *self.stressors)))
 
 
 def parse_list(value: str | None, valid: Sequence[str], what: str) -> tuple[str, ...] | None:
