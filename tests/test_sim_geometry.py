@@ -89,10 +89,10 @@ def test_vehicle_speed_stays_within_limits(steering, throttle, brake, speed):
 
 
 def test_positive_steering_turns_right_with_the_bicycle_radius():
-    state = VehicleState(0.0, 0.0, 0.0, 10.0, 1.0)
+    state = VehicleState(0.0, 0.0, 0.0, 5.0, 1.0)  # 4.5 m/s^2 at full lock: within the tyres' grip
     after = step_vehicle(state, 1.0, 0.5, 0.0, 0.01)
     assert after.yaw < 0  # clockwise = right
-    expected_rate = 10.0 * math.tan(MAX_STEER) / 2.6
+    expected_rate = 5.0 * math.tan(MAX_STEER) / 2.6
     assert -after.yaw / 0.01 == pytest.approx(expected_rate, rel=0.05)
 
 

@@ -35,9 +35,12 @@ from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol
 from selforacle.evaluation.scores_io import check_scores
 from selforacle.evaluation.store import ResultsStore
 from selforacle.fileio import atomic_write_csv
-from selforacle.sim.conditions import CONDITIONS
+from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP, STRESSORS
 
 EPSILONS = (0.05, 0.01)
+#: Table 1's scope and the per-condition group of the stressor runs (their images stay nominal).
+STRESSOR_SCOPE = STRESSOR_GROUP
+WEATHER_GROUP = "weather and light"
 K_SWEEP = (1, 2, 4, 6, 8, 12, 16, 24)
 TABLE_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "f1", "precision")
 #: Parameters of a DeepRoad monitor the report names.
@@ -113,6 +116,7 @@ class Evaluation:
         self.scores = {kind: store.scores(m.name).merge(meta, on="setting_id", how="left")
                        for kind, m in self.monitors.items()}
         self.windows: dict[str, pd.DataFrame] = {}  # total unexpected windows at epsilon 0.05, per monitor name
+        self.stressor_windows: dict[str, pd.DataFrame] = {}  # the same over the stressor runs
         self.fps = float(np.median([s.get("fps", 12.0) for s in settings["info"]])) if len(settings) else 12.0
         self.setting_fps = {int(i): float(info.get("fps", 12.0)) for i, info in
                             zip(settings.get("id", ()), settings.get("info", ()), strict=True)}
@@ -123,9 +127,12 @@ class Evaluation:
         return {run: self.setting_fps.get(int(sid), 12.0)
                 for run, sid in zip(scores["run"], scores["setting_id"], strict=True)}
 
-    def subset(self, kind: str, *, model: str | None, nominal: bool) -> pd.DataFrame:
+    def subset(self, kind: str, *, model: str | None, nominal: bool, stressors: bool = False) -> pd.DataFrame:
+        """A monitor's scores of the nominal runs, or of the unexpected runs: those under weather and light
+        (the paper's conditions), or with `stressors` those under a stressor (kept apart: the image is nominal)."""
         df = self.scores[kind]
-        mask = (df["condition"] == "nominal") if nominal else (df["condition"] != "nominal")
+        stressed = df["condition"].isin(STRESSORS)
+        mask = (df["condition"] == "nominal") if nominal else (df["condition"] != "nominal") & (stressed == stressors)
         if model is not None:
             mask &= df["model"] == model
         return df[mask]
@@ -143,14 +150,22 @@ class Evaluation:
         return metrics_at(windows, self.monitors[kind].threshold(EPSILONS[0])).get("auc_prc") \
             if windows is not None else None
 
+    def has_stressor_runs(self) -> bool:
+        return any(df["condition"].isin(STRESSORS).any() for df in self.scores.values())
+
     def table_rows(self) -> list[dict[str, Any]]:
-        """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too."""
+        """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too. The
+        scopes are each driving model, the total (weather and light), and `STRESSOR_SCOPE` (every model's stressor
+        runs) when there are any."""
         rows = []
-        for scope in [*self.models, None]:
-            label = scope or "total"
+        scopes: list[tuple[str | None, bool]] = [(m, False) for m in self.models] + [(None, False)]
+        if self.has_stressor_runs():
+            scopes.append((None, True))
+        for scope, stressors in scopes:
+            label = STRESSOR_SCOPE if stressors else scope or "total"
             for kind, monitor in self.monitors.items():
                 name, params = self.names[kind], self.params(kind)
-                unexpected = self.subset(kind, model=scope, nominal=False)
+                unexpected = self.subset(kind, model=scope, nominal=False, stressors=stressors)
                 nominal = self.subset(kind, model=scope, nominal=True)
                 unexpected_windows, nominal_windows = self.labelled(unexpected, params), self.labelled(nominal, params)
                 row: dict[str, Any] = {"scope": label, "monitor": name}
@@ -175,8 +190,11 @@ class Evaluation:
                             and len(unexpected_windows):
                         windows = annotate(unexpected_windows, theta)
                         self._store_windows(name, unexpected, windows, params)
-                        self.windows[name] = windows
-                        self.left_out[name] = paper_left_out_share(unexpected_windows)
+                        if stressors:
+                            self.stressor_windows[name] = windows
+                        else:
+                            self.windows[name] = windows
+                            self.left_out[name] = paper_left_out_share(unexpected_windows)
                 row.update(protocol_cells(unexpected_windows, nominal_windows, monitor.thetas, seed=self.seed))
                 rows.append(row)
         return rows
@@ -218,19 +236,21 @@ class Evaluation:
 
     def per_condition(self) -> pd.DataFrame:
         """Strict AUC-PRC and AUC-ROC per unexpected condition and monitor, over every driving model and track,
-        with the anomalous windows' share (the AUC-PRC of chance). Needs `table_rows` first (its windows)."""
+        with the anomalous windows' share (the AUC-PRC of chance) and the condition's group (`WEATHER_GROUP` or
+        `STRESSOR_SCOPE`). Needs `table_rows` first (its windows)."""
         rows = []
-        for name, windows in self.windows.items():
-            condition = windows["run"].str.split("/").str[2]
-            for c, part in windows.groupby(condition, sort=False):
-                m = metrics_at(part, self.monitors[self._kind(name)].threshold(EPSILONS[0]))
-                n_anom = int((part["kind"] == ANOMALOUS).sum())
-                rows.append({"condition": c, "monitor": name, "auc_prc": m["auc_prc"], "auc_roc": m["auc_roc"],
-                             "tpr@0.05": m["tpr"], "anomalous_windows": n_anom, "windows": len(part),
-                             "chance_auc_prc": n_anom / len(part) if len(part) else None})
-        table = pd.DataFrame(rows, columns=["condition", "monitor", "auc_prc", "auc_roc", "tpr@0.05",
+        for group, by_monitor in ((WEATHER_GROUP, self.windows), (STRESSOR_SCOPE, self.stressor_windows)):
+            for name, windows in by_monitor.items():
+                condition = windows["run"].str.split("/").str[2]
+                for c, part in windows.groupby(condition, sort=False):
+                    m = metrics_at(part, self.monitors[self._kind(name)].threshold(EPSILONS[0]))
+                    n_anom = int((part["kind"] == ANOMALOUS).sum())
+                    rows.append({"condition": c, "group": group, "monitor": name, "auc_prc": m["auc_prc"],
+                                 "auc_roc": m["auc_roc"], "tpr@0.05": m["tpr"], "anomalous_windows": n_anom,
+                                 "windows": len(part), "chance_auc_prc": n_anom / len(part) if len(part) else None})
+        table = pd.DataFrame(rows, columns=["condition", "group", "monitor", "auc_prc", "auc_roc", "tpr@0.05",
                                             "anomalous_windows", "windows", "chance_auc_prc"])
-        order = {c: i for i, c in enumerate(CONDITIONS)}
+        order = {c: i for i, c in enumerate(ALL_CONDITIONS)}
         return table.sort_values("condition", key=lambda c: c.map(lambda v: order.get(v, len(order))), kind="stable")
 
     def _kind(self, name: str) -> str:

@@ -20,6 +20,7 @@ from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_diff
 from selforacle.report.tables import (
     GRID_COLUMNS,
     TITLES,
+    condition_labels,
     cost_lines,
     fmt,
     grid_markdown,
@@ -51,7 +52,7 @@ def figures(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> d
     per_condition = pd.DataFrame(results["per_condition"])
     if len(per_condition):
         out["per_condition"] = plots.grouped_bars(
-            per_condition, "condition", "auc_prc", report_dir / "per_condition.png", chance="chance_auc_prc",
+            condition_labels(per_condition), "condition", "auc_prc", report_dir / "per_condition.png", chance="chance_auc_prc",
             title="RQ1: strict AUC-PRC per unexpected condition", ylabel="AUC-PRC (strict)")
     obe = pd.DataFrame(results["obe_vs_crash"])
     if len(obe) and obe["anomalous_windows"].sum():

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selforacle.sim.conditions import CONDITIONS
+from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP
 
 #: Counts and rates of each protocol's Table 1, per epsilon (as `selforacle.evaluation.protocol_tables` stores).
 PROTOCOL_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "f3")
@@ -74,7 +74,7 @@ def grid_markdown(table: pd.DataFrame) -> str:
     """Misbehaviours (OBEs + crashes) as model x track rows and condition columns, plus totals."""
     if table.empty:
         return "No finished runs.\n"
-    conditions = [c for c in CONDITIONS if c in set(table["condition"])]
+    conditions = [c for c in ALL_CONDITIONS if c in set(table["condition"])]
     conditions += [c for c in dict.fromkeys(table["condition"]) if c not in conditions]
     lines = ["| model | track | direction | " + " | ".join(conditions) + " | total |",
              "|---|---|---|" + "---|" * (len(conditions) + 1)]
@@ -164,7 +164,7 @@ def per_condition_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -
     """RQ1 per unexpected condition: strict AUC-PRC per monitor (columns) and condition (rows), with chance."""
     if not rows:
         return []
-    table = pd.DataFrame(rows)
+    table = condition_labels(pd.DataFrame(rows))
     monitors = list(dict.fromkeys(table["monitor"]))
     body = []
     for condition, part in table.groupby("condition", sort=False):
@@ -178,7 +178,32 @@ def per_condition_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -
              "track; `report/per_condition.csv` also has AUC-ROC and TPR at epsilon 0.05). *chance*: the anomalous "
              "windows' share, the AUC-PRC of a monitor that cannot tell them apart.", ""]
     lines += markdown_rows(["condition", "chance", "anomalous/windows", *monitors], body)
+    lines += stressor_sentence(pd.DataFrame(rows))
     return lines + (["", f"![per-condition AUC-PRC]({figure})"] if figure else [])
+
+
+def condition_labels(table: pd.DataFrame) -> pd.DataFrame:
+    """The per-condition table with each stressor's condition labelled '<name> (no visual change)'."""
+    if "group" not in table:
+        return table
+    stressed = table["group"] == STRESSOR_GROUP
+    return table.assign(condition=table["condition"].where(~stressed, table["condition"] + f" ({STRESSOR_GROUP})"))
+
+
+def stressor_sentence(table: pd.DataFrame) -> list[str]:
+    """One sentence on the stressor runs: how far the best monitor is above chance where the image stays nominal."""
+    if "group" not in table or not (table["group"] == STRESSOR_GROUP).any():
+        return []
+    part = table[table["group"] == STRESSOR_GROUP].dropna(subset=["auc_prc"])
+    if part.empty:
+        return ["", "Under the stressors (no visual change) no monitor has a defined AUC-PRC."]
+    best = part.loc[part["auc_prc"].astype(float).idxmax()]
+    lift = float(best["auc_prc"]) / float(best["chance_auc_prc"]) if best["chance_auc_prc"] else float("nan")
+    roc = part.groupby("monitor")["auc_roc"].mean()
+    return ["", f"Under the stressors, whose images stay nominal, the best strict AUC-PRC is {fmt(best['auc_prc'])} "
+                f"({best['monitor']} under {best['condition']}, {lift:.1f}x its chance of "
+                f"{fmt(best['chance_auc_prc'])}); the monitors' mean AUC-ROC there ranges from {fmt(roc.min())} "
+                f"to {fmt(roc.max())}, where 0.5 is chance."]
 
 
 def obe_crash_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -> list[str]:

@@ -31,6 +31,8 @@ STRESSORS: tuple[str, ...] = ("speed", "delay")
 #: steering latency [s]. The one place of the stressors' parameters; benchmarks/results-stressors.md gives the
 #: maxima tried and the misbehaviours each gave.
 STRESSOR_MAX: dict[str, float] = {"speed": 1.0, "delay": 1.5}
+#: What the report calls the stressors' group of runs (their images look nominal).
+STRESSOR_GROUP = "no visual change"
 #: Every condition the simulator runs: the paper's eight, then the stressors.
 ALL_CONDITIONS: tuple[str, ...] = CONDITIONS + STRESSORS
 #: Particle emission rates [particles/s] at minimum and maximum intensity (paper, section 5.3.1).
