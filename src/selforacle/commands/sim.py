@@ -11,7 +11,8 @@ from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs
 
 TRACK_HELP = "Track to drive."
-CONDITION_HELP = "Weather and light: nominal, one effect, or daynight+ an effect (intensity cycles over time)."
+CONDITION_HELP = ("Weather and light (nominal, one effect, or daynight+ an effect), or a stressor that leaves the "
+                  "image nominal (speed, delay); the intensity cycles over time.")
 SEED_HELP = "Seed of the simulator's randomness (weather particles, expert noise)."
 
 
