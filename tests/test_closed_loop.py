@@ -74,17 +74,14 @@ def test_closed_loop_drives_only_the_runs_of_the_healing_models(tmp_path, monkey
     assert {p.name for p in store_runs} == {"dave2-lake-nominal", "epoch-lake-nominal"}  # the open loop drove both
 
 
-def test_a_trend_variant_closes_the_loop_from_its_own_file(tmp_path, monkeypatch):
-    from selforacle.monitors import load_monitor
-
+def test_a_trend_variant_closes_the_loop_with_its_streaming_trend(tmp_path, monkeypatch):
     monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
     out = tmp_path / "study"
     write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))
     cfg = config(out, conditions=("fog",), monitors=("sae", "sae-trend"), trend_horizon=6, closed_loop="slow",
                  closed_loop_monitors=("sae-trend",))
     run_study(cfg, log=lambda text: None)
-    saved = load_monitor(out / "monitors" / "sae-trend.pt")
-    assert saved.filter == "trend" and saved.trend_horizon == 6
+    assert not (out / "monitors" / "sae-trend.pt").exists()  # built from the base's file in the worker
     with ResultsStore(out / "results.sqlite") as store:
         df = results(store)
     assert list(df["kind"]) == ["sae-trend"] and df["frames"].iloc[0] == 48
@@ -116,11 +113,10 @@ def test_default_monitors_are_the_best_two_by_auc_prc_plus_deeproad():
 
 @pytest.mark.parametrize(("args", "message"), [
     (["--healing-monitors", "sae"], "--healing-monitors needs --healing"),
+    (["--healing", "handover", "--fallback", "no-such-driver"], "no-such-driver"),
     (["--healing", "slow", "--healing-epsilons", "0"], "not in (0, 1)"),
     (["--healing", "slow", "--healing-epsilons", "x"], "not a number"),
     (["--healing", "slow", "--healing-monitors", "sea"], "unknown monitor kind 'sea'"),
-    (["--healing", "slow", "--healing-monitors", "lstm,combo"], "not white-box kinds, their trends or combo"),
-    (["--healing", "slow", "--healing-monitors", "lstm-trend,mcdropout-trend"], "mcdropout-trend: the closed loop"),
     (["--healing", "swerve"], "Invalid value for '--healing'"),
     (["--healing-models", "dave2"], "--healing-models needs --healing"),
     (["--healing", "slow", "--healing-models", "dave3"], "unknown driving model 'dave3'"),

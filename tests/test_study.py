@@ -147,7 +147,7 @@ def test_training_shares_the_pool_only_while_simulations_are_pending(tmp_path):
     write_recording(tmp_path / "data" / "collect-lake", road_frames(20, seed=1))
     study = Study(config(tmp_path, monitors=("sae", "dae", "lstm")), log=lambda text: None)
     pooled, in_process = [], []
-    study._pool = lambda jobs, func, desc: pooled.append(jobs)
+    study.run_jobs = lambda jobs, func, desc: pooled.append(jobs)
     study.train_monitors = lambda: in_process.append(True) or {}
     study.trained_monitors = lambda: {}
     study.grid_table = lambda: None

@@ -77,16 +77,27 @@ class Episodes:
         self._calm = 0
 
 
+def _latest_alarm(a: np.ndarray) -> np.ndarray:
+    """Index of the latest alarm up to each frame (-1 before the first)."""
+    idx = np.where(a, np.arange(len(a)), -1)
+    return np.maximum.accumulate(idx) if len(a) else idx
+
+
 def episode_mask(alarm: np.ndarray, healing_frames: int = HEALING_FRAMES) -> np.ndarray:
     """Vectorised `Episodes`: True on every frame of an episode, given one run's per-frame alarm flags."""
     a = np.asarray(alarm, dtype=bool)
     h = _check_healing_frames(healing_frames)
-    idx = np.where(a, np.arange(len(a)), -1)
-    last = np.maximum.accumulate(idx) if len(a) else idx  # index of the latest alarm up to each frame
+    last = _latest_alarm(a)
     return (last >= 0) & (np.arange(len(a)) - last <= h)
+
+
+def episode_spans(alarm: np.ndarray, healing_frames: int = HEALING_FRAMES) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorised `Episodes`: (first, last) frame of each episode (inclusive), given one run's alarm flags."""
+    mask = np.concatenate([[False], episode_mask(alarm, healing_frames), [False]]).astype(np.int8)
+    change = np.diff(mask)
+    return np.flatnonzero(change == 1), np.flatnonzero(change == -1) - 1
 
 
 def episode_count(alarm: np.ndarray, healing_frames: int = HEALING_FRAMES) -> int:
     """Number of episodes in one run's per-frame alarm flags."""
-    mask = episode_mask(alarm, healing_frames)
-    return int(np.count_nonzero(mask & ~np.concatenate([[False], mask[:-1]])))
+    return len(episode_spans(alarm, healing_frames)[0])

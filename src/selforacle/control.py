@@ -9,7 +9,8 @@ SelfOracle ships) and is reset at the same moments.
 
 `Controller.step` is the control step that both the embedded simulator's runner (`selforacle.sim.runner.drive`)
 and the Udacity bridge (`selforacle.bridge.server.Bridge`) call: oracle, agent, then the healing policy
-(`selforacle.healing`, the one owner of how healing changes throttle and brake).
+(`selforacle.healing`, the one owner of how healing changes throttle and brake). With `handover`, the policy's
+`Takeover` says on which frames the fallback agent's command replaces the driving model's.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from selforacle.healing import HealingPolicy
+from selforacle.healing import HealingPolicy, Takeover, limit_speed
 from selforacle.oracle import OracleStep
 
 __all__ = ["Agent", "Control", "Controller", "Oracle", "Resettable", "reset"]
@@ -62,7 +63,8 @@ class Control:
     """One frame's command and what the oracle said about the frame.
 
     steering in [-1, 1], throttle >= 0 and brake in [0, 1] (Udacity's recording convention), `step` the
-    oracle's step (None without an oracle) and `healing` whether the healing policy acted on this frame.
+    oracle's step (None without an oracle), `healing` whether the healing policy acted on this frame and
+    `fallback` whether the fallback driver's command was applied (`handover`, after the takeover delay).
     """
 
     steering: float
@@ -70,6 +72,7 @@ class Control:
     brake: float
     step: OracleStep | None = None
     healing: bool = False
+    fallback: bool = False
 
     @property
     def alarm(self) -> bool:
@@ -77,8 +80,9 @@ class Control:
 
     @property
     def confidence(self) -> int:
-        """What the modified Udacity simulator is told: -1 on every frame healing acts on, else the oracle's
-        confidence (1 normal, 0 warning, -1 alarm), 1 without an oracle."""
+        """What the modified Udacity simulator is told: -1 on every frame healing acts on (with `handover`: the
+        person at the simulator takes the wheel), else the oracle's confidence (1 normal, 0 warning, -1 alarm), 1
+        without an oracle."""
         if self.healing:
             return -1
         return self.step.confidence if self.step is not None else 1
@@ -100,32 +104,56 @@ class Controller:
     ----------
     agent : an `Agent`.
     oracle : an `Oracle`, or None to drive without a monitor.
-    healing : the healing action ('none', 'slow', 'stop'), for as long as the oracle's alarm episode lasts.
+    healing : the healing action ('none', 'slow', 'stop', 'handover'), for as long as the oracle's alarm episode
+        lasts.
     speed_limit : [mph] above which the command brakes (None: the agent's throttle is applied as it is).
+    fallback : the `Agent` that drives during `handover` once `takeover_frames` of the episode have passed; it
+        is asked on every frame, so one with a frame history has it when it takes over. None: the driving
+        model's command under 'slow' stays (the bridge: the person at the simulator takes the wheel).
+    takeover_frames : frames of an episode before the fallback drives (`selforacle.healing.takeover_frames`).
     """
 
     def __init__(self, agent: Agent, oracle: Oracle | None = None, *, healing: str = "none",
-                 speed_limit: float | None = None) -> None:
+                 speed_limit: float | None = None, fallback: Agent | None = None, takeover_frames: int = 0) -> None:
         self.policy = HealingPolicy(healing)
         if healing != "none" and oracle is None:
             raise ValueError("self-healing needs an oracle (a monitor)")
+        if fallback is not None and healing != "handover":
+            raise ValueError("a fallback driver drives only with healing 'handover'")
         self.agent = agent
         self.oracle = oracle
         self.healing = healing
         self.speed_limit = speed_limit
+        self.fallback = fallback
+        self.takeover = Takeover(takeover_frames)
 
     def step(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> Control:
-        """Score `frame` (oracle), ask the agent, apply the healing policy; ValueError if the agent's command is
-        not finite (steering and throttle are clipped to [-1, 1])."""
+        """Score `frame` (oracle), ask the agent (and the fallback, if any), apply the healing policy; ValueError
+        if an agent's command is not finite (steering and throttle are clipped to [-1, 1])."""
         step = self.oracle.step(frame) if self.oracle is not None else None
-        steering, throttle = (float(v) for v in self.agent(frame, telemetry))
-        if not (math.isfinite(steering) and math.isfinite(throttle)):
-            raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
-        throttle, brake = self.policy.control(_clip(throttle), float(telemetry["speed"]), step,
+        steering, throttle = _command(self.agent, frame, telemetry)
+        healing = self.policy.active(step)
+        takes_over = (self.policy.action == "handover"
+                      and self.takeover.push(healing, bool(step is not None and step.episode_start)))
+        if self.fallback is not None:
+            backup = _command(self.fallback, frame, telemetry)
+            if takes_over:
+                steering, throttle = backup
+                throttle, brake = limit_speed(throttle, float(telemetry["speed"]), self.speed_limit)
+                return Control(steering, throttle, brake, step, True, True)
+        throttle, brake = self.policy.control(throttle, float(telemetry["speed"]), step,
                                               speed_limit=self.speed_limit)
-        return Control(_clip(steering), throttle, brake, step, self.policy.active(step))
+        return Control(steering, throttle, brake, step, healing)
 
     def reset(self) -> None:
-        """A new stream (the car restarted, a simulator connected): the agent's history and the oracle's window
-        and alarm episode are forgotten."""
-        reset(self.agent, self.oracle)
+        """A new stream (the car restarted, a simulator connected): the agents' history and the oracle's window
+        and alarm episode are forgotten, and a handover ends with the episode."""
+        reset(self.agent, self.fallback, self.oracle, self.takeover)
+
+
+def _command(agent: Agent, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> tuple[float, float]:
+    """(steering, throttle) of `agent`, clipped to [-1, 1]; ValueError when not finite."""
+    steering, throttle = (float(v) for v in agent(frame, telemetry))
+    if not (math.isfinite(steering) and math.isfinite(throttle)):
+        raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
+    return _clip(steering), _clip(throttle)

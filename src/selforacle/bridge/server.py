@@ -37,7 +37,13 @@ from selforacle.bridge.protocol import (
 )
 from selforacle.control import Agent, Controller, Oracle, reset
 from selforacle.errors import DataError
-from selforacle.healing import SLOW_MPH, HealingPolicy, check_action  # noqa: F401  (old imports)
+from selforacle.healing import (  # noqa: F401  (SLOW_MPH, HealingPolicy: old imports)
+    SLOW_MPH,
+    TAKEOVER_S,
+    HealingPolicy,
+    check_action,
+    takeover_frames,
+)
 
 if TYPE_CHECKING:
     from selforacle.bridge.recorder import BridgeRecorder
@@ -48,6 +54,9 @@ log = logging.getLogger("selforacle.bridge")
 #: A recurring problem (malformed packets, frames that fail) is logged at most once per this many seconds, with
 #: a count of those in between, so a flood cannot fill a disk.
 LOG_INTERVAL_S = 1.0
+
+#: Frames per second the takeover delay is counted in: the rate of the recordings the driving models learnt from.
+BRIDGE_FPS = 12.0
 
 #: Largest socket.io message accepted over HTTP polling [bytes] (a telemetry packet is ~20-40 kB).
 MAX_MESSAGE_BYTES = 4_000_000
@@ -122,9 +131,12 @@ class Bridge:
         ...}) -> (steering, throttle)``, optionally with ``reset()`` (see `selforacle.sdc.agent.load_agent`).
     oracle : an `selforacle.control.Oracle` (`selforacle.oracle.OnlineOracle`), or None to drive without a
         monitor (confidence always 1).
-    healing : the healing policy's action (`selforacle.healing`): 'none', 'slow' (speed limit `SLOW_MPH`) or
-        'stop' (full brake), for as long as the oracle's alarm episode lasts; `confidence` is -1 on every frame
-        it acts on.
+    healing : the healing policy's action (`selforacle.healing`): 'none', 'slow' (speed limit `SLOW_MPH`), 'stop'
+        (full brake) or 'handover', for as long as the oracle's alarm episode lasts; `confidence` is -1 on every
+        frame it acts on (with 'handover': the person at the modified simulator takes the wheel).
+    fallback : with 'handover', the `Agent` whose command is sent once `takeover_frames` of the episode have
+        passed (None: the driving model's command under 'slow' stays, for the person at the simulator).
+    takeover_frames : frames of an episode before the fallback drives.
     recorder : a `selforacle.bridge.recorder.BridgeRecorder`, or None.
     max_laps : sent with every steer for the modified simulator (None: not sent).
     defer_record : keep each frame's recording row until `flush_record()` (the server writes it after the
@@ -133,8 +145,10 @@ class Bridge:
 
     def __init__(self, agent: Agent, oracle: Oracle | None = None, *, healing: str = "none",
                  recorder: BridgeRecorder | None = None, max_laps: int | None = None,
-                 shape: tuple[int, int, int] = FRAME_SHAPE, defer_record: bool = False) -> None:
-        self.controller = Controller(agent, oracle, healing=healing)
+                 shape: tuple[int, int, int] = FRAME_SHAPE, defer_record: bool = False,
+                 fallback: Agent | None = None, takeover_frames: int = 0) -> None:
+        self.controller = Controller(agent, oracle, healing=healing, fallback=fallback,
+                                     takeover_frames=takeover_frames)
         self.agent = agent
         self.oracle = oracle
         self.healing = healing
@@ -296,10 +310,15 @@ def serve(bridge: Bridge, host: str = "127.0.0.1", port: int = 4567, *,
 
 def build_bridge(agent: str | Agent, monitor: str | os.PathLike | Monitor | None = None, *, epsilon: float = 0.05, record: str | None = None,
                  speed_limit: float = 30.0, healing: str = "none", max_laps: int | None = None,
-                 threads: int | None = None) -> Bridge:
+                 threads: int | None = None, fallback: str | Agent | None = None, takeover_s: float = TAKEOVER_S,
+                 fps: float = BRIDGE_FPS) -> Bridge:
     """A Bridge from specs: `agent` a model name/file (see `load_agent`) or a callable, `monitor` a monitor
-    file or a fitted monitor, `record` a folder for the recording (None: none)."""
+    file or a fitted monitor, `record` a folder for the recording (None: none); with healing 'handover',
+    `fallback` (a spec like `agent`, or a callable) drives from `takeover_s` after an episode's start, counted in
+    frames at `fps` (the simulator's telemetry rate)."""
     check_action(healing)
+    if fallback is not None and healing != "handover":
+        raise DataError("a fallback driver drives only with healing 'handover'")
     if threads is not None:
         import torch
 
@@ -308,6 +327,10 @@ def build_bridge(agent: str | Agent, monitor: str | os.PathLike | Monitor | None
         from selforacle.sdc.agent import load_agent
 
         agent = load_agent(agent, speed_limit=speed_limit)
+    if fallback is not None and not callable(fallback):
+        from selforacle.sdc.agent import load_agent
+
+        fallback = load_agent(fallback, speed_limit=speed_limit)
     oracle = None
     if monitor is not None:
         from selforacle.monitors import load_monitor
@@ -327,4 +350,5 @@ def build_bridge(agent: str | Agent, monitor: str | os.PathLike | Monitor | None
                 raise DataError(f"{log_path} already holds a recording: record into a new folder")
 
         recorder = BridgeRecorder(record, monitor=oracle is not None)
-    return Bridge(agent, oracle, healing=healing, recorder=recorder, max_laps=max_laps)
+    return Bridge(agent, oracle, healing=healing, recorder=recorder, max_laps=max_laps, fallback=fallback,
+                  takeover_frames=takeover_frames(takeover_s, fps))

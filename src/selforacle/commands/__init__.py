@@ -95,6 +95,21 @@ def runtime_option(flag: str = "--model-runtime", default: str = "torch",
                              "selforacle[export]) or auto (onnx when installed).")
 
 
+#: The healing actions, for the options' choices (the policy's own list is `selforacle.healing.HEALING`).
+HEALING_CHOICES = ("none", "slow", "stop", "handover")
+
+
+def handover_options(fallback_default: str | None, fallback_help: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """`--fallback AGENT` and `--takeover-s S`, the options of healing 'handover' (`selforacle.healing`)."""
+    def wrap(func: Callable[..., Any]) -> Callable[..., Any]:
+        func = click.option("--takeover-s", type=click.FloatRange(min=0.0), default=1.5, show_default=True,
+                            help="handover: seconds the fallback needs to take over; until then the driving "
+                                 "model keeps steering under 'slow'")(func)
+        return click.option("--fallback", default=fallback_default, show_default=fallback_default is not None,
+                            help=fallback_help)(func)
+    return wrap
+
+
 #: `--json` of a command that prints its result: bare, JSON on stdout; `--json FILE` (the old spelling of
 #: `evaluate` and `threshold`) writes FILE, deprecated for `--out FILE`.
 PRINT = "-"

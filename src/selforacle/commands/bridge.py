@@ -9,7 +9,7 @@ from typing import Any
 
 import click
 
-from selforacle.commands import exits_cleanly
+from selforacle.commands import HEALING_CHOICES, exits_cleanly, handover_options
 from selforacle.outputs import check_outputs
 
 
@@ -46,18 +46,24 @@ def _stop_on_sigterm() -> None:
               help="recording folder to write (frames + driving_log.csv)")
 @click.option("--speed-limit", type=click.FloatRange(min=1.0, max=30.0), default=30.0, show_default=True,
               help="mph, for the throttle rule")
-@click.option("--healing", type=click.Choice(["none", "slow", "stop"]), default="none", show_default=True,
+@click.option("--healing", type=click.Choice(HEALING_CHOICES), default="none", show_default=True,
               help="self-healing action while the oracle's alarm episode lasts")
+@handover_options(None, "handover: the agent that drives once the takeover time has passed (any --agent spec); "
+                  "without it the person at the simulator takes the wheel (confidence -1)")
 @click.option("--max-laps", type=click.IntRange(min=1), default=None, help="sent to the modified simulator")
 @click.option("--threads", type=click.IntRange(min=1), default=1, show_default=True, help="PyTorch CPU threads")
 @click.option("--quiet", is_flag=True, help="log only warnings (as the global `selforacle -q`)")
 @exits_cleanly
 def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port: int, record: str | None,
-          speed_limit: float, healing: str, max_laps: int | None, threads: int, quiet: bool) -> None:
+          speed_limit: float, healing: str, fallback: str | None, takeover_s: float, max_laps: int | None,
+          threads: int, quiet: bool) -> None:
     """Drive the Udacity simulator (or `selforacle sim connect`) with AGENT, monitored online."""
     if healing != "none" and monitor_file is None:
         raise click.UsageError("--healing needs --monitor")
-    check_outputs({}, inputs={"--monitor": monitor_file, "--agent": agent}, folders={"--record": record})
+    if fallback is not None and healing != "handover":
+        raise click.UsageError("--fallback needs --healing handover")
+    check_outputs({}, inputs={"--monitor": monitor_file, "--agent": agent,
+                              **({"--fallback": fallback} if fallback else {})}, folders={"--record": record})
     from selforacle.logs import LOGGER_NAME, QUIET, configure
 
     configure(QUIET if quiet else logging.getLogger(LOGGER_NAME).level, timestamps=True)  # a server's log
@@ -66,7 +72,8 @@ def drive(agent: str, monitor_file: str | None, epsilon: float, host: str, port:
     from selforacle.bridge.server import build_bridge, serve
 
     bridge = build_bridge(agent, monitor_file, epsilon=epsilon, record=record, speed_limit=speed_limit,
-                          healing=healing, max_laps=max_laps, threads=threads)
+                          healing=healing, max_laps=max_laps, threads=threads, fallback=fallback,
+                          takeover_s=takeover_s)
 
     listening = []
 

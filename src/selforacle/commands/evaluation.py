@@ -13,7 +13,13 @@ from pathlib import Path
 
 import click
 
-from selforacle.commands import exits_cleanly, json_destination, json_or_file_option, runtime_option
+from selforacle.commands import (
+    exits_cleanly,
+    handover_options,
+    json_destination,
+    json_or_file_option,
+    runtime_option,
+)
 from selforacle.monitors.registry import study_kinds
 from selforacle.outputs import check_outputs
 
@@ -151,18 +157,22 @@ def _fmt(value: float | None) -> str:
 @click.option("--quick", is_flag=True, help="Reduced study (one track, short runs, small monitors): minutes.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the simulations and the training.")
 @runtime_option("--runtime", "auto", "the driving models and the monitors' batched scoring run")
-@click.option("--healing", "healing_action", type=click.Choice(["slow", "stop"]), default=None,
+@click.option("--healing", "healing_action", type=click.Choice(["slow", "stop", "handover"]), default=None,
               help="Closed loop: drive every run again with the oracle and this healing policy in the loop "
                    "(may run as a second invocation on a finished study folder).")
+@handover_options("expert", "--healing handover: the agent that takes over (any --agent spec of sim run; "
+                  "expert, the simulator's driver, stands in for a human safety driver)")
 @click.option("--healing-monitors", default=None,
-              help="Monitor kinds for the closed loop (default: the best two by AUC-PRC, plus DeepRoad if present).")
+              help="Monitor kinds for the closed loop (default: the best two by AUC-PRC, plus DeepRoad if present); "
+                   "'foresight' and 'condition' drive the two reference oracles.")
 @click.option("--healing-epsilons", default="0.05", show_default=True,
               help="Comma-separated epsilons of the closed-loop oracle (each one drives every run again).")
 @click.option("--healing-models", default=None,
               help="Driving models whose runs the closed loop drives again (default: every model of the study).")
 @exits_cleanly
 def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_standin, laps, workers, executor,
-          address, quick, seed, runtime, healing_action, healing_monitors, healing_epsilons, healing_models) -> None:
+          address, quick, seed, runtime, healing_action, fallback, takeover_s, healing_monitors, healing_epsilons,
+          healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import CONDITIONS
@@ -181,17 +191,15 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
         options["laps"] = laps
     for given, name in ((healing_monitors, "--healing-monitors"), (healing_models, "--healing-models")):
         if given and not healing_action:
-            raise click.UsageError(f"{name} needs --healing slow or stop")
+            raise click.UsageError(f"{name} needs --healing slow, stop or handover")
     if healing_action:
-        options["closed_loop"] = healing_action
-        options["closed_loop_monitors"] = parse_list(healing_monitors, study_choices(), "monitor kind")
-        from selforacle.study.kinds import closes_the_loop
+        from selforacle.study.online import REFERENCES
 
-        unloopable = [k for k in options["closed_loop_monitors"] or () if not closes_the_loop(k)]
-        if unloopable:
-            raise click.UsageError(f"--healing-monitors {','.join(unloopable)}: the closed loop runs single-file "
-                                   "monitors (autoencoders, DeepRoad and their trends), not white-box kinds, "
-                                   "their trends or combo yet")
+        options["closed_loop"] = healing_action
+        options["closed_loop_monitors"] = parse_list(healing_monitors, (*study_choices(), *REFERENCES),
+                                                     "monitor kind")
+        options["closed_loop_fallback"] = check_fallback(fallback) if healing_action == "handover" else "expert"
+        options["closed_loop_takeover_s"] = takeover_s
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)
         if healing_models:
             study_models = options["models"] or StudyConfig.__dataclass_fields__["models"].default
@@ -200,6 +208,20 @@ def study(out, models, tracks, conditions, monitors, vgg_weights, deeproad_stand
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
     report = run_study(config)
     click.echo(f"report: {report}")
+
+
+def check_fallback(spec: str) -> str:
+    """`spec` if it names an agent that `sim run --agent` takes (a driving model is loaded once to check it)."""
+    from pathlib import Path
+
+    from selforacle.sdc.models import MODELS
+
+    if spec == "expert" or spec.startswith("constant:") or spec in MODELS or Path(spec).is_file():
+        return spec
+    from selforacle.sdc.agent import load_agent
+
+    load_agent(spec)  # raises the clear error of an unknown agent
+    return spec
 
 
 def parse_epsilons(text: str) -> tuple[float, ...]:

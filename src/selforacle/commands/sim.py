@@ -6,7 +6,14 @@ import json
 
 import click
 
-from selforacle.commands import conditions, exits_cleanly, runtime_option, tracks
+from selforacle.commands import (
+    HEALING_CHOICES,
+    conditions,
+    exits_cleanly,
+    handover_options,
+    runtime_option,
+    tracks,
+)
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs
 
@@ -54,8 +61,10 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
               help="fitted monitor file to attach as a live online oracle")
 @click.option("--epsilon", type=click.FloatRange(min=0.0, max=1.0, min_open=True, max_open=True), default=0.05,
               show_default=True, help="false-alarm rate of the oracle's threshold")
-@click.option("--healing", type=click.Choice(["none", "slow", "stop"]), default="none", show_default=True,
+@click.option("--healing", type=click.Choice(HEALING_CHOICES), default="none", show_default=True,
               help="Self-healing action while the oracle's alarm episode lasts (needs --monitor).")
+@handover_options("expert", "handover: the agent that drives once the takeover time has passed (any --agent "
+                  "spec; expert, the simulator's driver, stands in for a human safety driver)")
 @click.option("--oracle-runtime", type=click.Choice(["torch", "onnx"]), default="torch", show_default=True,
               help="Per-frame scoring of --monitor on torch or onnxruntime (faster on one core; SAE/DAE/CAE/VAE).")
 @runtime_option()
@@ -67,12 +76,13 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--quiet", is_flag=True, help="No progress bar (as the global `selforacle -q`).")
 @exits_cleanly
 def run(track: str, condition: str, laps: int, agent: str, out: str, direction: str, speed_limit: float,
-        monitor: str | None, epsilon: float, healing: str, oracle_runtime: str, model_runtime: str,
-        max_seconds: float | None, seed: int, cameras: str, as_json: bool, quiet: bool) -> None:
+        monitor: str | None, epsilon: float, healing: str, fallback: str, takeover_s: float, oracle_runtime: str,
+        model_runtime: str, max_seconds: float | None, seed: int, cameras: str, as_json: bool, quiet: bool) -> None:
     """Autonomous mode: AGENT drives LAPS laps under CONDITION, every frame recorded."""
     if healing != "none" and monitor is None:
         raise click.UsageError("--healing needs --monitor")
-    check_outputs({}, inputs={"--monitor": monitor, "--agent": agent},
+    check_outputs({}, inputs={"--monitor": monitor, "--agent": agent,
+                              **({"--fallback": fallback} if healing == "handover" else {})},
                   folders={"--out": out})
     oracle = None
     if monitor is not None:
@@ -85,7 +95,8 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
     cams = tuple(c.strip() for c in cameras.split(",") if c.strip())
     summary = run_simulation(track, condition, laps, agent, out, direction=direction, speed_limit=speed_limit,
                              oracle=oracle, healing=healing, max_seconds=max_seconds, seed=seed, cameras=cams,
-                             progress=not quiet and show_progress(), model_runtime=model_runtime)
+                             progress=not quiet and show_progress(), model_runtime=model_runtime,
+                             fallback=fallback if healing == "handover" else None, takeover_s=takeover_s)
     if as_json:
         click.echo(json.dumps(summary.to_dict(), default=str))
     else:

@@ -10,6 +10,7 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 #: Prefix of the closed-loop steps in the results store.
@@ -17,7 +18,7 @@ STEP = "closed-loop"
 
 RESULT_COLUMNS = ("action", "monitor", "kind", "epsilon", "model", "track", "condition", "direction", "frames",
                   "misbehaviours", "open_misbehaviours", "healing_frames", "episodes", "minutes", "distance_m",
-                  "open_frames", "open_distance_m", "fps")
+                  "open_frames", "open_distance_m", "fps", "fallback_frames", "wall_seconds", "lead_s")
 
 
 def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:
@@ -29,6 +30,8 @@ def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:
             continue
         fps = float(info.get("fps") or 12.0)
         rows.append({**{c: info.get(c) for c in RESULT_COLUMNS},
+                     "fallback_frames": int(info.get("fallback_frames") or 0),
+                     "wall_seconds": float(info.get("wall_seconds") or math.nan), "lead_s": info.get("lead_s") or [],
                      "misbehaviours": int(info["obes"]) + int(info["crashes"]),
                      "minutes": int(info["frames"]) / fps / 60.0})
     return pd.DataFrame(rows, columns=list(RESULT_COLUMNS))
@@ -40,11 +43,17 @@ def _share(num: float, den: float) -> float:
 
 def summarise(rows: pd.DataFrame) -> dict[str, float]:
     """Totals of some closed-loop runs: misbehaviours, share prevented, healing share, distance per minute, false
-    healing per 10 minutes of the nominal ones among them."""
+    healing per 10 minutes of the nominal ones among them; with 'handover', the share of the unexpected-condition
+    frames the fallback drove (`handover_share`) and the median lead time [s] from a handover to the open-loop
+    misbehaviour it drove through."""
     unexpected, nominal = rows[rows["condition"] != "nominal"], rows[rows["condition"] == "nominal"]
     open_mis, healed = float(unexpected["open_misbehaviours"].sum()), float(unexpected["misbehaviours"].sum())
     open_minutes = float((rows["open_frames"] / rows["fps"]).sum() / 60.0)
+    fallback = unexpected.get("fallback_frames", pd.Series(dtype=float))
+    leads = [v for cell in unexpected.get("lead_s", ()) for v in (cell or ())]
     return {
+        "handover_share": _share(float(fallback.fillna(0).sum()), float(unexpected["frames"].sum())),
+        "median_lead_s": float(np.median(leads)) if leads else math.nan,
         "open_misbehaviours": open_mis, "misbehaviours": healed, "prevented": _share(open_mis - healed, open_mis),
         "healing_share": _share(float(rows["healing_frames"].sum()), float(rows["frames"].sum())),
         "distance_per_min": _share(float(rows["distance_m"].sum()), float(rows["minutes"].sum())),
@@ -66,3 +75,13 @@ def closed_loop_tables(df: pd.DataFrame) -> list[dict[str, Any]]:
         tables.append({"action": action, "monitor": monitor, "epsilon": float(eps), "rows": rows,
                        "total": summarise(part)})
     return tables
+
+
+def closed_loop_times(df: pd.DataFrame) -> pd.DataFrame:
+    """Wall time of the closed-loop runs per healing action, monitor and epsilon: runs, seconds, seconds per run."""
+    if df.empty:
+        return pd.DataFrame(columns=["action", "monitor", "epsilon", "runs", "seconds", "seconds_per_run"])
+    out = df.groupby(["action", "monitor", "epsilon"], sort=False).agg(
+        runs=("frames", "size"), seconds=("wall_seconds", "sum")).reset_index()
+    out["seconds_per_run"] = out["seconds"] / out["runs"]
+    return out

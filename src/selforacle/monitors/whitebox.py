@@ -249,8 +249,12 @@ class WhiteBoxMonitor(Monitor):
     def _load_state_dict(self, state: dict[str, Any]) -> None:
         self.driver_ = Driver.from_state(state["driver"])
 
+    #: Online, score every `online_stride`-th frame from the stream's start (1: every frame); the closed-loop
+    #: study sets it to `score_stride`, so that the oracle sees what the study's offline scoring scored.
+    online_stride: int = 1
+
     def _stream(self) -> FrameStream:
-        return ContextStream(self)
+        return ContextStream(self, stride=int(self.online_stride))
 
     def info(self) -> dict[str, Any]:
         details = super().info()
@@ -259,16 +263,20 @@ class WhiteBoxMonitor(Monitor):
 
 
 class ContextStream(FrameStream):
-    """Online white-box scoring: keeps the last `context_frames` prepared frames and scores the newest."""
+    """Online white-box scoring: keeps the last `context_frames` prepared frames and scores the newest, on every
+    `stride`-th frame from the stream's start (the others None, as `scored_items` leaves them NaN offline)."""
 
-    def __init__(self, monitor: WhiteBoxMonitor) -> None:
+    def __init__(self, monitor: WhiteBoxMonitor, stride: int = 1) -> None:
         super().__init__(monitor)
         self.history: deque[np.ndarray] = deque(maxlen=monitor.context_frames + 1)
+        self.stride = max(1, int(stride))
+        self.position = -1
 
     def push(self, frame: np.ndarray) -> float | None:
         monitor: WhiteBoxMonitor = self.monitor  # type: ignore[assignment]
         self.history.append(monitor.preprocess(frame))
-        if len(self.history) < self.history.maxlen:
+        self.position += 1
+        if len(self.history) < self.history.maxlen or self.position % self.stride:
             return None
         value = float(monitor._score_items(np.stack(list(self.history)), np.array([len(self.history) - 1]))[0])
         return value if np.isfinite(value) else None

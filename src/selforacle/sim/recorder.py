@@ -10,18 +10,28 @@ import numpy as np
 from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
 from selforacle.oracle import OracleStep
 
+#: Recording column of the frames the fallback driver drove (healing 'handover').
+FALLBACK_COLUMN = "fallback"
+
 
 class SimRecorder:
-    """One row per frame: images of the rendered cameras, the command, and the simulator's own columns."""
+    """One row per frame: images of the rendered cameras, the command, and the simulator's own columns.
 
-    def __init__(self, out_dir: str | os.PathLike, *, monitor: bool = False) -> None:
-        columns = SIM_COLUMNS + (MONITOR_COLUMNS if monitor else ())
+    `monitor` adds the oracle's columns, `fallback` a column `fallback` (1 on the frames the fallback driver drove,
+    healing 'handover'); `images` False writes the driving log only (a closed-loop run needs no images).
+    """
+
+    def __init__(self, out_dir: str | os.PathLike, *, monitor: bool = False, fallback: bool = False,
+                 images: bool = True) -> None:
+        columns = SIM_COLUMNS + (MONITOR_COLUMNS if monitor else ()) + ((FALLBACK_COLUMN,) if fallback else ())
         self.monitor = monitor
+        self.fallback = fallback
+        self.images = images
         self.writer = RecordingWriter(out_dir, columns)
         self.root = self.writer.root
 
     def write(self, frames: dict[str, np.ndarray], telemetry: dict[str, Any], steering: float, throttle: float,
-              brake: float, oracle_step: OracleStep | None = None) -> None:
+              brake: float, oracle_step: OracleStep | None = None, *, fallback: bool = False) -> None:
         """Append the frame's images and row (throttle >= 0 and brake >= 0, as Udacity writes them)."""
         fields: dict[str, object] = {
             "steering": float(steering), "throttle": float(max(throttle, 0.0)), "brake": float(brake),
@@ -37,6 +47,11 @@ class SimRecorder:
             fields["score"] = "" if score is None else float(score)
             fields["alarm"] = int(bool(getattr(oracle_step, "alarm", False)))
             fields["healing"] = int(bool(getattr(oracle_step, "healing", False)))  # in an alarm episode
+        if self.fallback:
+            fields[FALLBACK_COLUMN] = int(bool(fallback))
+        if not self.images:
+            self.writer.write(None, **fields)  # type: ignore[arg-type]
+            return
         center = frames.get("center")
         if center is None:
             raise ValueError("a recording needs the centre camera")

@@ -4,7 +4,8 @@ A run drives until `laps` laps are done, or `max_seconds` simulated seconds (def
 the requested laps at 30 mph, so a car that keeps failing still ends). With an online oracle attached, each
 centre frame is scored before the agent acts, and the healing policy (`selforacle.healing`: 'slow' caps the
 speed at `SLOW_MPH`, 'stop' brakes to a halt) acts for as long as the oracle's alarm episode lasts: from the
-first alarm until `healing_frames` calm frames later. A restart of the car ends the episode.
+first alarm until `healing_frames` calm frames later; 'handover' gives the wheel to a fallback agent once the
+takeover delay has passed). A restart of the car ends the episode.
 """
 
 from __future__ import annotations
@@ -16,7 +17,14 @@ from typing import Any
 
 from selforacle.control import Agent, Controller, Oracle
 from selforacle.errors import UnknownIdError
-from selforacle.healing import SLOW_MPH, HealingPolicy, check_action, limit_speed  # noqa: F401  (old imports)
+from selforacle.healing import (  # noqa: F401  (SLOW_MPH, HealingPolicy, limit_speed: old imports)
+    SLOW_MPH,
+    TAKEOVER_S,
+    HealingPolicy,
+    check_action,
+    limit_speed,
+    takeover_frames,
+)
 from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.recorder import SimRecorder
 from selforacle.sim.simulator import CAMERAS, Simulator
@@ -60,23 +68,29 @@ def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
 
 def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None,
           oracle: Oracle | None = None, healing: str = "none", speed_limit: float | None = 30.0,
-          max_seconds: float | None = None, progress: Any = None) -> dict[str, int]:
+          max_seconds: float | None = None, progress: Any = None, fallback: Agent | None = None,
+          takeover_s: float = TAKEOVER_S) -> dict[str, int]:
     """Drive `sim` with `agent` from its current state, one `Controller.step` per frame (the control step the
     bridge serves too); returns counts of frames, misbehaviour frames, alarm frames, frames in an alarm episode
-    (`healing_frames`) and episodes started. A restart of the car resets the agent and the oracle."""
-    controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit)
+    (`healing_frames`), episodes started and frames the `fallback` drove (`fallback_frames`, healing 'handover'
+    after `takeover_s`). A restart of the car resets the agents, the oracle and the handover."""
+    controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit, fallback=fallback,
+                            takeover_frames=takeover_frames(takeover_s, sim.fps))
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress
     frames, tel = sim.observe(), sim.telemetry
-    counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0, "healing_frames": 0, "episodes": 0}
+    counts = {"frames": 0, "misbehaviour_frames": 0, "alarms": 0, "healing_frames": 0, "episodes": 0,
+              "fallback_frames": 0}
     while True:
         control = controller.step(frames.get("center"), tel)
         if control.step is not None:
             counts["alarms"] += int(control.step.alarm)
             counts["healing_frames"] += int(control.step.healing)
             counts["episodes"] += int(control.step.episode_start)
+        counts["fallback_frames"] += int(control.fallback)
         if recorder is not None:
-            recorder.write(frames, tel, control.steering, control.throttle, control.brake, control.step)
+            extra = {"fallback": control.fallback} if getattr(recorder, "fallback", False) else {}
+            recorder.write(frames, tel, control.steering, control.throttle, control.brake, control.step, **extra)
         counts["frames"] += 1
         counts["misbehaviour_frames"] += int(tel["misbehaviour"])
         frames, tel = sim.step(control.steering, control.throttle, control.brake)
@@ -96,15 +110,21 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                    healing: str = "none", max_seconds: float | None = None, seed: int = 0,
                    cameras: tuple[str, ...] = ("center",), progress: bool = True, render: bool = True,
                    fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0,
-                   model_runtime: str = "torch") -> RunSummary:
+                   model_runtime: str = "torch", fallback: str | Agent | None = None,
+                   takeover_s: float = TAKEOVER_S, images: bool = True) -> RunSummary:
     """Autonomous mode: drive `laps` laps of `track` under `condition`, recording every frame to `out_dir`.
 
     `agent` is a callable or a spec ('expert', 'constant:S', a driving-model name or file); `oracle` an
     `OnlineOracle` (adds loss/score/alarm columns). `out_dir=None` or `render=False` records nothing (the
     oracle, if any, needs rendering). `model_runtime` is where a driving model's network runs ('torch', 'onnx'
-    or 'auto', see `selforacle.sdc.agent.load_agent`; a callable agent runs as it is). Returns a RunSummary.
+    or 'auto', see `selforacle.sdc.agent.load_agent`; a callable agent runs as it is). With healing 'handover',
+    `fallback` (an agent or a spec like `agent`, default 'expert': the simulator's driver standing in for a human
+    safety driver) drives from `takeover_s` after an episode's start to its end. `images` False records the
+    driving log only. Returns a RunSummary.
     """
     check_action(healing)
+    if fallback is not None and healing != "handover":
+        raise ValueError("a fallback driver drives only with healing 'handover'")
     if laps < 1:
         raise ValueError(f"laps must be >= 1, got {laps}")
     if oracle is not None and not render:
@@ -117,11 +137,17 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     sim = Simulator(track, condition, direction, seed=seed, fps=fps, cameras=cams or ("center",), render=render,
                     period_s=period_s, daynight_period_s=period_s, restart_pause_s=restart_pause_s)
     pilot = make_agent(agent, sim.track, speed_limit=speed_limit, seed=seed, fps=fps, runtime=model_runtime)
-    recorder = SimRecorder(out_dir, monitor=oracle is not None) if out_dir is not None and render else None
+    backup = None
+    if healing == "handover":
+        backup = make_agent("expert" if fallback is None else fallback, sim.track, speed_limit=speed_limit,
+                            seed=seed, fps=fps, runtime=model_runtime)
+    recorder = (SimRecorder(out_dir, monitor=oracle is not None, fallback=backup is not None, images=images)
+                if out_dir is not None and render else None)
     bar = _progress_bar(progress, laps, f"{track}/{condition}/{direction}")
     try:
         counts = drive(sim, pilot, laps, recorder=recorder, oracle=oracle, healing=healing,
-                       speed_limit=speed_limit, max_seconds=max_seconds, progress=bar)
+                       speed_limit=speed_limit, max_seconds=max_seconds, progress=bar, fallback=backup,
+                       takeover_s=takeover_s)
     finally:
         if recorder is not None:
             recorder.close()
@@ -133,7 +159,8 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                       time.perf_counter() - t0, None if recorder is None else str(out_dir),
                       {"healing": healing, "seed": seed, "agent": repr(pilot),
                        "healing_frames": counts["healing_frames"], "episodes": counts["episodes"],
-                       "distance_m": sim.progress})
+                       "fallback_frames": counts["fallback_frames"], "distance_m": sim.progress,
+                       **({"fallback": repr(backup), "takeover_s": takeover_s} if backup is not None else {})})
 
 
 def both_directions_seed(seed: int, direction: str) -> int:

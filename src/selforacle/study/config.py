@@ -50,13 +50,18 @@ class StudyConfig:
     trend_horizon: int = 60
     seed: int = 0
     quick: bool = False
-    #: Closed-loop step (`selforacle.study.closed_loop`): the healing action ('slow', 'stop'; None: no step),
-    #: the monitor kinds (None: the best two by AUC-PRC plus DeepRoad) and the oracle's epsilons.
+    #: Closed-loop step (`selforacle.study.closed_loop`): the healing action ('slow', 'stop', 'handover'; None: no
+    #: step), the monitor kinds (None: the best two by AUC-PRC plus DeepRoad; the references 'foresight' and
+    #: 'condition' too) and the oracle's epsilons.
     closed_loop: str | None = None
     closed_loop_monitors: tuple[str, ...] | None = None
     closed_loop_epsilons: tuple[float, ...] = (0.05,)
     #: Driving models whose runs the closed loop drives again (None: every model of the study).
     closed_loop_models: tuple[str, ...] | None = None
+    #: 'handover': the agent that takes over (any agent spec; 'expert' stands in for a human safety driver) and
+    #: the time it needs to [s] (`selforacle.healing.TAKEOVER_S`).
+    closed_loop_fallback: str = "expert"
+    closed_loop_takeover_s: float = 1.5
 
     @classmethod
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:

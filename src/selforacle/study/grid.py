@@ -74,14 +74,15 @@ def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
 
 
 def drive(agent: Agent, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
-          max_seconds: float | None = None, seed: int = 0, oracle: Oracle | None = None, healing: str = "none"
-          ) -> dict[str, Any]:
-    """Drive `laps` laps with `agent` and record them into `out_dir` (the simulator's `run_simulation`); with
-    an `oracle` and a `healing` action, the closed loop of `selforacle.study.closed_loop`."""
+          max_seconds: float | None = None, seed: int = 0, oracle: Oracle | None = None, healing: str = "none",
+          **options: Any) -> dict[str, Any]:
+    """Drive `laps` laps with `agent` and record them into `out_dir` (the simulator's `run_simulation`, which
+    takes `options` too: fallback, takeover_s, images); with an `oracle` and a `healing` action, the closed loop
+    of `selforacle.study.closed_loop`."""
     from selforacle.sim.runner import run_simulation
 
     summary = run_simulation(track, condition, laps, agent, out_dir, direction=direction, max_seconds=max_seconds,
-                             seed=seed, progress=False, oracle=oracle, healing=healing)
+                             seed=seed, progress=False, oracle=oracle, healing=healing, **options)
     return summary.to_dict()
 
 

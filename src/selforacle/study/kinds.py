@@ -69,9 +69,10 @@ def trend_base(kind: str) -> str | None:
 
 
 def closes_the_loop(kind: str) -> bool:
-    """True for a kind the closed loop can run online from one file: not a white-box kind (a file per driving
-    model), not its trend and not `combo` (a trend of a one-file kind is saved as its own file)."""
-    return (trend_base(kind) or kind) not in WHITEBOX_KINDS and kind != COMBO
+    """True for every study kind: each one runs online through `selforacle.study.online.monitor_for_run` (a
+    white-box kind with the monitor of the run's driving model, a trend with its streaming trend, `combo` with
+    both its parts). Kept for callers that asked before every kind could."""
+    return bool(kind)
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
@@ -149,16 +150,37 @@ class ByDrivingModel:
 
 
 class _ForModel:
+    """One driving model's monitor of a kind, on the kind's common scale: offline (`score`) and online (`stream`,
+    `threshold`, `filter_k_`: what `OnlineOracle` reads, the kind's thresholds and filter)."""
+
     def __init__(self, owner: ByDrivingModel, model: str) -> None:
         self.owner, self.model = owner, model
+        self.member = owner.member(model)
+        self.filter_k_ = owner.filter_k_
+        self.display_name = owner.display_name
 
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
-        return self.owner.normalise(self.model, self.owner.member(self.model).score(frames, groups))
+        return self.owner.normalise(self.model, self.member.score(frames, groups))
+
+    def threshold(self, epsilon: float) -> float:
+        return self.owner.threshold(epsilon)
+
+    def online_parts(self) -> list[Any]:
+        return [self.member]
+
+    def stream(self) -> _Scaled:
+        return _Scaled(self.member.stream(), *self.owner.scale_[self.model])
 
 
-def monitor_for_run(monitor: Any, model: str) -> Any:
-    """The monitor that scores a run driven by `model` (white-box kinds: that model's; others: itself)."""
-    return monitor.for_model(model) if isinstance(monitor, ByDrivingModel) else monitor
+class _Scaled:
+    """An online stream's values as (value - a) / b (None stays None)."""
+
+    def __init__(self, inner: Any, a: float, b: float) -> None:
+        self.inner, self.a, self.b = inner, a, b
+
+    def push(self, frame: np.ndarray) -> float | None:
+        value = self.inner.push(frame)
+        return None if value is None else (float(value) - self.a) / self.b
 
 
 def whitebox_params(kind: str, model: str, *, seed: int, quick: bool, training_data: list[str]) -> dict[str, Any]:
@@ -295,6 +317,38 @@ class Combination:
         return {"parts": list(COMBO_PARTS), "rule": "z(white-box trend) + z(autoencoder trend)",
                 "autoencoder_scale": list(self.ae_scale_)}
 
+    def for_model(self, model: str) -> _CombinationForModel:
+        """The combination online for a run driven by `model` (its white-box part that model's monitor)."""
+        return _CombinationForModel(self, model)
+
     def losses(self, whitebox_z: np.ndarray, autoencoder_values: np.ndarray) -> np.ndarray:
         """A run's combo values from its stored white-box trend (already z) and autoencoder trend values."""
         return np.asarray(whitebox_z, dtype=np.float64) + self.ae_z(autoencoder_values)
+
+
+class _CombinationForModel:
+    """`combo` online: each frame's value is z(white-box trend) + z(autoencoder trend), the sum `losses` stores."""
+
+    def __init__(self, owner: Combination, model: str) -> None:
+        self.owner = owner
+        self.whitebox = owner.whitebox.for_model(model)
+        self.filter_k_ = owner.filter_k_
+        self.display_name = owner.display_name
+
+    def threshold(self, epsilon: float) -> float:
+        return self.owner.threshold(epsilon)
+
+    def online_parts(self) -> list[Any]:
+        return [self.whitebox, self.owner.autoencoder]
+
+    def stream(self) -> _SumStream:
+        return _SumStream(self.whitebox.stream(), self.owner.autoencoder.stream(), self.owner.ae_z)
+
+
+class _SumStream:
+    def __init__(self, whitebox: Any, autoencoder: Any, ae_z: Any) -> None:
+        self.whitebox, self.autoencoder, self.ae_z = whitebox, autoencoder, ae_z
+
+    def push(self, frame: np.ndarray) -> float | None:
+        wb, ae = self.whitebox.push(frame), self.autoencoder.push(frame)
+        return None if wb is None or ae is None else float(wb) + float(self.ae_z(ae))

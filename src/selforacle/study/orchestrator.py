@@ -243,9 +243,11 @@ class Study:
         """Whether this study's monitor file `name` is trained (see `is_trained`)."""
         return is_trained(self.store, self.out, name)
 
-    def _pool(self, jobs: list[tuple], func, desc: str) -> None:
+    def run_jobs(self, jobs: list[tuple], func: Callable[..., Any], desc: str) -> None:
+        """Run `func(*job)` for every job on the study's executor (nothing without jobs)."""
         if jobs:
             self.executor.run(func, jobs, desc)
+
 
     @property
     def collect_dirs(self) -> list[Path]:
@@ -267,7 +269,7 @@ class Study:
         jobs = [(str(collect_part(d, direction)), t, direction, self.cfg.collect_laps, self.cfg.seed)
                 for d, t in sorted(pending, key=lambda p: -get_track(p[1]).length) for direction in DIRECTIONS
                 if not collect_part(d, direction).is_dir()]
-        self._pool(jobs, _collect, "collect nominal data")
+        self.run_jobs(jobs, _collect, "collect nominal data")
         for d, _ in pending:
             join_collection(d)
 
@@ -333,7 +335,7 @@ class Study:
         jobs = [("train", str(self.out), specs, [str(d) for d in self.collect_dirs], side)
                 for specs, side in self.training_groups()]
         jobs += [("simulate", *job) for job in simulations]
-        self._pool(jobs, _study_job, "monitors and simulations")
+        self.run_jobs(jobs, _study_job, "monitors and simulations")
         return self.trained_monitors(), self.grid_table()
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
@@ -380,7 +382,7 @@ class Study:
 
     def simulate(self) -> pd.DataFrame:
         """The grid of simulations, in parallel; returns the grid table (OBEs, crashes per run)."""
-        self._pool(self.simulation_jobs(), _simulate, "simulations")
+        self.run_jobs(self.simulation_jobs(), _simulate, "simulations")
         return self.grid_table()
 
     def ground_truth(self) -> dict[str, int]:
@@ -429,7 +431,7 @@ class Study:
                 pending.append((name, str(path), scale))
             if pending:
                 jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
-        self._pool(jobs, _score_run, "scoring")
+        self.run_jobs(jobs, _score_run, "scoring")
         self.score_derived(derived, framed, ids, run_models)
 
     def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
@@ -484,7 +486,7 @@ class Study:
         if self.cfg.closed_loop:
             from selforacle.study.closed_loop import run_closed_loop
 
-            self._timed("closed loop", run_closed_loop, self, monitors)
+            self._timed("closed loop", run_closed_loop, self, monitors, study_monitors)
         report = self._timed("evaluation and report", self.report, monitors, grid)
         self.log(f"study finished in {time.perf_counter() - started:.0f} s this session")
         return report
@@ -508,6 +510,18 @@ def preprocessing_groups(monitors: dict[str, Any]) -> list[list[str]]:
     for kind, m in monitors.items():
         groups.setdefault(preprocessing_key(m), []).append(kind)
     return list(groups.values())
+
+
+def study_monitors(config: StudyConfig) -> dict[str, Any]:
+    """Every trained monitor of the study at `config.out`, by kind (`Study.trained_monitors`): what a closed-loop
+    worker loads (the study is opened on a local executor; nothing is trained or written)."""
+    from dataclasses import replace
+
+    study = Study(replace(config, executor="local", workers=1), log=lambda text: None)
+    try:
+        return study.trained_monitors()
+    finally:
+        study.store.close()
 
 
 def run_study(config: StudyConfig, log: Callable[[str], Any] | None = None) -> Path:

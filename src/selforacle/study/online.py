@@ -1,0 +1,76 @@
+"""The oracle of a closed-loop run: a study kind's monitor as the driving model of the run sees it, or a reference.
+
+Any study kind closes the loop through one interface: `monitor_for_run(kind_monitor, model)` (a kind with one
+monitor per driving model, or one combining other kinds, answers `for_model(model)`) gives an object with
+`threshold(epsilon)`, `filter_k_` and `stream()`, which `OnlineOracle` runs frame by frame on the scale and with
+the thresholds that the study's open-loop evaluation used. A strided white-box member scores online the frames
+its offline scoring scored (`online_stride`), and the causal filter carries them, as offline.
+
+Two references need no monitor (`REFERENCES`), both a fixed per-frame schedule read from the run's open-loop
+recording (`ForesightOracle`, the episodes by `selforacle.alarms`):
+- `foresight` alarms on the anomalous window before every open-loop misbehaviour (`foresight_alarms`): the bound;
+- `condition` alarms on every frame whose injected condition is not nominal (intensity > 0): a weather detector
+  that knows the weather perfectly. The condition is a function of simulated time, and every frame advances the
+  time by 1/fps, so the open-loop run's schedule is exact for the closed-loop run too.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from selforacle.errors import DataError
+from selforacle.study.healing_bound import ForesightOracle, foresight_alarms
+
+#: Closed-loop "monitors" that are references, not monitors of the study.
+REFERENCES = ("foresight", "condition")
+
+
+def reference_schedule(reference: str, misbehaviour: np.ndarray, intensity: np.ndarray, *, window: int,
+                       reaction: int) -> np.ndarray:
+    """Per-frame alarm flags of a reference oracle, from one open-loop run's misbehaviour and intensity columns."""
+    if reference == "foresight":
+        return foresight_alarms(np.asarray(misbehaviour, dtype=bool), window, reaction)
+    if reference == "condition":
+        values = pd.to_numeric(pd.Series(np.asarray(intensity)), errors="coerce").fillna(0.0).to_numpy()
+        return values > 0
+    raise DataError(f"unknown reference oracle {reference!r} (known: {', '.join(REFERENCES)})")
+
+
+def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, reaction: int,
+                     healing_frames: int) -> ForesightOracle:
+    """The `Oracle` of a reference for the closed-loop run of one open-loop recording's log."""
+    schedule = reference_schedule(reference, open_log["misbehaviour"].to_numpy(),
+                                  open_log.get("intensity", pd.Series(np.zeros(len(open_log)))).to_numpy(),
+                                  window=window, reaction=reaction)
+    return ForesightOracle(schedule, healing_frames)
+
+
+def monitor_for_run(monitor: Any, model: str) -> Any:
+    """What watches a run driven by `model`: `monitor.for_model(model)` for a kind that has one (one monitor per
+    driving model, a combination of kinds), else the monitor itself; strided white-box members score online the
+    frames their offline scoring scored."""
+    online = monitor.for_model(model) if hasattr(monitor, "for_model") else monitor
+    match_offline_stride(online)
+    return online
+
+
+def match_offline_stride(monitor: Any) -> None:
+    """Set `online_stride` to `score_stride` on `monitor` and on the members it is made of (where they have one)."""
+    for part in _parts(monitor):
+        if hasattr(part, "online_stride") and hasattr(part, "score_stride"):
+            part.online_stride = int(part.score_stride)
+
+
+def _parts(monitor: Any) -> list[Any]:
+    found, stack, seen = [], [monitor], set()
+    while stack:
+        obj = stack.pop()
+        if id(obj) in seen or obj is None:
+            continue
+        seen.add(id(obj))
+        found.append(obj)
+        stack += list(getattr(obj, "online_parts", lambda: [])())
+    return found
