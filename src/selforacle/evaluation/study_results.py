@@ -303,8 +303,13 @@ def timeline_runs(grid: pd.DataFrame, limit: int = 4) -> list[tuple[str, str, st
 
 def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
                     models: Sequence[str], seed: int, grid: pd.DataFrame,
-                    config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                    config: Mapping[str, Any] | None = None,
+                    curve_thetas: Mapping[str, Mapping[float, float]] | None = None,
+                    takeover_s: float = 1.5) -> dict[str, Any]:
     """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
+
+    `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of
+    handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv).
 
     Returns the stored results (what `ResultsStore.results` gives back).
     """
@@ -320,6 +325,15 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
     for name, table in tables.items():
         atomic_write_csv(report_dir / f"{name}.csv", table)
     atomic_write_csv(report_dir / "curves.csv", points)
+    safety = pd.DataFrame()
+    if curve_thetas:
+        from selforacle.evaluation.safety_cost import estimate_curve, study_truth
+
+        safety = estimate_curve(ev.scores, {k: (monitors[k].name, monitors[k].filter_k, t)
+                                            for k, t in curve_thetas.items() if k in monitors},
+                                study_truth(store), healing_frames=labelling.healing, window=labelling.window,
+                                reaction=labelling.reaction, takeover_s=takeover_s)
+        atomic_write_csv(report_dir / "safety_cost.csv", safety)
     timelines = []
     for model, track, condition, direction in timeline_runs(grid):
         sid = store.setting_id(model, track, condition, direction)
@@ -332,6 +346,7 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
         "per_condition": _records(tables["per_condition"]), "obe_vs_crash": _records(tables["obe_vs_crash"]),
         "left_out": list(ev.left_out.items()), "chance": chance, "timelines": timelines, "grid": _records(grid),
         "closed_loop": closed_loop_tables(closed_loop_rows(store)),
+        "safety_cost": _records(safety), "takeover_s": takeover_s,
     }
     store.put_results(results)
     return store.results()

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from selforacle.report.plots import tradeoff_plot
+from selforacle.report.plots import safety_cost_plot, tradeoff_plot
 
 #: The goal of issue 13: at epsilon 0.05 with 'slow', this share prevented at most this false healing.
 GOAL_PREVENTED, GOAL_FALSE_PER_10MIN = 0.5, 1.0
@@ -96,3 +96,71 @@ def goal_lines(points: pd.DataFrame) -> list[str]:
             f"with <= {GOAL_FALSE_PER_10MIN:g} false healing per 10 min): {best['monitor']} prevented "
             f"{_pct(best['prevented'])} ({best['open_misbehaviours']:.0f} -> {best['misbehaviours']:.0f}) with "
             f"{_num(best['false_per_10min'], 2)} false healing per 10 min: {verdict}."]
+
+
+def driven_handover(tables: list[dict]) -> pd.DataFrame:
+    """The driven closed-loop totals of the 'handover' settings: monitor, epsilon and the curve's four numbers."""
+    rows = [{"action": t["action"], "monitor": t["monitor"], "epsilon": t["epsilon"],
+             **{k: t["total"].get(k, math.nan) for k in ("prevented", "handover_share", "false_per_10min",
+                                                         "median_lead_s", "open_misbehaviours", "misbehaviours")}}
+            for t in tables if str(t["action"]).startswith("handover")]
+    return pd.DataFrame(rows, columns=["action", "monitor", "epsilon", "prevented", "handover_share",
+                                       "false_per_10min", "median_lead_s", "open_misbehaviours", "misbehaviours"])
+
+
+def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = 1.5
+                         ) -> list[str]:
+    """The safety-cost section: the estimated curve per monitor and epsilon with the driven figures beside it, the
+    plot, and one sentence on the monitors that beat the condition oracle (empty without a curve)."""
+    if not curve:
+        return []
+
+    est = pd.DataFrame(curve)
+    est = est.astype({c: float for c in ("epsilon", "prevented", "handover_share", "false_per_10min",
+                                         "median_lead_s")})
+    driven = driven_handover(tables)
+    lines = ["## Safety-cost curve: what each alarm buys with a handover", "",
+             f"Healing 'handover': the fallback drives from {takeover_s:g} s after an alarm episode starts to its "
+             "end. *Estimated* from the open-loop scores: a misbehaviour counts as prevented when an episode began "
+             f"at least {takeover_s:g} s before it and lasted until it. *Driven*: the closed loop with 'handover'. "
+             "*prevented*: share of the unexpected-condition misbehaviours; *handed over*: share of the "
+             "unexpected-condition frames the fallback drove; *false*: episodes per 10 minutes of nominal driving; "
+             "*lead*: median seconds from the handover to the misbehaviour it prevented.", "",
+             "| monitor | epsilon | prevented est. | prevented driven | handed over est. | handed over driven "
+             "| false per 10 min est. | driven | lead [s] est. | driven |", "|" + "---|" * 10]
+
+    def driven_of(monitor: str, eps: float) -> dict:
+        part = driven[driven["monitor"] == monitor]
+        if math.isfinite(eps):
+            part = part[part["epsilon"].round(6) == round(eps, 6)]
+        return part.iloc[0].to_dict() if len(part) else {}
+
+    for r in est.to_dict("records"):
+        d = driven_of(r["monitor"], r["epsilon"])
+        eps = "reference" if not math.isfinite(r["epsilon"]) else f"{r['epsilon']:g}"
+        lines.append(f"| {r['monitor']} | {eps} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
+                     f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
+                     f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
+                     f"{_num(r['median_lead_s'])} | {_num(d.get('median_lead_s'))} |")
+    figure = safety_cost_plot(est, driven, report_dir / "safety_cost.png")
+    lines += ["", f"![prevented vs handed over]({figure})", "",
+              "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "
+              "star (as many failures prevented, less driving handed over).", "", beats_sentence(est)]
+    return lines
+
+
+def beats_sentence(curve: pd.DataFrame) -> str:
+    """One sentence: which monitors beat the condition oracle (estimated), and by how much handover share."""
+    from selforacle.evaluation.safety_cost import beats_condition
+
+    cond = curve[curve["kind"] == "condition"]
+    if cond.empty:
+        return "The condition oracle was not estimated."
+    winners = beats_condition(curve)
+    ref = (f"the condition oracle ({_pct(float(cond['prevented'].iloc[0]))} prevented with "
+           f"{_pct(float(cond['handover_share'].iloc[0]))} handed over)")
+    if not winners:
+        return f"No monitor beats {ref}: none prevents as many misbehaviours with less driving handed over."
+    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])}, "
+             f"{w['saved_pp']:.0f} points less)" for w in winners]
+    return f"Beating {ref}, estimated: " + "; ".join(parts) + "."

@@ -15,7 +15,7 @@ import pandas as pd
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.targets import families, target_lines
 from selforacle.report import plots
-from selforacle.report.closed_loop import closed_loop_markdown
+from selforacle.report.closed_loop import closed_loop_markdown, safety_cost_markdown
 from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_differ
 from selforacle.report.tables import (
     GRID_COLUMNS,
@@ -133,6 +133,8 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     if fig["timelines"]:
         lines += ["", "## Timelines (paper, Figure 1)", ""] + [f"![{t}]({t})" for t in fig["timelines"]]
     lines += [""] + closed_loop_markdown(results["closed_loop"], report_dir)
+    lines += [""] + safety_cost_markdown(results.get("safety_cost") or [], results["closed_loop"], report_dir,
+                                         float(results.get("takeover_s", 1.5)))
     lines += [""] + why_they_differ(rows, dict(results["left_out"])) + comparison_markdown(rows, rq2)
     lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md; these results under its step "
               "`report/results`), `scores/<kind>.csv` (for `selforacle evaluate`), `report/table1.csv`, "

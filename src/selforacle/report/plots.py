@@ -184,3 +184,32 @@ def tradeoff_plot(points: pd.DataFrame, path: Path) -> str:
     ax.grid(alpha=0.3)
     legend_right(ax)
     return save(fig, path)
+
+
+def safety_cost_plot(estimated: pd.DataFrame, driven: pd.DataFrame, path: Path) -> str:
+    """Share of misbehaviours prevented against the handover share: one line per monitor over its epsilons
+    (estimated, from the open-loop scores), the references as stars, driven points as hollow markers beside them."""
+    fig, ax = plt.subplots(figsize=(6.5, 4.5))
+    colours: dict[str, str] = {}
+    refs = estimated["epsilon"].isna() if len(estimated) else pd.Series(dtype=bool)
+    for monitor, part in estimated[~refs].groupby("monitor", sort=False):
+        part = part.sort_values("handover_share")
+        (line,) = ax.plot(100 * part["handover_share"], 100 * part["prevented"], marker="o", ms=4,
+                          label=f"{monitor} (estimated)")
+        colours[str(monitor)] = line.get_color()
+        for r in part.itertuples(index=False):
+            ax.annotate(f"{r.epsilon:g}", (100 * r.handover_share, 100 * r.prevented), fontsize=6)
+    for r in estimated[refs].itertuples(index=False):
+        (pt,) = ax.plot([100 * r.handover_share], [100 * r.prevented], marker="*", ms=12, ls="",
+                        label=f"{r.monitor} (estimated)")
+        colours[str(r.monitor)] = pt.get_color()
+    for r in driven.itertuples(index=False):
+        ax.plot([100 * r.handover_share], [100 * r.prevented], marker="D", ms=7, ls="", mfc="none",
+                color=colours.get(str(r.monitor), "black"), label=f"{r.monitor}, eps {r.epsilon:g} (driven)")
+    ax.set_xlabel("unexpected-condition driving handed over to the fallback [%]")
+    ax.set_ylabel("misbehaviours prevented [%]")
+    ax.set_xlim(-2, 102)
+    ax.set_ylim(-2, 102)
+    ax.grid(alpha=0.3)
+    legend_right(ax)
+    return save(fig, path)

@@ -9,19 +9,8 @@ from __future__ import annotations
 import numpy as np
 
 from selforacle.alarms import Episodes
-from selforacle.evaluation.labelling import episodes
+from selforacle.evaluation.safety_cost import foresight_alarms  # noqa: F401  (its old home)
 from selforacle.oracle import OracleStep
-
-
-def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int, *, through: bool = False) -> np.ndarray:
-    """Per-frame alarm flags of a perfect monitor: True on [t - reaction - window, t - reaction - 1] (clipped at 0)
-    for the start t of each episode of consecutive misbehaviour frames; `through`: on [t - reaction - window, t - 1],
-    so that healing lasts until the misbehaviour would have started and `healing_frames` frames beyond."""
-    m = np.asarray(misbehaviour, dtype=bool)
-    alarm = np.zeros(len(m), dtype=bool)
-    for t in episodes(m)[0]:
-        alarm[max(0, t - reaction - window):t if through else max(0, t - reaction)] = True
-    return alarm
 
 
 class ForesightOracle:

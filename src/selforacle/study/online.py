@@ -8,7 +8,7 @@ its offline scoring scored (`online_stride`), and the causal filter carries them
 
 Two references need no monitor (`REFERENCES`), both a fixed per-frame schedule read from the run's open-loop
 recording (`ForesightOracle`, the episodes by `selforacle.alarms`):
-- `foresight` alarms on the anomalous window before every open-loop misbehaviour (`foresight_alarms`): the bound;
+- `foresight` alarms on the anomalous window before every open-loop misbehaviour (`reference_alarms`): the bound;
 - `condition` alarms on every frame whose injected condition is not nominal (intensity > 0): a weather detector
   that knows the weather perfectly. The condition is a function of simulated time, and every frame advances the
   time by 1/fps, so the open-loop run's schedule is exact for the closed-loop run too.
@@ -21,28 +21,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selforacle.errors import DataError
-from selforacle.study.healing_bound import ForesightOracle, foresight_alarms
+from selforacle.evaluation.safety_cost import REFERENCES, reference_alarms
+from selforacle.study.healing_bound import ForesightOracle
 
-#: Closed-loop "monitors" that are references, not monitors of the study.
-REFERENCES = ("foresight", "condition")
-
-
-def reference_schedule(reference: str, misbehaviour: np.ndarray, intensity: np.ndarray, *, window: int,
-                       reaction: int) -> np.ndarray:
-    """Per-frame alarm flags of a reference oracle, from one open-loop run's misbehaviour and intensity columns."""
-    if reference == "foresight":
-        return foresight_alarms(np.asarray(misbehaviour, dtype=bool), window, reaction)
-    if reference == "condition":
-        values = pd.to_numeric(pd.Series(np.asarray(intensity)), errors="coerce").fillna(0.0).to_numpy()
-        return values > 0
-    raise DataError(f"unknown reference oracle {reference!r} (known: {', '.join(REFERENCES)})")
+__all__ = ["REFERENCES", "monitor_for_run", "reference_oracle"]
 
 
 def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, reaction: int,
                      healing_frames: int) -> ForesightOracle:
     """The `Oracle` of a reference for the closed-loop run of one open-loop recording's log."""
-    schedule = reference_schedule(reference, open_log["misbehaviour"].to_numpy(),
+    schedule = reference_alarms(reference, open_log["misbehaviour"].to_numpy(),
                                   open_log.get("intensity", pd.Series(np.zeros(len(open_log)))).to_numpy(),
                                   window=window, reaction=reaction)
     return ForesightOracle(schedule, healing_frames)

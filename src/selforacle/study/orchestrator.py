@@ -468,12 +468,15 @@ class Study:
     def report(self, monitors: dict[str, Any], grid: pd.DataFrame) -> Path:
         """Evaluate every monitor and store the results (`compute_results`), then render the report from them
         (`selforacle.report`); returns the Markdown report's path."""
+        from selforacle.evaluation.safety_cost import CURVE_EPSILONS
         from selforacle.evaluation.study_results import compute_results, monitor_info
         from selforacle.report import render_report
 
         infos = {kind: monitor_info(kind, m) for kind, m in monitors.items()}
+        curve = {kind: monitor_info(kind, m, CURVE_EPSILONS).thetas for kind, m in monitors.items()}
         compute_results(self.store, self.out, infos, self.labelling, models=self.cfg.models, seed=self.cfg.seed,
-                        grid=grid, config=self.config_summary())
+                        grid=grid, config=self.config_summary(), curve_thetas=curve,
+                        takeover_s=self.cfg.closed_loop_takeover_s)
         return render_report(self.out)["md"]
 
     def run(self) -> Path:

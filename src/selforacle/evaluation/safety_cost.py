@@ -1,0 +1,177 @@
+"""The safety-cost curve of handing over to a fallback driver, estimated from a study's open-loop scores.
+
+For a monitor at an epsilon, each open-loop run's filtered scores (causal mean over the monitor's filter k) give
+alarms (`selforacle.alarms.alarms`) and alarm episodes (`selforacle.alarms.episode_spans`, the one episode rule,
+with the labelling's healing period). Under healing 'handover' the fallback drives an episode [s, e] from frame
+s + T to e, T the takeover delay in frames. Then, over the study's runs:
+
+- a misbehaviour (a maximal run of misbehaviour frames starting at t, in an unexpected-condition run) counts as
+  *prevented* when an episode began at least T frames before it and lasted until it: s <= t - T and e >= t;
+- the *handover share* is the share of the unexpected-condition frames the fallback drives;
+- *false handovers* are the episodes of the nominal runs, per 10 minutes of nominal driving;
+- the *lead time* of a prevented misbehaviour is (t - s) / fps; the curve gives the median.
+
+The estimate assumes the run goes on as in the open loop; the driven closed loop (`selforacle.study.closed_loop`
+with 'handover') measures the same four numbers for the points that validate it. Two references have fixed
+alarm schedules (`reference_alarms`): the foresight oracle (the anomalous window before every misbehaviour, the
+bound) and the condition oracle (every frame whose injected condition is not nominal).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from selforacle.alarms import alarms, episode_spans
+from selforacle.errors import DataError
+from selforacle.evaluation.labelling import episodes
+from selforacle.filters import causal_mean
+
+#: Epsilons of the curve.
+CURVE_EPSILONS = (0.2, 0.1, 0.05, 0.01, 0.001)
+#: The reference oracles: alarms on the anomalous windows / whenever the condition is not nominal.
+REFERENCES = ("foresight", "condition")
+#: Columns of the curve table.
+CURVE_COLUMNS = ("monitor", "kind", "epsilon", "misbehaviours", "prevented_count", "prevented", "handover_share",
+                 "false_per_10min", "median_lead_s", "nominal_minutes")
+
+
+def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int, *, through: bool = False) -> np.ndarray:
+    """Per-frame alarm flags of a perfect monitor: True on [t - reaction - window, t - reaction - 1] (clipped at 0)
+    for the start t of each episode of consecutive misbehaviour frames; `through`: on [t - reaction - window, t - 1],
+    so that healing lasts until the misbehaviour would have started and `healing_frames` frames beyond."""
+    m = np.asarray(misbehaviour, dtype=bool)
+    alarm = np.zeros(len(m), dtype=bool)
+    for t in episodes(m)[0]:
+        alarm[max(0, t - reaction - window):t if through else max(0, t - reaction)] = True
+    return alarm
+
+
+def reference_alarms(reference: str, misbehaviour: np.ndarray, intensity: np.ndarray, *, window: int,
+                     reaction: int) -> np.ndarray:
+    """Per-frame alarm flags of a reference oracle, from one open-loop run's misbehaviour and intensity columns:
+    'foresight' `foresight_alarms`, 'condition' intensity > 0 (missing intensity: nominal)."""
+    if reference == "foresight":
+        return foresight_alarms(np.asarray(misbehaviour, dtype=bool), window, reaction)
+    if reference == "condition":
+        values = pd.to_numeric(pd.Series(np.asarray(intensity)), errors="coerce").fillna(0.0).to_numpy()
+        return values > 0
+    raise DataError(f"unknown reference oracle {reference!r} (known: {', '.join(REFERENCES)})")
+
+
+@dataclass(frozen=True)
+class RunHandover:
+    """What handing over on one run's alarms does, estimated: misbehaviours, those prevented, their lead times
+    [frames], frames the fallback drives, episodes."""
+
+    misbehaviours: int
+    prevented: int
+    leads: tuple[int, ...]
+    fallback_frames: int
+    episodes: int
+
+
+def run_handover(alarm: np.ndarray, misbehaviour: np.ndarray, *, healing_frames: int, takeover: int) -> RunHandover:
+    """`RunHandover` of one run from its per-frame alarm flags and misbehaviour flags (the rule in the module doc)."""
+    first, last = episode_spans(alarm, healing_frames)
+    starts = episodes(np.asarray(misbehaviour, dtype=bool))[0]
+    leads = []
+    for t in starts:
+        inside = np.flatnonzero((first <= t) & (last >= t))  # episodes are disjoint: at most one
+        if len(inside) and t - first[inside[0]] >= takeover:
+            leads.append(int(t - first[inside[0]]))
+    fallback = int(np.clip(last - (first + takeover) + 1, 0, None).sum())
+    return RunHandover(len(starts), len(leads), tuple(leads), fallback, len(first))
+
+
+@dataclass(frozen=True)
+class RunTruth:
+    """One open-loop run of a study: its condition, frame rate, misbehaviour and intensity per frame."""
+
+    condition: str
+    fps: float
+    misbehaviour: np.ndarray
+    intensity: np.ndarray
+
+
+def study_truth(store: object) -> dict[int, RunTruth]:
+    """Every stored run's `RunTruth`, by setting id (a `selforacle.evaluation.store.ResultsStore`)."""
+    settings = store.settings()  # type: ignore[attr-defined]
+    truth = {}
+    for sid, condition, info in zip(settings["id"], settings["condition"], settings["info"], strict=True):
+        frames = store.frames(int(sid))  # type: ignore[attr-defined]
+        truth[int(sid)] = RunTruth(str(condition), float(info.get("fps", 12.0)),
+                                   frames["misbehaviour"].to_numpy().astype(bool),
+                                   pd.to_numeric(frames["intensity"], errors="coerce").fillna(0.0).to_numpy())
+    return truth
+
+
+def curve_point(per_run: Sequence[tuple[RunTruth, RunHandover, int]]) -> dict[str, float]:
+    """The four numbers over some runs' (truth, estimate, frames): prevented share, handover share, false handovers
+    per 10 min of nominal driving, median lead time [s]."""
+    unexpected = [(t, h, n) for t, h, n in per_run if t.condition != "nominal"]
+    nominal = [(t, h, n) for t, h, n in per_run if t.condition == "nominal"]
+    mis = sum(h.misbehaviours for _, h, _ in unexpected)
+    prevented = sum(h.prevented for _, h, _ in unexpected)
+    frames = sum(n for _, _, n in unexpected)
+    minutes = sum(n / t.fps / 60.0 for t, _, n in nominal)
+    leads = [lead / t.fps for t, h, _ in unexpected for lead in h.leads]
+    return {"misbehaviours": mis, "prevented_count": prevented, "prevented": prevented / mis if mis else math.nan,
+            "handover_share": sum(h.fallback_frames for _, h, _ in unexpected) / frames if frames else math.nan,
+            "false_per_10min": 10.0 * sum(h.episodes for _, h, _ in nominal) / minutes if minutes else math.nan,
+            "median_lead_s": float(np.median(leads)) if leads else math.nan, "nominal_minutes": minutes}
+
+
+def estimate_curve(scores: Mapping[str, pd.DataFrame], monitors: Mapping[str, tuple[str, int, Mapping[float, float]]],
+                   truth: Mapping[int, RunTruth], *, healing_frames: int, window: int, reaction: int,
+                   takeover_s: float, references: Sequence[str] = REFERENCES) -> pd.DataFrame:
+    """The estimated curve: one row per monitor and epsilon (`CURVE_COLUMNS`), then one per reference.
+
+    `scores` maps a kind to its stored scores table (run, frame, loss, setting_id; `ResultsStore.scores`),
+    `monitors` a kind to (name, filter k, {epsilon: theta}), `truth` a setting id to its `RunTruth`.
+    """
+    from selforacle.healing import takeover_frames
+
+    rows = []
+    for kind, (name, filter_k, thetas) in monitors.items():
+        df = scores[kind]
+        runs = [(int(sid), causal_mean(part["loss"].to_numpy(), int(filter_k)))
+                for sid, part in df.sort_values(["setting_id", "frame"]).groupby("setting_id", sort=False)
+                if int(sid) in truth]
+        for eps, theta in thetas.items():
+            per_run = []
+            for sid, s in runs:
+                t = truth[sid]
+                per_run.append((t, run_handover(alarms(s, theta), t.misbehaviour[:len(s)],
+                                                healing_frames=healing_frames,
+                                                takeover=takeover_frames(takeover_s, t.fps)), len(s)))
+            rows.append({"monitor": name, "kind": kind, "epsilon": float(eps), **curve_point(per_run)})
+    for ref in references:
+        per_run = [(t, run_handover(reference_alarms(ref, t.misbehaviour, t.intensity, window=window,
+                                                     reaction=reaction), t.misbehaviour,
+                                    healing_frames=healing_frames, takeover=takeover_frames(takeover_s, t.fps)),
+                    len(t.misbehaviour)) for t in truth.values()]
+        rows.append({"monitor": f"{ref.upper()} ORACLE", "kind": ref, "epsilon": math.nan, **curve_point(per_run)})
+    return pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
+
+
+def beats_condition(curve: pd.DataFrame) -> list[dict[str, float | str]]:
+    """Monitors with a point that prevents at least the condition oracle's share with less time handed over: per
+    monitor its best such point (least handover share) and the percentage points of handover share it saves."""
+    cond = curve[curve["kind"] == "condition"]
+    if cond.empty or not math.isfinite(float(cond["prevented"].iloc[0])):
+        return []
+    prevented, share = float(cond["prevented"].iloc[0]), float(cond["handover_share"].iloc[0])
+    found = []
+    for monitor, part in curve[~curve["kind"].isin(REFERENCES)].groupby("monitor", sort=False):
+        better = part[(part["prevented"] >= prevented) & (part["handover_share"] < share)]
+        if len(better):
+            best = better.sort_values("handover_share").iloc[0]
+            found.append({"monitor": str(monitor), "epsilon": float(best["epsilon"]),
+                          "prevented": float(best["prevented"]), "handover_share": float(best["handover_share"]),
+                          "saved_pp": 100.0 * (share - float(best["handover_share"]))})
+    return sorted(found, key=lambda r: -float(r["saved_pp"]))
