@@ -105,3 +105,23 @@ def test_nothing_below_the_study_imports_it():
 
 def test_cycles_finds_a_circle():
     assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def imported_modules(module: str) -> set[str]:
+    """Every module `module` imports anywhere, type-only imports under `if TYPE_CHECKING:` included."""
+    path = ROOT.parent / (module.replace(".", "/") + ".py")
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            found |= {node.module, *(f"{node.module}.{a.name}" for a in node.names)}
+        elif isinstance(node, ast.Import):
+            found |= {a.name for a in node.names}
+    return found
+
+
+def test_the_orchestrator_calls_the_closed_loop_step_and_the_step_does_not_reach_back():
+    step, orchestrator = "selforacle.study.closed_loop", "selforacle.study.orchestrator"
+    assert step in imported_modules(orchestrator)
+    assert not {m for m in imported_modules(step) if m.startswith(orchestrator)}
+    for module in ("selforacle.study.online", "selforacle.study.healing_bound"):  # what the step uses
+        assert not {m for m in imported_modules(module) if m.startswith(orchestrator)}

@@ -1,0 +1,204 @@
+"""Healing 'handover': the fallback driver, the reference oracles and the estimated safety-cost rule."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from selforacle.alarms import episode_spans
+from selforacle.bridge.protocol import FRAME_SHAPE, encode_telemetry
+from selforacle.bridge.server import Bridge
+from selforacle.control import Controller
+from selforacle.data.recordings import read_log
+from selforacle.evaluation.labelling import episodes
+from selforacle.evaluation.safety_cost import (
+    RunTruth,
+    beats_condition,
+    estimate_curve,
+    foresight_alarms,
+    run_handover,
+)
+from selforacle.healing import TAKEOVER_S, Takeover, takeover_frames
+from selforacle.sim.agent_specs import make_agent
+from selforacle.sim.runner import run_simulation
+from selforacle.sim.tracks import get_track
+from selforacle.study.healing_bound import ForesightOracle
+from selforacle.study.online import reference_oracle
+
+FRAME = np.full(FRAME_SHAPE, 90, dtype=np.uint8)
+
+
+class Steady:
+    def __init__(self, steering: float, throttle: float = 0.8) -> None:
+        self.steering, self.throttle = steering, throttle
+
+    def __call__(self, frame, telemetry):
+        return self.steering, self.throttle
+
+
+def drive_script(schedule, healing_frames, takeover, resets=()):
+    """Controls of a Controller (model steers 0.1, fallback -0.7) over a fixed alarm schedule."""
+    controller = Controller(Steady(0.1), ForesightOracle(np.asarray(schedule, dtype=bool), healing_frames),
+                            healing="handover", fallback=Steady(-0.7), takeover_frames=takeover)
+    out = []
+    for i in range(len(schedule)):
+        if i in resets:
+            controller.reset()
+        out.append(controller.step(FRAME, {"speed": 18.0}))
+    return out
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.booleans(), max_size=80), st.integers(0, 6), st.integers(0, 8))
+def test_the_fallback_drives_exactly_from_the_end_of_the_takeover_delay_to_the_end_of_the_episode(flags, h, t):
+    controls = drive_script(flags, h, t)
+    expected = np.zeros(len(flags), dtype=bool)
+    for first, last in zip(*episode_spans(np.asarray(flags, dtype=bool), h), strict=True):
+        expected[first + t:last + 1] = True
+    assert [c.fallback for c in controls] == list(expected)
+    for c, fb in zip(controls, expected, strict=True):
+        assert c.steering == (-0.7 if fb else 0.1)
+        if c.healing and not fb:  # taking over: the driving model steers under 'slow' (18 mph > 10: brake)
+            assert c.throttle == 0.0 and c.brake > 0
+        assert c.confidence == (-1 if c.healing else 1)
+
+
+def test_a_restart_ends_the_handover():
+    controls = drive_script([True] * 10, 5, 3, resets={5})
+    assert [c.fallback for c in controls] == [False] * 3 + [True] * 2 + [False] * 3 + [True] * 2
+    stream = Takeover(2)
+    assert [stream.push(True) for _ in range(3)] == [False, False, True]
+    stream.reset()
+    assert stream.push(True) is False
+
+
+def test_takeover_frames_and_the_default_time():
+    assert TAKEOVER_S == 1.5 and takeover_frames(TAKEOVER_S, 12.0) == 18 and takeover_frames(0, 12.0) == 0
+    with pytest.raises(ValueError):
+        takeover_frames(-1.0, 12.0)
+    with pytest.raises(ValueError, match="only with healing 'handover'"):
+        Controller(Steady(0.0), ForesightOracle(np.zeros(3, bool), 2), healing="slow", fallback=Steady(0.0))
+
+
+class ThenSwerve:
+    """A scripted driver: the simulator's expert for `good` frames, then a hard right turn off the road."""
+
+    def __init__(self, good: int) -> None:
+        self.expert = make_agent("expert", get_track("lake"))
+        self.good, self.frame = good, 0
+
+    def __call__(self, frame, telemetry):
+        self.frame += 1
+        return self.expert(frame, telemetry) if self.frame <= self.good else (0.6, 0.8)
+
+
+def test_the_foresight_oracle_with_handover_prevents_a_scripted_misbehaviour_that_none_does_not(tmp_path):
+    kwargs = {"max_seconds": 20.0, "progress": False, "seed": 1}
+    run_simulation("lake", "nominal", 1, ThenSwerve(150), tmp_path / "open", **kwargs)
+    m = read_log(tmp_path / "open")["misbehaviour"].to_numpy() > 0
+    first = int(episodes(m)[0][0])
+    assert first > 150  # the swerve leaves the road some frames after it starts
+    schedule = foresight_alarms(m, 30, 50)
+
+    def misbehaviour_until(name: str, healing: str, **extra) -> int:
+        run_simulation("lake", "nominal", 1, ThenSwerve(150), tmp_path / name, healing=healing,
+                       oracle=ForesightOracle(schedule, 60), **kwargs, **extra)
+        log = read_log(tmp_path / name)
+        return int((log["misbehaviour"].to_numpy()[:first + 10] > 0).sum())
+
+    assert misbehaviour_until("none", "none") > 0
+    assert misbehaviour_until("handover", "handover", fallback="expert") == 0
+
+
+def test_the_condition_oracle_hands_over_on_the_first_non_nominal_frame(tmp_path):
+    kwargs = {"max_seconds": 3.0, "progress": False}
+    run_simulation("lake", "fog", 1, "expert", tmp_path / "open", **kwargs)
+    open_log = read_log(tmp_path / "open")
+    oracle = reference_oracle("condition", open_log, window=30, reaction=50, healing_frames=60)
+    summary = run_simulation("lake", "fog", 1, "expert", tmp_path / "healed", healing="handover", oracle=oracle,
+                             fallback="constant:0.0", takeover_s=0.0, images=False, **kwargs)
+    log = read_log(tmp_path / "healed")
+    non_nominal = np.flatnonzero(log["intensity"].to_numpy() > 0)
+    assert len(non_nominal) and non_nominal[0] > 0  # the fog starts from nothing at t = 0
+    assert int(np.flatnonzero(log["fallback"].to_numpy() > 0)[0]) == int(non_nominal[0])
+    assert summary.extra["fallback_frames"] == int(log["fallback"].sum())
+    assert not (tmp_path / "healed" / "IMG").exists() or not any((tmp_path / "healed" / "IMG").iterdir())
+
+
+def test_the_estimate_counts_prevention_by_the_rule():
+    alarm = np.zeros(40, dtype=bool)
+    alarm[10] = True  # one episode [10, 15] with h = 5
+    for start, prevented in ((13, 1), (12, 0), (15, 1), (16, 0), (9, 0)):
+        m = np.zeros(40, dtype=bool)
+        m[start:start + 2] = True
+        got = run_handover(alarm, m, healing_frames=5, takeover=3)
+        assert got.prevented == prevented, start
+        assert got.leads == ((start - 10,) if prevented else ())
+        assert got.fallback_frames == 3 and got.episodes == 1  # frames 13, 14, 15
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.booleans()), max_size=80), st.integers(0, 6), st.integers(0, 8))
+def test_the_estimate_prevents_exactly_the_misbehaviours_whose_first_frame_the_fallback_drives(rows, h, t):
+    alarm = np.array([a for a, _ in rows], dtype=bool)
+    m = np.array([b for _, b in rows], dtype=bool)
+    fallback = np.array([c.fallback for c in drive_script(alarm, h, t)], dtype=bool)
+    got = run_handover(alarm, m, healing_frames=h, takeover=t)
+    starts = episodes(m)[0]
+    assert got.prevented == int(fallback[starts].sum()) and got.misbehaviours == len(starts)
+    assert got.fallback_frames == int(fallback.sum())
+
+
+def test_estimate_curve_rows_and_the_condition_oracle_comparison():
+    import pandas as pd
+
+    n = 120
+    m = np.zeros(n, dtype=bool)
+    m[100:104] = True
+    intensity = np.linspace(0, 1, n)
+    truth = {1: RunTruth("fog", 12.0, m, intensity), 2: RunTruth("nominal", 12.0, np.zeros(n, bool), np.zeros(n))}
+    loss = np.zeros(n)
+    loss[80] = 5.0  # alarms at frame 80 only: episode [80, 140) covers 100 with 20 frames' lead
+    scores = {"k": pd.DataFrame({"setting_id": [1] * n + [2] * n, "frame": list(range(n)) * 2,
+                                 "loss": np.concatenate([loss, np.zeros(n)])})}
+    curve = estimate_curve(scores, {"k": ("K", 1, {0.05: 1.0})}, truth, healing_frames=60, window=30,
+                           reaction=50, takeover_s=1.5)
+    k = curve[curve["kind"] == "k"].iloc[0]
+    assert k["prevented"] == 1.0 and k["median_lead_s"] == pytest.approx(20 / 12)
+    assert k["handover_share"] == pytest.approx((120 - 98) / 120)  # frames 98..119 of the fog run
+    assert k["false_per_10min"] == 0.0
+    cond = curve[curve["kind"] == "condition"].iloc[0]
+    assert cond["prevented"] == 1.0 and cond["handover_share"] == pytest.approx((119 - 18) / 120)
+    foresight = curve[curve["kind"] == "foresight"].iloc[0]
+    assert foresight["prevented"] == 1.0
+    winners = beats_condition(curve)
+    assert [w["monitor"] for w in winners] == ["K"] and winners[0]["saved_pp"] == pytest.approx(
+        100 * ((101 - 22) / 120))
+
+
+def test_the_bridge_sends_the_human_takes_over_and_drives_with_the_fallback():
+    schedule = np.array([False, True, True, True, False], dtype=bool)
+    bridge = Bridge(Steady(0.3, 0.9), ForesightOracle(schedule, 0), healing="handover", fallback=Steady(-0.4, 0.5),
+                    takeover_frames=1)
+    packet = encode_telemetry(FRAME, 0.0, 0.5, 8.0)
+    replies = [bridge.on_telemetry(packet)[1] for _ in schedule]
+    assert [r["confidence"] for r in replies] == ["1", "-1", "-1", "-1", "1"]
+    assert [float(r["steering_angle"]) for r in replies] == [0.3, 0.3, -0.4, -0.4, 0.3]
+    without = Bridge(Steady(0.3, 0.9), ForesightOracle(schedule, 0), healing="handover", takeover_frames=1)
+    replies = [without.on_telemetry(packet)[1] for _ in schedule]  # the person at the simulator takes over
+    assert [r["confidence"] for r in replies] == ["1", "-1", "-1", "-1", "1"]
+    assert [float(r["steering_angle"]) for r in replies] == [0.3] * 5
+
+
+def test_drive_and_sim_run_check_the_handover_options(tmp_path):
+    from click.testing import CliRunner
+
+    from selforacle.cli import main
+
+    result = CliRunner().invoke(main, ["drive", "--agent", "dave2", "--fallback", "epoch"])
+    assert result.exit_code == 2 and "--fallback needs --healing handover" in result.output
+    result = CliRunner().invoke(main, ["sim", "run", "--track", "lake", "--agent", "expert", "--out",
+                                       str(tmp_path / "r"), "--healing", "handover"])
+    assert result.exit_code == 2 and "--healing needs --monitor" in result.output
