@@ -202,3 +202,28 @@ def test_drive_and_sim_run_check_the_handover_options(tmp_path):
     result = CliRunner().invoke(main, ["sim", "run", "--track", "lake", "--agent", "expert", "--out",
                                        str(tmp_path / "r"), "--healing", "handover"])
     assert result.exit_code == 2 and "--healing needs --monitor" in result.output
+
+
+def test_a_white_box_kind_runs_online_for_its_driving_model_on_the_frames_scored_offline():
+    from selforacle.monitors import make
+    from selforacle.oracle import OnlineOracle
+    from selforacle.sim.synthetic import road_frames
+    from selforacle.study.kinds import ByDrivingModel
+    from selforacle.study.online import monitor_for_run
+
+    raw = road_frames(30, seed=3)
+    member = make("mcdropout", driving_model="chauffeur", passes=2, score_stride=4, scope="last",
+                  calibration_split=0.5)
+    prepared = np.stack([member.preprocess(f) for f in raw])
+    member.fit(np.concatenate([prepared, prepared]))
+    offline = np.flatnonzero(np.isfinite(member.score(prepared)))
+    kind = ByDrivingModel("mcdropout", {"chauffeur": member})
+    online = monitor_for_run(kind, "chauffeur")
+    assert member.online_stride == 4 and online.threshold(0.05) == kind.threshold(0.05)
+    stream = online.stream()
+    values = [stream.push(f) for f in raw]
+    assert [i for i, v in enumerate(values) if v is not None] == list(offline) == [12, 16, 20, 24, 28]
+    a, b = kind.scale_["chauffeur"]
+    assert all(v is None or np.isfinite(v) for v in values) and b > 0 and np.isfinite(a)
+    steps = [OnlineOracle(online, 0.05).step(f) for f in raw[:2]]
+    assert all(s.score is None for s in steps)  # nothing scored before the context and the stride
