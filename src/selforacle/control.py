@@ -89,6 +89,10 @@ class Control:
         return self.step.loss if self.step is not None and self.step.loss is not None else 0.0
 
 
+#: The "last command" at the start of a stream.
+NO_COMMAND: dict[str, float] = {"steering": 0.0, "throttle": 0.0, "brake": 0.0}
+
+
 def _clip(value: float) -> float:
     return min(1.0, max(-1.0, value))
 
@@ -113,19 +117,28 @@ class Controller:
         self.oracle = oracle
         self.healing = healing
         self.speed_limit = speed_limit
+        #: The command of the frame before (what a telemetry-reading oracle is given); zeros at a stream's start.
+        self._last_command = dict(NO_COMMAND)
 
     def step(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> Control:
         """Score `frame` (oracle), ask the agent, apply the healing policy; ValueError if the agent's command is
         not finite (steering and throttle are clipped to [-1, 1])."""
-        step = self.oracle.step(frame) if self.oracle is not None else None
+        step = None
+        if self.oracle is not None:
+            if getattr(self.oracle, "needs_telemetry", False):  # the forecaster: speed now and the last command
+                step = self.oracle.step(frame, {"speed": float(telemetry["speed"]), **self._last_command})
+            else:
+                step = self.oracle.step(frame)
         steering, throttle = (float(v) for v in self.agent(frame, telemetry))
         if not (math.isfinite(steering) and math.isfinite(throttle)):
             raise ValueError(f"agent returned steering={steering}, throttle={throttle}")
         throttle, brake = self.policy.control(_clip(throttle), float(telemetry["speed"]), step,
                                               speed_limit=self.speed_limit)
+        self._last_command = {"steering": _clip(steering), "throttle": throttle, "brake": brake}
         return Control(_clip(steering), throttle, brake, step, self.policy.active(step))
 
     def reset(self) -> None:
         """A new stream (the car restarted, a simulator connected): the agent's history and the oracle's window
         and alarm episode are forgotten."""
+        self._last_command = dict(NO_COMMAND)
         reset(self.agent, self.oracle)

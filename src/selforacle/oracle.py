@@ -8,7 +8,7 @@ reports the episode state that the healing policy (`selforacle.healing`) acts on
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -106,9 +106,15 @@ class OnlineOracle:
         self._stream = self.monitor.stream()
         self._episodes.reset()
 
-    def step(self, frame: np.ndarray) -> OracleStep:
-        """Score one RGB uint8 frame (H, W, 3) as it comes from the camera."""
-        loss = self._stream.push(frame)
+    @property
+    def needs_telemetry(self) -> bool:
+        """True when the monitor reads the car's telemetry too (the forecaster): pass it to `step`."""
+        return bool(getattr(self._stream, "needs_telemetry", False))
+
+    def step(self, frame: np.ndarray, telemetry: Mapping[str, float] | None = None) -> OracleStep:
+        """Score one RGB uint8 frame (H, W, 3) as it comes from the camera; `telemetry` (speed now, the last
+        command: steering, throttle, brake) for a monitor that reads it (`needs_telemetry`)."""
+        loss = self._stream.push(frame, telemetry) if self.needs_telemetry else self._stream.push(frame)
         score = self.filter.push(loss)
         defined = math.isfinite(score)
         if is_alarm(score, self.theta):

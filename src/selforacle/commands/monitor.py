@@ -75,17 +75,32 @@ def monitor() -> None:
 @click.option("--member-epochs", type=click.IntRange(min=1), default=None, help="ensemble: epochs per member (default 3).")
 @click.option("--smoothgrad-samples", type=click.IntRange(min=1), default=None,
               help="attention: noisy copies per SmoothGrad map (default 16).")
+@click.option("--inputs", default=None,
+              help="forecaster: other monitors' files whose values it also reads (comma-separated); the simulator's "
+                   "privileged columns (condition, intensity, cte, ...) are refused.")
+@click.option("--learner", type=click.Choice(["hgb", "fusion"]), default=None,
+              help="forecaster: gradient boosting over all features (hgb, default) or the late fusion of an image "
+                   "and a state model (fusion).")
 @exits_cleanly
 def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k,
           score_option, tails, side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride,
           pca_frames, threshold_method, filter_, trend_horizon, driving_model, passes, mc_scope, members, member_epochs,
-          smoothgrad_samples) -> None:
-    """Train a monitor on nominal recordings and fit its threshold."""
+          smoothgrad_samples, inputs, learner) -> None:
+    """Train a monitor on nominal recordings and fit its threshold (the forecaster: on labelled runs of any
+    condition, its threshold on the nominal ones)."""
     from selforacle.monitors import make, spec
     from selforacle.monitors.pipeline import load_training_frames
 
     dirs = existing_folders((*data, *more_data))
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
+    if kind == "forecaster":
+        from selforacle.commands.forecaster import train_forecaster
+
+        train_forecaster(dirs, out, driving_model=driving_model, seed=seed, threshold_method=threshold_method,
+                         inputs=inputs, learner=learner or "hgb")
+        return
+    if inputs is not None or learner is not None:
+        raise DataError("--inputs and --learner apply to --kind forecaster only")
     takes = set(spec(kind).load()._param_names())  # what the kind's class takes decides which options apply
     attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):

@@ -88,9 +88,12 @@ def score_recording(
     the monitor's), `alarm` 1 where the score raises an alarm at theta(epsilon) (`selforacle.alarms`).
     """
     rec = read_recording(directory)
-    frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)
-    loss = np.full(len(rec), np.nan)
-    loss[kept] = monitor.score(frames)
+    if hasattr(monitor, "score_recording"):  # the forecaster reads the telemetry beside the frames
+        loss, report = monitor.score_recording(directory), LoadReport(loaded=len(rec))
+    else:
+        frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)
+        loss = np.full(len(rec), np.nan)
+        loss[kept] = monitor.score(frames)
     k = int(filter_k or monitor.filter_k_)
     score = causal_mean(loss, k)
     theta = monitor.threshold(epsilon)

@@ -1,0 +1,192 @@
+"""The forecaster kind: tree arrays equal scikit-learn, privileged columns refused, online equals offline, the file
+loads without code, and on scripted runs where a visible cue precedes every failure it beats an autoencoder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from selforacle.cli import main
+from selforacle.data.recordings import RecordingWriter, load_frames, read_recording
+from selforacle.errors import DataError
+from selforacle.evaluation.labelling import label_run, score_windows
+from selforacle.evaluation.metrics import auc_arrays
+from selforacle.monitors import load_monitor, make
+from selforacle.monitors.forecaster import Forecaster, frame_targets, load_run
+from selforacle.monitors.forecaster_features import PRIVILEGED, History, check_inputs
+from selforacle.monitors.gbtrees import TreeArrays
+from selforacle.sim.synthetic import noise, road_frames
+
+LABELS = {"window": 10, "reaction": 6, "healing": 10}
+N = 240
+CUE = 22  # frames from the cue's appearance to the failure
+
+
+def scripted(seed: int, failures: list[int], distractors: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Frames, misbehaviour flags and steering of a scripted run: a red marker appears at the road side CUE
+    frames before each failure (8 frames of misbehaviour); noisy stretches (distractors) precede nothing."""
+    frames = road_frames(N, seed=seed).copy()
+    mis = np.zeros(N, dtype=int)
+    steer = np.random.default_rng(seed).normal(0, 0.02, N)
+    for f in failures:
+        frames[f - CUE:f, 95:125, 250:290] = (230, 20, 20)
+        mis[f:f + 8] = 1
+    for d in distractors:
+        frames[d:d + 25] = noise(frames[d:d + 25], sigma=70.0, seed=seed + d)
+    return frames, mis, steer
+
+
+def write_run(root, frames, mis, steer, condition: str) -> None:
+    with RecordingWriter(root, ("frame", "condition", "intensity", "misbehaviour", "cte")) as w:
+        for i, frame in enumerate(frames):
+            w.write(frame, steering=float(steer[i]), throttle=0.3, brake=0.0, speed=20.0 + i % 5, frame=i,
+                    condition=condition, intensity=0.0, misbehaviour=int(mis[i]), cte=0.0)
+    (root / "run.json").write_text(json.dumps({"model": "dave2", "condition": condition, "track": "lake"}))
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    base = tmp_path_factory.mktemp("fc")
+    plans = {
+        "train-a": (1, [60, 150, 220], [100]), "train-b": (2, [80, 190], [30, 130]),
+        "train-c": (3, [50, 120, 200], [160]), "test-a": (4, [70, 170, 225], [110, 20]),
+        "nominal-a": (5, [], [90]), "nominal-b": (6, [], []),
+    }
+    out = {}
+    for name, (seed, fails, dist) in plans.items():
+        frames, mis, steer = scripted(seed, fails, dist)
+        write_run(base / name, frames, mis, steer, "nominal" if name.startswith("nominal") else "rain")
+        out[name] = base / name
+    return out
+
+
+@pytest.fixture(scope="module")
+def forecaster(runs):
+    model = Forecaster(driving_model="dave2", max_iter=60, negative_stride=1, **LABELS)
+    data = {k: load_run(v) for k, v in runs.items()}
+    return model.fit_runs([data[k] for k in ("train-a", "train-b", "train-c")],
+                          [data["nominal-a"], data["nominal-b"]])
+
+
+def strict_auc(scores: np.ndarray, mis: np.ndarray, k: int) -> tuple[float, float]:
+    from selforacle.filters import causal_mean
+
+    labels = label_run(mis, **LABELS)
+    w = score_windows(causal_mean(scores, k), labels)
+    ok = np.isfinite(w)
+    return auc_arrays(labels.anomalous[ok], w[ok])
+
+
+def test_tree_arrays_equal_sklearn():
+    from sklearn.ensemble import HistGradientBoostingClassifier
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(600, 5))
+    X[rng.random(X.shape) < 0.1] = np.nan
+    y = ((np.nan_to_num(X[:, 0]) + 0.5 * np.nan_to_num(X[:, 2]) + rng.normal(0, 0.3, 600)) > 0).astype(int)
+    model = HistGradientBoostingClassifier(max_iter=30, max_leaf_nodes=9, random_state=0).fit(X, y)
+    trees = TreeArrays.from_sklearn(model)
+    Xt = rng.normal(size=(300, 5))
+    Xt[rng.random(Xt.shape) < 0.1] = np.nan
+    np.testing.assert_allclose(trees.predict_proba(Xt), model.predict_proba(Xt)[:, 1], rtol=1e-9, atol=1e-12)
+    again = TreeArrays.from_state(trees.to_state())
+    np.testing.assert_array_equal(again.predict_proba(Xt), trees.predict_proba(Xt))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(sorted(PRIVILEGED)), st.lists(st.sampled_from(["sae", "lstm-trend", "mcdropout"]),
+                                                     unique=True, max_size=2))
+def test_privileged_columns_are_refused(column, others):
+    with pytest.raises(DataError, match="privileged"):
+        check_inputs([*others, column])
+    with pytest.raises(DataError, match="privileged"):
+        Forecaster(inputs=(*others, column.upper()))._check_params()
+    assert check_inputs(others) == tuple(others)
+
+
+def test_cli_refuses_a_privileged_input(runs, tmp_path):
+    result = CliRunner().invoke(main, ["monitor", "train", "--kind", "forecaster", "--driving-model", "dave2",
+                                       "--data", str(runs["train-a"]), "--inputs", "cte",
+                                       "--out", str(tmp_path / "f.pt")])
+    assert result.exit_code == 2, result.output
+    assert "privileged" in result.output and not (tmp_path / "f.pt").exists()
+
+
+def test_targets_are_the_anomalous_windows():
+    mis = np.zeros(100, dtype=int)
+    mis[60:65] = 1
+    y = frame_targets(mis, 10, 6, 10)
+    assert np.flatnonzero(y == 1).tolist() == list(range(60 - 16, 60 - 6))
+    assert np.isnan(y[60:75]).all() and np.isnan(y[54:60]).all()  # misbehaviour, healing, reaction
+
+
+def test_history_online_equals_batch():
+    rng = np.random.default_rng(3)
+    base = rng.normal(size=(50, 4))
+    base[:7, 2] = np.nan
+    batch = History.run(base)
+    h = History(4)
+    online = np.stack([h.push(r) for r in base])
+    np.testing.assert_array_equal(online, batch)
+    assert np.isnan(batch[:7, 4 + 2]).all() and np.isfinite(batch[7:, 4 + 2]).all()  # the fast mean starts at 7
+
+
+def test_online_equals_offline_and_file_loads_without_code(forecaster, runs, tmp_path):
+    path = tmp_path / "f.pt"
+    forecaster.save(path)
+    loaded = load_monitor(path)  # weights_only: no pickle of sklearn objects
+    assert isinstance(loaded, Forecaster)
+    offline = loaded.score_recording(runs["test-a"])
+    np.testing.assert_array_equal(offline, forecaster.score_recording(runs["test-a"]))
+    rec = read_recording(runs["test-a"])
+    frames, _, _ = load_frames(rec)
+    log = rec.log
+    stream = loaded.stream()
+    online = []
+    for t in range(len(rec)):
+        prev = log.iloc[t - 1] if t else None
+        tel = {"speed": float(log["speed"].iloc[t]),
+               **{c: float(prev[c]) if prev is not None else 0.0 for c in ("steering", "throttle", "brake")}}
+        online.append(stream.push(frames[t], tel))
+    np.testing.assert_allclose(np.asarray(online, dtype=float), offline, rtol=0, atol=1e-12)
+
+
+def test_the_oracle_runs_the_forecaster(forecaster, runs):
+    from selforacle.oracle import OnlineOracle
+
+    rec = read_recording(runs["test-a"])
+    frames, _, _ = load_frames(rec)
+    oracle = OnlineOracle(forecaster, 0.05)
+    assert oracle.needs_telemetry
+    steps = [oracle.step(f, {"speed": 20.0, "steering": 0.0, "throttle": 0.3, "brake": 0.0}) for f in frames]
+    assert any(s.alarm for s in steps) and not all(s.alarm for s in steps)
+    with pytest.raises(DataError, match="telemetry"):
+        forecaster.stream().push(frames[0])
+
+
+def test_beats_an_autoencoder_on_scripted_runs(forecaster, runs):
+    """The cue is learnable but not unusual; the noisy stretches are unusual but harmless."""
+    test = load_run(runs["test-a"])
+    f_roc, f_prc = strict_auc(forecaster.score_run(test), test.misbehaviour, forecaster.filter_k_)
+    sae = make("sae", epochs=4, seed=0, calibration_split=0.2)
+    train, _, _ = load_frames(read_recording(runs["nominal-a"]), transform=sae.preprocess)
+    train2, _, _ = load_frames(read_recording(runs["nominal-b"]), transform=sae.preprocess)
+    sae.fit(np.concatenate([train, train2]), np.repeat([0, 1], [len(train), len(train2)]))
+    frames, _, _ = load_frames(read_recording(runs["test-a"]), transform=sae.preprocess)
+    s_roc, s_prc = strict_auc(sae.score(frames), test.misbehaviour, sae.filter_k_)
+    assert f_prc > s_prc + 0.2 and f_roc > s_roc, (f_roc, f_prc, s_roc, s_prc)
+
+
+def test_nominal_threshold_and_refusals(forecaster, runs):
+    nominal = np.concatenate([forecaster.score_run(load_run(runs[k])) for k in ("nominal-a", "nominal-b")])
+    theta = forecaster.threshold(0.05)
+    assert np.mean(nominal > theta) <= 0.05 + 1e-9
+    with pytest.raises(DataError, match="labelled runs"):
+        forecaster.fit(np.zeros((3, 8, 8, 3), dtype=np.uint8))
+    with pytest.raises(DataError, match="no anomalous window"):
+        Forecaster(**LABELS).fit_runs([load_run(runs["nominal-b"])], [load_run(runs["nominal-b"])])
