@@ -113,18 +113,17 @@ def frame_targets(misbehaviour: np.ndarray, window: int, reaction: int, healing:
     return y
 
 
-def fit_trees(X: np.ndarray, y: np.ndarray, *, seed: int, max_iter: int, rate: float, leaves: int,
-              weight_positive: float = 1.0) -> TreeArrays:
-    """A HistGradientBoostingClassifier fitted on (X, y), copied into tree arrays."""
+def fit_trees(X: np.ndarray, y: np.ndarray, *, seed: int, max_iter: int, rate: float, leaves: int) -> TreeArrays:
+    """A HistGradientBoostingClassifier fitted on (X, y), copied into tree arrays (no sample weights: with them
+    scikit-learn's fit is ten times slower; the negatives are thinned instead, see `negative_stride`)."""
     from sklearn.ensemble import HistGradientBoostingClassifier
 
     if len(np.unique(y)) < 2:
         raise DataError("the training runs hold no anomalous window (no misbehaviour to learn) or no normal one")
-    weights = np.where(y > 0, weight_positive, 1.0)
     model = HistGradientBoostingClassifier(max_iter=max_iter, learning_rate=rate, max_leaf_nodes=leaves,
-                                           min_samples_leaf=40, l2_regularization=1.0, early_stopping=False,
-                                           random_state=seed)
-    model.fit(X, y.astype(np.int64), sample_weight=weights)
+                                           min_samples_leaf=40, l2_regularization=1.0, max_bins=63,
+                                           early_stopping=False, random_state=seed)
+    model.fit(X, y.astype(np.int64))
     return TreeArrays.from_sklearn(model)
 
 
@@ -164,7 +163,7 @@ class Forecaster(Monitor):
     def __init__(self, *, driving_model: str = "dave2", learner: str = "hgb", inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
                  healing: int = 60, max_iter: int = 150, boost_rate: float = 0.05, max_leaf_nodes: int = 15,
-                 negative_stride: int = 2, **kwargs: Any) -> None:
+                 negative_stride: int = 3, **kwargs: Any) -> None:
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
         kwargs.setdefault("calibration_split", 0.0)
@@ -231,7 +230,7 @@ class Forecaster(Monitor):
         X, y = self._training_matrix(runs)
         names = self.feature_names_
         rng = {"seed": self.seed, "max_iter": int(self.max_iter), "rate": float(self.boost_rate),
-               "leaves": int(self.max_leaf_nodes), "weight_positive": float(max(1.0, (y == 0).sum() / max(1, (y == 1).sum()) / 4))}
+               "leaves": int(self.max_leaf_nodes)}
         chosen = source_columns(names, self.sources)
         if self.learner == "hgb":
             self.learner_ = Learner([(chosen, fit_trees(X[:, chosen], y, **rng))])

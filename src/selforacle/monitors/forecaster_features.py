@@ -5,7 +5,8 @@ Per frame t the car knows its camera frame, its speed at t and the commands it g
 brake: the recording's row t holds the command given *after* frame t, so the commands enter lagged by one frame),
 and, optionally, other monitors' values at t. These form the frame's *base* row; `History` turns the base rows of
 a run into features: each base value, its fast and slow exponential means, their difference (its recent rise) and
-its slow standard deviation. The update is one recursion run frame by frame in batch and online alike, so online
+its slow standard deviation, and its deviation from the run's own start (the fast mean minus the mean of the
+run's first `BASELINE` values: what changed since this drive began, whatever the track looks like). The update is one recursion run frame by frame in batch and online alike, so online
 scores equal offline ones exactly.
 
 The simulator's privileged columns (the injected condition, its intensity and daylight, the cross-track error,
@@ -36,7 +37,9 @@ IMAGE_NAMES: tuple[str, ...] = (
 )
 #: Rates of the fast and slow exponential means (about 6 and 48 frames: half a second and four at 12 fps).
 FAST, SLOW = 1.0 / 6.0, 1.0 / 48.0
-STATS: tuple[str, ...] = ("now", "fast", "slow", "rise", "std")
+#: Frames over which a run's own baseline is averaged (its first 10 s at 12 fps); "dev" is the fast mean minus it.
+BASELINE = 120
+STATS: tuple[str, ...] = ("now", "fast", "slow", "rise", "std", "dev")
 SOURCES: tuple[str, ...] = ("image", "telemetry", "scores")
 
 
@@ -117,7 +120,8 @@ class TelemetryState:
 
 
 class History:
-    """Per base value: now, fast and slow exponential means, rise (fast - slow) and slow standard deviation.
+    """Per base value: now, fast and slow exponential means, rise (fast - slow), slow standard deviation and the
+    deviation of the fast mean from the run's baseline (the mean of its first `BASELINE` finite values).
 
     A NaN base value (an input monitor not yet scoring) leaves the means as they were; they start at the first
     finite value. `push` (online) and `run` (a whole run) apply the same recursion.
@@ -127,6 +131,8 @@ class History:
         self.fast = np.full(width, np.nan)
         self.slow = np.full(width, np.nan)
         self.slow_sq = np.full(width, np.nan)
+        self.base = np.full(width, np.nan)
+        self.count = np.zeros(width)
 
     def push(self, row: np.ndarray) -> np.ndarray:
         x = np.asarray(row, dtype=np.float64)
@@ -138,8 +144,13 @@ class History:
         self.slow = np.where(fresh, xs, np.where(upd, self.slow + SLOW * (xs - self.slow), self.slow))
         self.slow_sq = np.where(fresh, xs * xs, np.where(upd, self.slow_sq + SLOW * (xs * xs - self.slow_sq),
                                                            self.slow_sq))
+        grow = ok & (self.count < BASELINE)
+        self.count = np.where(grow, self.count + 1, self.count)
+        self.base = np.where(fresh, xs, np.where(grow & ~fresh, self.base + (xs - self.base) / np.maximum(self.count, 1),
+                                                 self.base))
         std = np.sqrt(np.maximum(self.slow_sq - self.slow * self.slow, 0.0))
-        return np.concatenate([np.where(ok, x, np.nan), self.fast, self.slow, self.fast - self.slow, std])
+        return np.concatenate([np.where(ok, x, np.nan), self.fast, self.slow, self.fast - self.slow, std,
+                               self.fast - self.base])
 
     @classmethod
     def run(cls, base: np.ndarray) -> np.ndarray:

@@ -70,8 +70,9 @@ def trend_base(kind: str) -> str | None:
 
 def closes_the_loop(kind: str) -> bool:
     """True for a kind the closed loop can run online from one file: not a white-box kind (a file per driving
-    model), not its trend and not `combo` (a trend of a one-file kind is saved as its own file)."""
-    return (trend_base(kind) or kind) not in WHITEBOX_KINDS and kind != COMBO
+    model), not its trend, not `combo` and not the study's forecaster (a file per driving model and held-out track;
+    a trend of a one-file kind is saved as its own file)."""
+    return (trend_base(kind) or kind) not in WHITEBOX_KINDS and kind not in (COMBO, "forecaster")
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:

@@ -277,8 +277,8 @@ class Study:
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
-            if kind in WHITEBOX_KINDS or kind in DERIVED_KINDS:
-                continue  # trained per driving model / derived: train_extra_monitors
+            if kind in WHITEBOX_KINDS or kind in DERIVED_KINDS or kind == "forecaster":
+                continue  # trained per driving model / derived: train_extra_monitors; the forecaster: score
             params: dict[str, Any] = {"seed": self.cfg.seed}
             if kind == "deeproad":
                 from selforacle.monitors.deeproad import study_params
@@ -412,7 +412,7 @@ class Study:
 
         run_models = {r.name: r.model for r in self.grid_runs()}
         derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
-        framed = {k: m for k, m in monitors.items() if k not in DERIVED_KINDS}
+        framed = {k: m for k, m in monitors.items() if k not in DERIVED_KINDS and k != "forecaster"}
         jobs = []
         for run, sid in ids.items():
             pending = []
@@ -430,6 +430,10 @@ class Study:
             if pending:
                 jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
         self._pool(jobs, _score_run, "scoring")
+        if "forecaster" in self.cfg.monitors_or_default():  # learnt from the grid runs, cross-fitted by track
+            from selforacle.study.forecasting import study_forecaster
+
+            monitors["forecaster"] = self._timed("forecaster", study_forecaster, self, ids)
         self.score_derived(derived, framed, ids, run_models)
 
     def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],

@@ -1,0 +1,286 @@
+"""The forecaster measured on a finished study folder, read only: cross-fitted per driving model, strict protocol.
+
+    PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study DIR [--cache DIR] [--inputs a,b]
+
+Leave one track out (each model's runs of two tracks train the forecaster, their nominal runs give its threshold,
+the third track's runs are scored) and leave one condition out. Reports total, per model and per condition strict
+AUC-PRC / AUC-ROC with 95% bootstrap intervals (runs resampled), the nominal per-frame alarm rate at epsilon 0.05
+on the held-out tracks' nominal runs, both learners (boosting, late fusion), the ablation (image, telemetry,
+monitor values, all) and the privileged ceiling (the same learner also given intensity and cte: an upper
+reference, not a result), beside COMBO's stored values on the same windows. Writes
+benchmarks/results-forecaster.md and the folds' provenance (benchmarks/results-forecaster-provenance.json).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sqlite3
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from benchmarks.common import results_path, write_results  # noqa: E402
+from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
+from selforacle.evaluation.labelling import label_run, score_windows  # noqa: E402
+from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
+from selforacle.fileio import atomic_write_text  # noqa: E402
+from selforacle.filters import causal_mean  # noqa: E402
+from selforacle.monitors.forecaster import NOMINAL, Forecaster  # noqa: E402
+from selforacle.monitors.forecaster_features import base_names, feature_names  # noqa: E402
+from selforacle.study.forecasting import StudyData, cross_fit, folds, provenance, study_runs  # noqa: E402
+
+LABELLING = {"window": 30, "reaction": 50, "healing": 60}
+CEILING = "PRIVILEGED CEILING (given intensity and cte; upper reference, not a result)"
+
+
+class ReadOnlyStore:
+    """The two queries the forecaster needs of a study's results.sqlite, on a read-only connection."""
+
+    def __init__(self, path: Path) -> None:
+        self.db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+
+    def settings(self) -> pd.DataFrame:
+        df = pd.read_sql_query("SELECT id, model, track, condition, run, info FROM settings ORDER BY id", self.db)
+        df["info"] = [json.loads(s) for s in df["info"]]
+        return df
+
+    def scores(self, monitor: str, setting_ids: list[int]) -> pd.DataFrame:
+        marks = ",".join("?" * len(setting_ids))
+        return pd.read_sql_query(f"SELECT frame, loss FROM distances WHERE monitor = ? AND setting_id IN ({marks})",
+                                 self.db, params=[monitor, *setting_ids])
+
+    def monitors(self) -> set[str]:
+        return {r[0] for r in self.db.execute("SELECT DISTINCT monitor FROM distances")}
+
+
+class Ceiling(Forecaster):
+    """The same learner with the privileged intensity and cte appended as inputs (benchmark only: a reference)."""
+
+    def _check_params(self) -> None:
+        inputs = self.inputs
+        self.inputs = tuple(n for n in inputs if n not in ("intensity", "cte"))
+        try:
+            super()._check_params()
+        finally:
+            self.inputs = inputs
+
+    @property
+    def feature_names_(self) -> list[str]:
+        return feature_names(base_names(self.inputs))
+
+
+def with_privileged(data: StudyData) -> StudyData:
+    """A view of `data` whose base rows end with the run's intensity and cte columns."""
+    class View(StudyData):
+        def __getitem__(self, name: str):
+            d = data[name]
+            from selforacle.monitors.forecaster import RunData
+
+            extra = [np.nan_to_num(d.extra.get(k, np.zeros(len(d))))[:, None] for k in ("intensity", "cte")]
+            return RunData(d.name, np.column_stack([d.base, *extra]), d.misbehaviour, d.condition, d.track, d.model,
+                           d.extra)
+
+    view = View(data.store, list(data.runs.values()), data.inputs, None)
+    return view
+
+
+def windows_of(scores: dict[str, np.ndarray], data: StudyData, k_of: dict[str, int]) -> pd.DataFrame:
+    """Strict windows of every scored run: run, model, condition, label, score (max of the causal mean)."""
+    parts = []
+    for name, s in scores.items():
+        run = data.runs[name]
+        labels = label_run(data[name].misbehaviour, **LABELLING)
+        w = score_windows(causal_mean(s, k_of[name]), labels)
+        ok = np.isfinite(w)
+        parts.append(pd.DataFrame({"run": name, "model": run.model, "condition": run.condition,
+                                   "anomalous": labels.anomalous[ok], "score": w[ok]}))
+    return pd.concat(parts, ignore_index=True)
+
+
+def aucs(w: pd.DataFrame, seed: int = 0) -> dict[str, Any]:
+    """AUC-PRC and AUC-ROC of windows with 95% intervals resampling runs; chance = the anomalous share."""
+    y, s = w["anomalous"].to_numpy(), w["score"].to_numpy()
+    roc, prc = auc_arrays(y, s)
+    ci = bootstrap_ci(w["run"].to_numpy(), lambda i: auc_arrays(y[i], s[i]), seed=seed) if roc is not None \
+        else [None, None]
+    return {"prc": prc, "roc": roc, "prc_ci": ci[1], "roc_ci": ci[0], "windows": len(w), "anomalous": int(y.sum())}
+
+
+def fmt(v: float | None, ci: tuple[float, float] | None = None) -> str:
+    if v is None:
+        return "n/a"
+    return f"{v:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
+
+
+def nominal_alarm_rate(cf, data: StudyData) -> float | None:
+    """Per-frame alarm rate at epsilon 0.05 on the scored nominal runs (each with its fold's theta and k)."""
+    alarmed = defined = 0
+    for name, s in cf.scores.items():
+        if data.runs[name].condition != NOMINAL:
+            continue
+        fold = cf.fold_of[name]
+        f = causal_mean(s, fold.info["filter_k"])
+        ok = np.isfinite(f)
+        alarmed += int((f[ok] >= fold.info["theta@0.05"]).sum())
+        defined += int(ok.sum())
+    return alarmed / defined if defined else None
+
+
+def evaluate(label: str, cf, data: StudyData, *, unexpected_only: bool = True) -> dict[str, Any]:
+    k_of = {n: f.info["filter_k"] for n, f in cf.fold_of.items()}
+    scores = {n: s for n, s in cf.scores.items() if data.runs[n].condition != NOMINAL or not unexpected_only}
+    w = windows_of(scores, data, k_of)
+    return {"label": label, "windows": w, "total": aucs(w), "fit_seconds": cf.fit_seconds,
+            "alarm_rate": nominal_alarm_rate(cf, data)}
+
+
+def stored_windows(store: ReadOnlyStore, monitor: str, data: StudyData, names: list[str]) -> pd.DataFrame | None:
+    """A stored monitor's strict windows over the same runs (its stored values, filter 1)."""
+    if monitor not in store.monitors():
+        return None
+    scores = {}
+    for name in names:
+        df = store.scores(monitor, [data.runs[name].setting_id]).sort_values("frame")
+        scores[name] = df["loss"].to_numpy(dtype=np.float64)
+    return windows_of(scores, data, dict.fromkeys(names, 1))
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--study", type=Path, required=True)
+    p.add_argument("--cache", type=Path, default=None, help="where the runs' features are kept (outside the study)")
+    p.add_argument("--inputs", default="lstm-trend,mcdropout-trend,sae-anisotropy",
+                   help="monitors whose stored values the 'scores' rows read (those the study has)")
+    p.add_argument("--learner", default="hgb", choices=["hgb", "fusion"], help="the learner of the ablation rows")
+    p.add_argument("--name", default="forecaster")
+    args = p.parse_args(argv)
+    study = args.study.resolve()
+    if args.cache and study in args.cache.resolve().parents:
+        raise SystemExit("--cache must lie outside the study folder")
+    store = ReadOnlyStore(study / "results.sqlite")
+    runs = study_runs(store, study)
+    stored = store.monitors()
+    inputs = tuple(n for n in args.inputs.split(",") if n and n.upper() in stored)
+    plain = StudyData(store, runs, (), args.cache)
+    with_inputs = StudyData(store, runs, inputs, args.cache)
+    started = time.perf_counter()
+    for r in runs:  # read every run once (decode, statistics) and time it
+        plain[r.name]
+    read_s = time.perf_counter() - started
+    loto = folds(runs, "track")
+    loco = folds(runs, "condition")
+
+    def make(learner: str, sources: tuple[str, ...], ins: tuple[str, ...], cls=Forecaster):
+        return lambda model: cls(driving_model=model, learner=learner, sources=sources, inputs=ins, **LABELLING)
+
+    results = {}
+    timings = {}
+    variants = {
+        "hgb, image + telemetry": (plain, make("hgb", ("image", "telemetry"), ())),
+        "fusion, image + telemetry": (plain, make("fusion", ("image", "telemetry"), ())),
+    }
+    if inputs:
+        variants["hgb, image + telemetry + monitors"] = (with_inputs, make("hgb", ("image", "telemetry", "scores"),
+                                                                           inputs))
+        variants["fusion, image + telemetry + monitors"] = (with_inputs, make("fusion", ("image", "telemetry",
+                                                                                         "scores"), inputs))
+    for label, (data, factory) in variants.items():
+        t0 = time.perf_counter()
+        results[label] = evaluate(label, cross_fit(loto, data, factory), data)
+        timings[label] = time.perf_counter() - t0
+        print(label, fmt(results[label]["total"]["prc"], results[label]["total"]["prc_ci"]), flush=True)
+    ablation = {}
+    full_sources = ("image", "telemetry", "scores") if inputs else ("image", "telemetry")
+    ab_data = with_inputs if inputs else plain
+    for label, sources in (("image only", ("image",)), ("telemetry only", ("telemetry",)),
+                           ("monitor values only", ("scores",)), ("all", full_sources)):
+        if "scores" in sources and not inputs:
+            continue
+        ablation[label] = evaluate(label, cross_fit(loto, ab_data, make(args.learner, sources, inputs)), ab_data)
+        print("ablation", label, fmt(ablation[label]["total"]["prc"]), flush=True)
+    ceiling_data = with_privileged(ab_data)
+    ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, full_sources,
+                                                                   (*inputs, "intensity", "cte"), Ceiling)),
+                       ceiling_data)
+    default_label = max(results, key=lambda k: results[k]["total"]["prc"] or 0)
+    d_data, d_factory = variants[default_label]
+    t0 = time.perf_counter()
+    loco_cf = cross_fit(loco, d_data, d_factory)
+    loco_s = time.perf_counter() - t0
+    loco_res = evaluate("leave one condition out", loco_cf, d_data)
+    test_names = [n for n in results[default_label]["windows"]["run"].unique()]
+    combo = stored_windows(store, "COMBO", plain, test_names)
+    body = report(results, default_label, ablation, ceiling, loco_res, combo, inputs, read_s, timings, loco_s,
+                  runs, study, args)
+    command = ("PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study " + str(args.study)
+               + (f" --inputs {args.inputs}" if args.inputs else ""))
+    print(body)
+    print(f"wrote {write_results(args.name, 'Forecaster: cross-fitted, strict protocol', command, body)}")
+    prov = results_path(f"{args.name}-provenance").with_suffix(".json")
+    atomic_write_text(prov, json.dumps({"study": str(study), "leave_one_track_out": provenance(loto),
+                                        "leave_one_condition_out": provenance(loco)}, indent=1))
+    print(f"wrote {prov}")
+    return 0
+
+
+def row(label: str, res: dict[str, Any], extra: str = "") -> str:
+    t = res["total"] if "total" in res else res
+    return (f"| {label} | {fmt(t['prc'], t.get('prc_ci'))} | {fmt(t['roc'], t.get('roc_ci'))} | "
+            f"{t['anomalous']}/{t['windows']} |{extra}")
+
+
+def report(results, default_label, ablation, ceiling, loco_res, combo, inputs, read_s, timings, loco_s, runs,
+           study, args) -> str:
+    head = "| forecaster | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows | nominal frame alarm rate @0.05 |"
+    sep = "|---|---|---|---|---|"
+    n_frames = sum(1 for _ in runs)
+    lines = [f"Study folder `{study}` ({n_frames} runs; models {', '.join(sorted({r.model for r in runs}))}; "
+             f"tracks {', '.join(sorted({r.track for r in runs}))}). Strict protocol over the unexpected-condition "
+             f"runs' windows (window {LABELLING['window']}, reaction {LABELLING['reaction']}, healing "
+             f"{LABELLING['healing']} frames); 95% percentile bootstrap intervals resampling runs. Input monitors "
+             f"(stored values): {', '.join(inputs) or 'none'}.", "",
+             "## Leave one track out (per driving model), both learners", "", head, sep]
+    for label, res in results.items():
+        rate = res["alarm_rate"]
+        lines.append(row(label + (" (default)" if label == default_label else ""), res,
+                         f" {rate:.4f} |" if rate is not None else " n/a |"))
+    lines.append(row(CEILING, ceiling, f" {ceiling['alarm_rate']:.4f} |" if ceiling["alarm_rate"] is not None
+                     else " n/a |"))
+    if combo is not None:
+        lines.append(row("COMBO (stored values, same windows)", {"total": aucs(combo)}, " |"))
+    w = results[default_label]["windows"]
+    lines += ["", f"## Per driving model and per condition: {default_label}, leave one track out", "",
+              "| scope | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows |", "|---|---|---|---|"]
+    for model, part in w.groupby("model"):
+        lines.append(row(f"model {model}", {"total": aucs(part)}))
+    for cond, part in w.groupby("condition"):
+        lines.append(row(f"condition {cond}", {"total": aucs(part)}))
+    cw = ceiling["windows"]
+    for model, part in cw.groupby("model"):
+        lines.append(row(f"model {model}: {CEILING}", {"total": aucs(part)}))
+    lines += ["", f"## Leave one condition out (per driving model): {default_label}", "",
+              "| scope | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows |", "|---|---|---|---|",
+              row("total", loco_res)]
+    for cond, part in loco_res["windows"].groupby("condition"):
+        lines.append(row(f"condition {cond} (held out)", {"total": aucs(part)}))
+    lines += ["", f"## Ablation ({args.learner}, leave one track out)", "",
+              "| inputs | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows |", "|---|---|---|---|"]
+    for label, res in ablation.items():
+        lines.append(row(label, res))
+    lines.append(row(CEILING, ceiling))
+    lines += ["", "## Cost (this machine, 2 cores shared)", "",
+              f"- reading every run once (decode, frame statistics): {read_s:.0f} s"]
+    for label, s in timings.items():
+        lines.append(f"- leave one track out, {label}: {s:.0f} s (fits {results[label]['fit_seconds']:.0f} s)")
+    lines.append(f"- leave one condition out, {default_label}: {loco_s:.0f} s")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

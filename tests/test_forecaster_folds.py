@@ -1,0 +1,57 @@
+"""The forecaster's cross-fit folds: for every grid, no scored run was trained or calibrated on, nor shares a
+track (leave one track out) or a condition (leave one condition out) with a training run."""
+
+from __future__ import annotations
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from selforacle.errors import DataError
+from selforacle.study.forecasting import Fold, StudyRun, check_fold, folds, provenance
+
+CONDITIONS = ("nominal", "rain", "snow", "fog", "daynight", "speed", "delay")
+
+
+def grid(models, tracks, conditions) -> list[StudyRun]:
+    return [StudyRun(f"{m}-{t}-{c}", i, m, t, c, f"/x/{m}-{t}-{c}")
+            for i, (m, t, c) in enumerate((m, t, c) for m in models for t in tracks for c in conditions)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.sampled_from(["dave2", "epoch", "chauffeur"]), min_size=1, max_size=3, unique=True),
+       st.lists(st.sampled_from(["lake", "jungle", "mountain"]), min_size=2, max_size=3, unique=True),
+       st.lists(st.sampled_from(CONDITIONS[1:]), min_size=2, max_size=6, unique=True))
+def test_folds_never_overlap(models, tracks, conditions):
+    runs = grid(models, tracks, ("nominal", *conditions))
+    by_name = {r.name: r for r in runs}
+    for scheme, key in (("track", "track"), ("condition", "condition")):
+        made = folds(runs, scheme)
+        scored = [n for f in made for n in f.test]
+        assert len(scored) == len(set(scored))  # each run is scored by one forecaster only
+        if scheme == "track":
+            assert set(scored) == set(by_name)  # every run, nominal ones included, is scored once
+        for f in made:
+            seen = set(f.train) | set(f.nominal)
+            assert not seen & set(f.test)
+            assert {getattr(by_name[n], key) for n in f.train}.isdisjoint({getattr(by_name[n], key) for n in f.test})
+            assert {by_name[n].model for n in (*seen, *f.test)} == {f.model}
+            assert f.nominal and all(by_name[n].condition == "nominal" for n in f.nominal)
+            assert all(by_name[n].condition != "nominal" for n in f.train)
+            if scheme == "track":
+                assert {by_name[n].track for n in seen}.isdisjoint({by_name[n].track for n in f.test})
+        assert len(provenance(made)) == len(made)
+
+
+def test_an_overlapping_fold_is_refused():
+    runs = grid(["dave2"], ["lake", "jungle"], ("nominal", "rain"))
+    leaky = Fold("dave2", "track", "lake", ["dave2-lake-rain"], ["dave2-jungle-nominal"], ["dave2-lake-rain"])
+    with pytest.raises(DataError, match="fitted on"):
+        check_fold(leaky, runs)
+    same_track = Fold("dave2", "track", "lake", ["dave2-jungle-rain"], ["dave2-lake-nominal"], ["dave2-lake-rain"])
+    with pytest.raises(DataError, match="shares a track"):
+        check_fold(same_track, runs)
+    other_model = grid(["epoch"], ["jungle"], ("rain",))
+    foreign = Fold("dave2", "track", "lake", ["epoch-jungle-rain"], [], ["dave2-lake-rain"])
+    with pytest.raises(DataError, match="another driving model"):
+        check_fold(foreign, [*runs, *other_model])
