@@ -137,7 +137,41 @@ def evaluate(label: str, cf, data: StudyData, *, unexpected_only: bool = True) -
     scores = {n: s for n, s in cf.scores.items() if data.runs[n].condition != NOMINAL or not unexpected_only}
     w = windows_of(scores, data, k_of)
     return {"label": label, "windows": w, "total": aucs(w), "fit_seconds": cf.fit_seconds,
-            "alarm_rate": nominal_alarm_rate(cf, data)}
+            "alarm_rate": nominal_alarm_rate(cf, data), "crossfit": cf}
+
+
+def online_timing(cf, data: StudyData, frames: int = 600) -> str:
+    """Per-frame cost of the online oracle with one fitted forecaster (one thread), on the first `frames` frames
+    of a held-out unexpected-condition run it scored offline; the largest online-offline difference too."""
+    import torch
+
+    from selforacle.data.recordings import load_frames, read_recording
+    from selforacle.oracle import OnlineOracle
+
+    torch.set_num_threads(1)
+    name = next(n for n in cf.scores if data.runs[n].condition != NOMINAL)
+    forecaster = cf.forecasters[cf.fold_of[name].name]
+    if forecaster.inputs:
+        return "## Online\n\nThe default reads other monitors' values: timed with them in the study only."
+    rec = read_recording(data.runs[name].recording)
+    n = min(frames, len(rec))
+    images, _, _ = load_frames(rec, rows=range(n))
+    log = rec.log
+    oracle = OnlineOracle(forecaster, 0.05)
+    losses, times = [], []
+    for t in range(n):
+        tel = {"speed": float(log["speed"].iloc[t]),
+               **{c: float(log[c].iloc[t - 1]) if t else 0.0 for c in ("steering", "throttle", "brake")}}
+        started = time.perf_counter()
+        step = oracle.step(images[t], tel)
+        times.append(time.perf_counter() - started)
+        losses.append(step.loss)
+    diff = float(np.max(np.abs(np.asarray(losses, dtype=float) - cf.scores[name][:n])))
+    ms = np.asarray(times) * 1000
+    return (f"## Online (one thread)\n\n`OnlineOracle.step` with {cf.fold_of[name].name} on the first {n} frames of "
+            f"{name}: median {np.median(ms):.2f} ms, 95th percentile {np.percentile(ms, 95):.2f} ms, max "
+            f"{ms.max():.2f} ms per frame (frame statistics, telemetry, {len(forecaster.feature_names_)} features, "
+            f"trees); largest |online - offline| forecast: {diff:.1e}.")
 
 
 def stored_windows(store: ReadOnlyStore, monitor: str, data: StudyData, names: list[str]) -> pd.DataFrame | None:
@@ -159,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="monitors whose stored values the 'scores' rows read (those the study has)")
     p.add_argument("--learner", default="hgb", choices=["hgb", "fusion"], help="the learner of the ablation rows")
     p.add_argument("--name", default="forecaster")
+    p.add_argument("--baselines", default="COMBO,LSTM-TREND,MCDROPOUT-TREND,SAE",
+                   help="stored monitors shown on the same windows (those the study has)")
     args = p.parse_args(argv)
     study = args.study.resolve()
     if args.cache and study in args.cache.resolve().parents:
@@ -198,11 +234,16 @@ def main(argv: list[str] | None = None) -> int:
     ablation = {}
     full_sources = ("image", "telemetry", "scores") if inputs else ("image", "telemetry")
     ab_data = with_inputs if inputs else plain
+    all_label = f"{args.learner}, image + telemetry" + (" + monitors" if inputs else "")
     for label, sources in (("image only", ("image",)), ("telemetry only", ("telemetry",)),
                            ("monitor values only", ("scores",)), ("all", full_sources)):
         if "scores" in sources and not inputs:
             continue
-        ablation[label] = evaluate(label, cross_fit(loto, ab_data, make(args.learner, sources, inputs)), ab_data)
+        if label == "all":  # the same fit as the learner's row above
+            ablation[label] = results[all_label]
+        else:
+            ablation[label] = evaluate(label, cross_fit(loto, ab_data, make(args.learner, sources, inputs)),
+                                       ab_data)
         print("ablation", label, fmt(ablation[label]["total"]["prc"]), flush=True)
     ceiling_data = with_privileged(ab_data)
     ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, full_sources,
@@ -215,9 +256,13 @@ def main(argv: list[str] | None = None) -> int:
     loco_s = time.perf_counter() - t0
     loco_res = evaluate("leave one condition out", loco_cf, d_data)
     test_names = [n for n in results[default_label]["windows"]["run"].unique()]
-    combo = stored_windows(store, "COMBO", plain, test_names)
-    body = report(results, default_label, ablation, ceiling, loco_res, combo, inputs, read_s, timings, loco_s,
+    baselines = {b: stored_windows(store, b, plain, test_names) for b in args.baselines.split(",") if b}
+    baselines = {b: w for b, w in baselines.items() if w is not None}
+    online = online_timing(results[default_label]["crossfit"], plain if "monitors" not in default_label
+                           else with_inputs)
+    body = report(results, default_label, ablation, ceiling, loco_res, baselines, inputs, read_s, timings, loco_s,
                   runs, study, args)
+    body += "\n\n" + online
     command = ("PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study " + str(args.study)
                + (f" --inputs {args.inputs}" if args.inputs else ""))
     print(body)
@@ -230,17 +275,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def row(label: str, res: dict[str, Any], extra: str = "") -> str:
-    t = res["total"] if "total" in res else res
+    t = res.get("total", res)
     return (f"| {label} | {fmt(t['prc'], t.get('prc_ci'))} | {fmt(t['roc'], t.get('roc_ci'))} | "
             f"{t['anomalous']}/{t['windows']} |{extra}")
 
 
-def report(results, default_label, ablation, ceiling, loco_res, combo, inputs, read_s, timings, loco_s, runs,
+def report(results, default_label, ablation, ceiling, loco_res, baselines, inputs, read_s, timings, loco_s, runs,
            study, args) -> str:
     head = "| forecaster | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows | nominal frame alarm rate @0.05 |"
     sep = "|---|---|---|---|---|"
-    n_frames = sum(1 for _ in runs)
-    lines = [f"Study folder `{study}` ({n_frames} runs; models {', '.join(sorted({r.model for r in runs}))}; "
+    lines = [f"Study folder `{study}` ({len(runs)} runs; models {', '.join(sorted({r.model for r in runs}))}; "
              f"tracks {', '.join(sorted({r.track for r in runs}))}). Strict protocol over the unexpected-condition "
              f"runs' windows (window {LABELLING['window']}, reaction {LABELLING['reaction']}, healing "
              f"{LABELLING['healing']} frames); 95% percentile bootstrap intervals resampling runs. Input monitors "
@@ -252,8 +296,8 @@ def report(results, default_label, ablation, ceiling, loco_res, combo, inputs, r
                          f" {rate:.4f} |" if rate is not None else " n/a |"))
     lines.append(row(CEILING, ceiling, f" {ceiling['alarm_rate']:.4f} |" if ceiling["alarm_rate"] is not None
                      else " n/a |"))
-    if combo is not None:
-        lines.append(row("COMBO (stored values, same windows)", {"total": aucs(combo)}, " |"))
+    for name, bw in baselines.items():
+        lines.append(row(f"{name} (unsupervised, its stored values, same windows)", {"total": aucs(bw)}, " |"))
     w = results[default_label]["windows"]
     lines += ["", f"## Per driving model and per condition: {default_label}, leave one track out", "",
               "| scope | AUC-PRC [95% CI] | AUC-ROC [95% CI] | anomalous/windows |", "|---|---|---|---|"]

@@ -190,3 +190,40 @@ def test_nominal_threshold_and_refusals(forecaster, runs):
         forecaster.fit(np.zeros((3, 8, 8, 3), dtype=np.uint8))
     with pytest.raises(DataError, match="no anomalous window"):
         Forecaster(**LABELS).fit_runs([load_run(runs["nominal-b"])], [load_run(runs["nominal-b"])])
+
+
+def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path):
+    from types import SimpleNamespace
+
+    from selforacle.evaluation.store import ResultsStore
+    from selforacle.study.forecasting import study_forecaster
+    from selforacle.study.orchestrator import is_trained, monitor_file
+
+    out = next(iter(runs.values())).parent
+    cells = {"train-a": ("lake", "rain"), "train-c": ("lake", "snow"), "nominal-a": ("lake", "nominal"),
+             "train-b": ("jungle", "rain"), "test-a": ("jungle", "snow"), "nominal-b": ("jungle", "nominal")}
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        ids = {}
+        for name, (track, condition) in cells.items():
+            sid = store.put_setting("dave2", track, condition, "normal", recording=name)
+            mis = read_recording(runs[name]).log["misbehaviour"].to_numpy()
+            store.put_frames(sid, np.arange(len(mis)), mis)
+            ids[name] = sid
+        study = SimpleNamespace(
+            cfg=SimpleNamespace(models=("dave2",), seed=0, **LABELS), out=out, store=store, log=lambda *_: None,
+            monitor_file=lambda n: monitor_file(tmp_path, n), is_trained=lambda n: is_trained(store, tmp_path, n))
+        kind = study_forecaster(study, ids)
+        assert set(kind.members) == {"forecaster-dave2-without-jungle", "forecaster-dave2-without-lake"}
+        prov = json.loads((tmp_path / "monitors" / "forecaster-provenance.json").read_text())
+        for fold in prov["folds"]:
+            tracks_seen = {cells[n][0] for n in fold["train"] + fold["nominal"]}
+            assert tracks_seen.isdisjoint({cells[n][0] for n in fold["test"]})
+        stored = store.scores("FORECASTER")
+        assert sorted(stored["setting_id"].unique()) == sorted(ids.values())
+        assert len(stored) == sum(len(read_recording(runs[n]).log) for n in cells)
+        lake = store.scores("FORECASTER", [ids["train-a"]])["loss"].to_numpy()
+        member = kind.members["forecaster-dave2-without-lake"]
+        np.testing.assert_allclose(lake, kind.normalise("forecaster-dave2-without-lake",
+                                                        member.score_recording(runs["train-a"])))
+        again = study_forecaster(study, ids)  # resumed: nothing refitted or stored twice
+        assert len(store.scores("FORECASTER")) == len(stored) and set(again.members) == set(kind.members)

@@ -120,8 +120,10 @@ def fit_trees(X: np.ndarray, y: np.ndarray, *, seed: int, max_iter: int, rate: f
 
     if len(np.unique(y)) < 2:
         raise DataError("the training runs hold no anomalous window (no misbehaviour to learn) or no normal one")
+    # leaves of at least a fifth of the positive frames (5 .. 80): a few labelled failures cannot grow fine trees
+    min_leaf = int(np.clip(int((y == 1).sum()) // 5, 5, 80))
     model = HistGradientBoostingClassifier(max_iter=max_iter, learning_rate=rate, max_leaf_nodes=leaves,
-                                           min_samples_leaf=40, l2_regularization=1.0, max_bins=63,
+                                           min_samples_leaf=min_leaf, l2_regularization=1.0, max_bins=63,
                                            early_stopping=False, random_state=seed)
     model.fit(X, y.astype(np.int64))
     return TreeArrays.from_sklearn(model)
@@ -162,7 +164,7 @@ class Forecaster(Monitor):
 
     def __init__(self, *, driving_model: str = "dave2", learner: str = "hgb", inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
-                 healing: int = 60, max_iter: int = 150, boost_rate: float = 0.05, max_leaf_nodes: int = 15,
+                 healing: int = 60, max_iter: int = 120, boost_rate: float = 0.05, max_leaf_nodes: int = 8,
                  negative_stride: int = 3, **kwargs: Any) -> None:
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
@@ -249,7 +251,11 @@ class Forecaster(Monitor):
             v = self.score_run(run)
             values.append(v)
             groups_.append(np.full(len(v), i, dtype=np.int64))
-        self._calibrate(np.concatenate(values), np.concatenate(groups_), epsilons or DEFAULT_EPSILONS)
+        nominal_values = np.concatenate(values)
+        if np.ptp(nominal_values) == 0:
+            raise DataError(f"the forecasts of all {len(nominal_values)} nominal frames are equal: the labelled runs "
+                            "hold too few failures to learn from")
+        self._calibrate(nominal_values, np.concatenate(groups_), epsilons or DEFAULT_EPSILONS)
         self.provenance_ = stamp(self.seed)
         self.training_ = {
             "frames": int(sum(len(r) for r in runs)), "runs": len(runs), "training_frames": int(len(y)),
