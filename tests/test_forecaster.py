@@ -227,3 +227,45 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
                                                         member.score_recording(runs["train-a"])))
         again = study_forecaster(study, ids)  # resumed: nothing refitted or stored twice
         assert len(store.scores("FORECASTER")) == len(stored) and set(again.members) == set(kind.members)
+
+
+def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):
+    out = tmp_path / "f.pt"
+    cli = CliRunner()
+    result = cli.invoke(main, ["monitor", "train", "--kind", "forecaster", "--driving-model", "dave2", "--data",
+                               *(str(runs[k]) for k in ("train-a", "train-b", "train-c", "nominal-a", "nominal-b")),
+                               "--labelling", "10,6,10", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    assert "3 labelled and 2 nominal runs" in result.output
+    info = cli.invoke(main, ["monitor", "info", str(out), "--json"])
+    assert info.exit_code == 0 and json.loads(info.output)["kind"] == "forecaster"
+    scores = tmp_path / "s.csv"
+    result = cli.invoke(main, ["monitor", "score", "--monitor", str(out), "--data", str(runs["test-a"]),
+                               "--out", str(scores)])
+    assert result.exit_code == 0, result.output
+    import pandas as pd
+
+    table = pd.read_csv(scores)
+    np.testing.assert_allclose(table["loss"].to_numpy(), load_monitor(out).score_recording(runs["test-a"]))
+    wrong = cli.invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(runs["nominal-a"]),
+                              "--inputs", "x.pt", "--out", str(tmp_path / "s.pt")])
+    assert wrong.exit_code == 2 and "forecaster only" in wrong.output
+
+
+def test_the_controller_gives_the_oracle_the_last_command(forecaster, runs):
+    from selforacle.control import Controller
+    from selforacle.oracle import OnlineOracle
+
+    seen = []
+
+    class Spy(OnlineOracle):
+        def step(self, frame, telemetry=None):
+            seen.append(dict(telemetry))
+            return super().step(frame, telemetry)
+
+    frames, _, _ = load_frames(read_recording(runs["test-a"]))
+    controller = Controller(lambda f, t: (0.25, 0.5), Spy(forecaster, 0.05))
+    for f in frames[:3]:
+        controller.step(f, {"speed": 12.0})
+    assert seen[0] == {"speed": 12.0, "steering": 0.0, "throttle": 0.0, "brake": 0.0}
+    assert seen[2]["steering"] == 0.25 and seen[2]["speed"] == 12.0

@@ -10,7 +10,8 @@ from selforacle.errors import DataError
 
 
 def train_forecaster(dirs: tuple[str, ...] | list[str], out: str, *, driving_model: str | None, seed: int,
-                     threshold_method: str | None, inputs: str | None, learner: str) -> None:
+                     threshold_method: str | None, inputs: str | None, learner: str,
+                     labelling: str | None = None) -> None:
     """Fit a forecaster of `driving_model` on the recordings `dirs` (the nominal ones give its threshold)."""
     from selforacle.monitors import load_monitor
     from selforacle.monitors.forecaster import NOMINAL, Forecaster, load_run
@@ -26,7 +27,14 @@ def train_forecaster(dirs: tuple[str, ...] | list[str], out: str, *, driving_mod
         if not Path(file).is_file():
             raise DataError(f"--inputs: no monitor file {file}")
         input_monitors[name] = load_monitor(file)
+    try:
+        window, reaction, healing = (int(v) for v in (labelling or "30,50,60").split(","))
+    except ValueError:
+        raise DataError(f"--labelling is WINDOW,REACTION,HEALING in frames, got {labelling!r}") from None
+    if window < 1 or reaction < 0 or healing < 0:
+        raise DataError(f"--labelling needs window >= 1, reaction >= 0, healing >= 0, got {labelling!r}")
     forecaster = Forecaster(driving_model=driving_model, seed=seed, inputs=names, learner=learner,
+                            window=window, reaction=reaction, healing=healing,
                             **({"threshold_method": threshold_method} if threshold_method else {}))
     labelled, nominal = [], []
     for folder in dirs:

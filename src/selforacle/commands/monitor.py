@@ -81,11 +81,14 @@ def monitor() -> None:
 @click.option("--learner", type=click.Choice(["hgb", "fusion"]), default=None,
               help="forecaster: gradient boosting over all features (hgb, default) or the late fusion of an image "
                    "and a state model (fusion).")
+@click.option("--labelling", default=None, metavar="WINDOW,REACTION,HEALING",
+              help="forecaster: the labelling (frames) whose anomalous windows it learns to predict (default 30,50,60, "
+                   "as `selforacle evaluate`).")
 @exits_cleanly
 def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k,
           score_option, tails, side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride,
           pca_frames, threshold_method, filter_, trend_horizon, driving_model, passes, mc_scope, members, member_epochs,
-          smoothgrad_samples, inputs, learner) -> None:
+          smoothgrad_samples, inputs, learner, labelling) -> None:
     """Train a monitor on nominal recordings and fit its threshold (the forecaster: on labelled runs of any
     condition, its threshold on the nominal ones)."""
     from selforacle.monitors import make, spec
@@ -97,10 +100,10 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
         from selforacle.commands.forecaster import train_forecaster
 
         train_forecaster(dirs, out, driving_model=driving_model, seed=seed, threshold_method=threshold_method,
-                         inputs=inputs, learner=learner or "hgb")
+                         inputs=inputs, learner=learner or "hgb", labelling=labelling)
         return
-    if inputs is not None or learner is not None:
-        raise DataError("--inputs and --learner apply to --kind forecaster only")
+    if inputs is not None or learner is not None or labelling is not None:
+        raise DataError("--inputs, --learner and --labelling apply to --kind forecaster only")
     takes = set(spec(kind).load()._param_names())  # what the kind's class takes decides which options apply
     attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):
