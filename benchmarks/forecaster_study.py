@@ -31,7 +31,7 @@ from selforacle.evaluation.labelling import label_run, score_windows  # noqa: E4
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
 from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
-from selforacle.monitors.forecaster import NOMINAL, Forecaster  # noqa: E402
+from selforacle.forecaster import NOMINAL, Forecaster  # noqa: E402
 from selforacle.monitors.forecaster_features import base_names, feature_names  # noqa: E402
 from selforacle.study.forecasting import StudyData, cross_fit, folds, provenance, study_runs  # noqa: E402
 
@@ -80,7 +80,7 @@ def with_privileged(data: StudyData) -> StudyData:
     class View(StudyData):
         def __getitem__(self, name: str):
             d = data[name]
-            from selforacle.monitors.forecaster import RunData
+            from selforacle.forecaster import RunData
 
             extra = [np.nan_to_num(d.extra.get(k, np.zeros(len(d))))[:, None] for k in ("intensity", "cte")]
             return RunData(d.name, np.column_stack([d.base, *extra]), d.misbehaviour, d.condition, d.track, d.model,

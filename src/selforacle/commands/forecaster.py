@@ -13,8 +13,8 @@ def train_forecaster(dirs: tuple[str, ...] | list[str], out: str, *, driving_mod
                      threshold_method: str | None, inputs: str | None, learner: str,
                      labelling: str | None = None) -> None:
     """Fit a forecaster of `driving_model` on the recordings `dirs` (the nominal ones give its threshold)."""
+    from selforacle.forecaster import NOMINAL, Forecaster, load_run
     from selforacle.monitors import load_monitor
-    from selforacle.monitors.forecaster import NOMINAL, Forecaster, load_run
     from selforacle.monitors.forecaster_features import check_inputs
     from selforacle.monitors.pipeline import score_recording
 

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import DataError
-from selforacle.monitors.forecaster import NOMINAL, Forecaster, RunData, load_run
+from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run
 
 SCHEMES: tuple[str, ...] = ("track", "condition")
 

@@ -1,6 +1,8 @@
-"""`forecaster`: a supervised monitor that predicts, per frame, the probability that a misbehaviour starts within
-the labelling's horizon (the frame lies in an anomalous window: `reaction` to `reaction + window` frames before a
-misbehaviour), learnt from recorded runs of one driving model that carry the simulator's misbehaviour column.
+"""The `forecaster` monitor kind (outside `selforacle.monitors`, since it reads the labelling of
+`selforacle.evaluation`): a supervised monitor that predicts, per frame, the probability that a misbehaviour
+starts within the labelling's horizon (the frame lies in an anomalous window: `reaction` to `reaction + window`
+frames before a misbehaviour), learnt from recorded runs of one driving model that carry the simulator's
+misbehaviour column.
 
 Inputs are what the car knows up to the frame (`forecaster_features`): the camera frame's statistics, the
 telemetry, optionally other monitors' values (`inputs`), each with its recent history. Two learners:
