@@ -63,6 +63,8 @@ class RunData:
     track: str = ""
     model: str = ""
     extra: dict[str, np.ndarray] = field(default_factory=dict)  # privileged references (intensity, cte), never inputs
+    #: `History.run(base)`, kept once computed (a cross-fit reads each run in many folds).
+    history_: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def __len__(self) -> int:
         return len(self.base)
@@ -202,7 +204,9 @@ class Forecaster(Monitor):
         if run.base.shape[1] != expected:
             raise DataError(f"{run.name}: {run.base.shape[1]} base values per frame, this forecaster reads {expected}"
                             f" (inputs {', '.join(self.inputs) or 'none'})")
-        return History.run(run.base)
+        if run.history_ is None:
+            run.history_ = History.run(run.base)
+        return run.history_
 
     def preprocess(self, frame: np.ndarray) -> np.ndarray:
         """Raw RGB frame -> its image statistics (what the forecaster reads of a frame)."""
