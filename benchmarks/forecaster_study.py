@@ -246,7 +246,7 @@ def main(argv: list[str] | None = None) -> int:
                                        ab_data)
         print("ablation", label, fmt(ablation[label]["total"]["prc"]), flush=True)
     ceiling_data = with_privileged(ab_data)
-    ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, full_sources,
+    ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, ("image", "telemetry", "scores"),
                                                                    (*inputs, "intensity", "cte"), Ceiling)),
                        ceiling_data)
     default_label = max(results, key=lambda k: results[k]["total"]["prc"] or 0)
