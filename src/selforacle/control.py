@@ -93,6 +93,10 @@ class Control:
         return self.step.loss if self.step is not None and self.step.loss is not None else 0.0
 
 
+#: The "last command" at the start of a stream.
+NO_COMMAND: dict[str, float] = {"steering": 0.0, "throttle": 0.0, "brake": 0.0}
+
+
 def _clip(value: float) -> float:
     return min(1.0, max(-1.0, value))
 
@@ -126,11 +130,13 @@ class Controller:
         self.speed_limit = speed_limit
         self.fallback = fallback
         self.takeover = Takeover(takeover_frames)
+        #: The command of the frame before (what a telemetry-reading oracle is given); zeros at a stream's start.
+        self._last_command = dict(NO_COMMAND)
 
     def step(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> Control:
         """Score `frame` (oracle), ask the agent (and the fallback, if any), apply the healing policy; ValueError
         if an agent's command is not finite (steering and throttle are clipped to [-1, 1])."""
-        step = self.oracle.step(frame) if self.oracle is not None else None
+        step = self._score(frame, telemetry)
         steering, throttle = _command(self.agent, frame, telemetry)
         healing = self.policy.active(step)
         takes_over = (self.policy.action == "handover"
@@ -140,14 +146,26 @@ class Controller:
             if takes_over:
                 steering, throttle = backup
                 throttle, brake = limit_speed(throttle, float(telemetry["speed"]), self.speed_limit)
+                self._last_command = {"steering": steering, "throttle": throttle, "brake": brake}
                 return Control(steering, throttle, brake, step, True, True)
         throttle, brake = self.policy.control(throttle, float(telemetry["speed"]), step,
                                               speed_limit=self.speed_limit)
+        self._last_command = {"steering": steering, "throttle": throttle, "brake": brake}
         return Control(steering, throttle, brake, step, healing)
+
+    def _score(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> OracleStep | None:
+        """The oracle's step for `frame`; one that reads telemetry (the forecaster) gets the speed now and the
+        command of the frame before."""
+        if self.oracle is None:
+            return None
+        if getattr(self.oracle, "needs_telemetry", False):
+            return self.oracle.step(frame, {"speed": float(telemetry["speed"]), **self._last_command})
+        return self.oracle.step(frame)
 
     def reset(self) -> None:
         """A new stream (the car restarted, a simulator connected): the agents' history and the oracle's window
         and alarm episode are forgotten, and a handover ends with the episode."""
+        self._last_command = dict(NO_COMMAND)
         reset(self.agent, self.fallback, self.oracle, self.takeover)
 
 
