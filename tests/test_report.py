@@ -244,15 +244,19 @@ def test_markdown_blocks_of_the_report_subset():
 
 
 def _estimated_widths(page: str) -> list[float]:
-    """Without a browser: each table's width in px from its longest cell per column (0.85rem text, about 7.5 px a
-    character, 15 px of padding and border a cell)."""
+    """Without a browser: each table's narrowest width in px, as the browser's table layout would shrink it: a
+    number cell does not wrap (its whole text counts), a text or header cell wraps (its longest word counts);
+    0.85rem text is about 7.5 px a character, with 15 px of padding and border a cell."""
     widths = []
     for table in re.findall(r"<table.*?</table>", page, flags=re.S):
-        rows = [[re.sub(r"<[^>]+>", "", c) for c in re.findall(r"<t[hd][^>]*>(.*?)</t[hd]>", r, flags=re.S)]
-                for r in re.findall(r"<tr>(.*?)</tr>", table, flags=re.S)]
+        rows = []
+        for r in re.findall(r"<tr>(.*?)</tr>", table, flags=re.S):
+            cells = re.findall(r"<t([hd])([^>]*)>(.*?)</t[hd]>", r, flags=re.S)
+            rows.append([len(text) if 'class="num"' in attrs else max(map(len, text.split() or [""]))
+                         for _, attrs, text in ((t, a, html.unescape(re.sub(r"<[^>]+>", "", c)))
+                                                for t, a, c in cells)])
         columns = max(len(r) for r in rows)
-        longest = [max(len(html.unescape(r[i])) for r in rows if i < len(r)) for i in range(columns)]
-        widths.append(sum(7.5 * n + 15 for n in longest))
+        widths.append(sum(7.5 * max(r[i] for r in rows if i < len(r)) + 15 for i in range(columns)))
     return widths
 
 
@@ -277,6 +281,11 @@ def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_14
         warnings.warn("no headless browser (chromium) on PATH: table widths are estimated from the text", stacklevel=1)
         assert max(_estimated_widths(page)) <= 1200  # the page's max-width
         return
+    _assert_no_table_wider_than_the_page(browser, page, tmp_path)
+
+
+def _assert_no_table_wider_than_the_page(browser: str, page: str, tmp_path: Path) -> None:
+    """Render `page` at 1,400 px with every collapsible section open: no horizontal scroll on the page or a table."""
     probe = tmp_path / "report.html"
     probe.write_text(page.replace("</body>", MEASURE + "</body>"))
     done = subprocess.run([browser, *BROWSER_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
@@ -286,3 +295,30 @@ def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_14
     assert widths["page"]["scroll"] <= widths["page"]["client"], widths  # no horizontal scroll bar on the page
     for table in widths["tables"]:
         assert table["scroll"] <= table["client"], widths  # nor on any table
+
+
+def test_a_study_of_fifteen_monitors_and_nine_conditions_still_fits_1400_px(tmp_path):
+    """The widest tables of a full study (a column per condition, long monitor names, long gamma fits)."""
+    from selforacle.report.html import render_html
+    from selforacle.report.tables import monitors_lines, per_condition_lines, protocol_counts_markdown
+
+    names = [f"SAE-hgradient+anisotropy-2tailed-{i}" for i in range(15)]
+    conditions = ["daynight", "rain", "snow", "fog", "daynight+rain", "daynight+snow", "daynight+fog", "speed",
+                  "delay"]
+    per = [{"condition": c, "monitor": m, "auc_prc": 0.123, "chance_auc_prc": 0.045, "anomalous_windows": 1234,
+            "windows": 23456} for c in conditions for m in names]
+    gamma = "gamma shape=52.76 scale=0.0004623 (rate=2163) on 3715 errors; KS statistic 0.096 (p=1.52e-30, fair fit)"
+    monitors = [{"name": m, "kind": "sae-anisotropy", "filter_k": 12, "thetas": {"0.05": 0.03, "0.01": 0.04},
+                 "gamma": gamma, "provenance": {"selforacle_version": "0.1.0", "seed": 0}} for m in names]
+    rows = [{"scope": "total", "monitor": m, **{f"strict/{k}@0.05": 123456 for k in ("tp", "fp", "tn", "fn")},
+             **{f"strict/{k}@0.05": 0.123 for k in ("tpr", "fpr", "precision", "f1", "f3")},
+             "nominal_fpr@0.05": 0.05} for m in names]
+    text = "\n".join(["# T", "", *monitors_lines(monitors), "", *per_condition_lines(per, None), "",
+                       protocol_counts_markdown(rows, "strict", 0.05), ""])
+    page = render_html(text, tmp_path)
+    browser = _browser()
+    if browser is None:
+        warnings.warn("no headless browser (chromium) on PATH: table widths are estimated from the text", stacklevel=1)
+        assert max(_estimated_widths(page)) <= 1200
+        return
+    _assert_no_table_wider_than_the_page(browser, page, tmp_path)

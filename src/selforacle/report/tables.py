@@ -188,23 +188,24 @@ def monitors_lines(monitors: Sequence[Mapping[str, Any]]) -> list[str]:
 
 
 def per_condition_lines(rows: Sequence[Mapping[str, Any]], figure: str | None) -> list[str]:
-    """RQ1 per unexpected condition: strict AUC-PRC per monitor (columns) and condition (rows), with chance."""
+    """RQ1 per unexpected condition: strict AUC-PRC per monitor (rows) and condition (columns), under the chance
+    level and the anomalous windows of each condition (one column per condition keeps the table narrow)."""
     if not rows:
         return []
     table = pd.DataFrame(rows)
-    monitors = list(dict.fromkeys(table["monitor"]))
-    body = []
-    for condition, part in table.groupby("condition", sort=False):
-        by = part.set_index("monitor")
-        first = part.iloc[0]
-        body.append([condition, fmt(first["chance_auc_prc"]),
-                     f"{int(first['anomalous_windows'])}/{int(first['windows'])}"]
-                    + [fmt(by["auc_prc"].get(m)) if m in by.index else "n.a." for m in monitors])
+    conditions = list(dict.fromkeys(table["condition"]))
+    first = table.drop_duplicates("condition").set_index("condition")
+    body = [["*chance*", *(fmt(first.loc[c, "chance_auc_prc"]) for c in conditions)],
+            ["*anomalous/windows*", *(f"{int(first.loc[c, 'anomalous_windows'])}/{int(first.loc[c, 'windows'])}"
+                                      for c in conditions)]]
+    for monitor, part in table.groupby("monitor", sort=False):
+        by = part.set_index("condition")["auc_prc"]
+        body.append([monitor, *(fmt(by.get(c)) if c in by.index else "n.a." for c in conditions)])
     lines = ["## RQ1 per condition: strict AUC-PRC", "",
              "Strict AUC-PRC of each monitor over the windows of each unexpected condition (every driving model and "
              "track; `report/per_condition.csv` also has AUC-ROC and TPR at epsilon 0.05). *chance*: the anomalous "
              "windows' share, the AUC-PRC of a monitor that cannot tell them apart.", ""]
-    lines += markdown_rows(["condition", "chance", "anomalous/windows", *monitors], body)
+    lines += markdown_rows(["monitor", *conditions], body)
     return lines + (["", f"![per-condition AUC-PRC]({figure})"] if figure else [])
 
 
