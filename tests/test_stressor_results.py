@@ -62,5 +62,5 @@ def test_per_condition_rows_name_their_group_and_the_report_labels_and_judges_th
     assert dict(zip(table["condition"], table["group"], strict=True)) == {"fog": WEATHER_GROUP,
                                                                           "delay": STRESSOR_SCOPE}
     text = "\n".join(per_condition_lines(results["per_condition"], None))
-    assert f"| delay ({STRESSOR_SCOPE}) |" in text and "| fog |" in text
+    assert f"| monitor | fog | delay ({STRESSOR_SCOPE}) |" in text
     assert "Under the stressors, whose images stay nominal, the best strict AUC-PRC is" in text
