@@ -45,7 +45,7 @@ def summarise(rows: pd.DataFrame) -> dict[str, float]:
     """Totals of some closed-loop runs: misbehaviours, share prevented, healing share, distance per minute, false
     healing per 10 minutes of the nominal ones among them; with 'handover', the share of the unexpected-condition
     frames the fallback drove (`handover_share`) and the median lead time [s] from a handover to the open-loop
-    misbehaviour it drove through."""
+    misbehaviour it drove through; the runs and their wall time [s]."""
     unexpected, nominal = rows[rows["condition"] != "nominal"], rows[rows["condition"] == "nominal"]
     open_mis, healed = float(unexpected["open_misbehaviours"].sum()), float(unexpected["misbehaviours"].sum())
     open_minutes = float((rows["open_frames"] / rows["fps"]).sum() / 60.0)
@@ -54,6 +54,7 @@ def summarise(rows: pd.DataFrame) -> dict[str, float]:
     return {
         "handover_share": _share(float(fallback.fillna(0).sum()), float(unexpected["frames"].sum())),
         "median_lead_s": float(np.median(leads)) if leads else math.nan,
+        "runs": float(len(rows)), "wall_seconds": float(rows.get("wall_seconds", pd.Series(dtype=float)).sum()),
         "open_misbehaviours": open_mis, "misbehaviours": healed, "prevented": _share(open_mis - healed, open_mis),
         "healing_share": _share(float(rows["healing_frames"].sum()), float(rows["frames"].sum())),
         "distance_per_min": _share(float(rows["distance_m"].sum()), float(rows["minutes"].sum())),
@@ -76,12 +77,3 @@ def closed_loop_tables(df: pd.DataFrame) -> list[dict[str, Any]]:
                        "total": summarise(part)})
     return tables
 
-
-def closed_loop_times(df: pd.DataFrame) -> pd.DataFrame:
-    """Wall time of the closed-loop runs per healing action, monitor and epsilon: runs, seconds, seconds per run."""
-    if df.empty:
-        return pd.DataFrame(columns=["action", "monitor", "epsilon", "runs", "seconds", "seconds_per_run"])
-    out = df.groupby(["action", "monitor", "epsilon"], sort=False).agg(
-        runs=("frames", "size"), seconds=("wall_seconds", "sum")).reset_index()
-    out["seconds_per_run"] = out["seconds"] / out["runs"]
-    return out

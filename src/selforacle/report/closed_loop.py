@@ -69,6 +69,14 @@ def closed_loop_markdown(tables: list[dict], report_dir: Path) -> list[str]:
     pts = pts.astype({c: float for c in ("prevented", "false_per_10min", "open_misbehaviours", "misbehaviours")})
     lines += [f"![prevented vs false healing]({tradeoff_plot(pts, report_dir / 'closed_loop.png')})", ""]
     lines += goal_lines(pts)
+    lines += ["", "Time of the closed loop per healing setting, monitor and epsilon (wall clock of its runs, summed "
+              "over the workers):", "", "| healing | monitor | epsilon | runs | time [min] | per run [s] |",
+              "|---|---|---|---|---|---|"]
+    for t in tables:
+        runs, wall = t["total"].get("runs", math.nan), t["total"].get("wall_seconds", math.nan)
+        per_run = wall / runs if runs and math.isfinite(wall) else math.nan
+        lines.append(f"| {t['action']} | {t['monitor']} | {t['epsilon']:g} | {_num(runs, 0)} | {_num(wall / 60)} | "
+                     f"{_num(per_run)} |")
     return lines
 
 
