@@ -237,11 +237,11 @@ class Forecaster(Monitor):
         started = time.perf_counter()
         X, y = self._training_matrix(runs)
         names = self.feature_names_
-        rng = {"seed": self.seed, "max_iter": int(self.max_iter), "rate": float(self.boost_rate),
+        boost = {"seed": self.seed, "max_iter": int(self.max_iter), "rate": float(self.boost_rate),
                "leaves": int(self.max_leaf_nodes)}
         chosen = source_columns(names, self.sources)
         if self.learner == "hgb":
-            self.learner_ = Learner([(chosen, fit_trees(X[:, chosen], y, **rng))])
+            self.learner_ = Learner([(chosen, fit_trees(X[:, chosen], y, **boost))])
         else:
             state = [s for s in ("telemetry", "scores") if s in self.sources]
             groups = [g for g in (["image"] if "image" in self.sources else [], state) if g]
@@ -249,7 +249,7 @@ class Forecaster(Monitor):
             for group in groups:
                 cols = source_columns(names, group)
                 if len(cols):
-                    parts.append((cols, fit_trees(X[:, cols], y, **rng)))
+                    parts.append((cols, fit_trees(X[:, cols], y, **boost)))
             self.learner_ = Learner(parts)
         fit_s = time.perf_counter() - started
         values, groups_ = [], []
