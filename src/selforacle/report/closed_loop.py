@@ -86,7 +86,11 @@ def headline(tables: list[dict]) -> str | None:
     totals = [(t, t["total"]) for t in tables]
     scored = [(t, s) for t, s in totals if s.get("prevented") is not None and math.isfinite(s["prevented"])]
     if not scored:
-        return ("Driven with healing, but the open-loop runs had no misbehaviour to prevent." if totals else None)
+        if not totals:
+            return None
+        table = totals[0][0]
+        return (f"{table['monitor']} at epsilon {table['epsilon']:g} with healing '{table['action']}' was driven, "
+                "but the open-loop runs had no misbehaviour to prevent.")
 
     def rank(item: tuple[dict, dict]) -> tuple[float, float]:
         false = item[1].get("false_per_10min")
