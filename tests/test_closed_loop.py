@@ -130,3 +130,34 @@ def test_study_cli_checks_the_closed_loop_options(tmp_path, args, message):
     result = CliRunner().invoke(main, ["study", "--out", str(out), *args])
     assert result.exit_code == 2 and message in result.output
     assert not out.exists()
+
+
+def test_handover_closed_loop_drives_monitors_and_references_resumes_and_reports(tmp_path, monkeypatch):
+    monkeypatch.setattr(grid, "load_agent", lambda spec, **kw: "expert")
+    out = tmp_path / "study"
+    write_recording(out / "data" / "collect-lake", road_frames(90, seed=3))
+    cfg = config(out, closed_loop="handover", closed_loop_monitors=("sae", "foresight", "condition"),
+                 closed_loop_fallback="constant:0.0", closed_loop_takeover_s=0.5)
+    report = run_study(cfg, log=lambda text: None)
+    label = "handover-constant_0.0-0.5s"
+    with ResultsStore(out / "results.sqlite") as store:
+        df = results(store)
+        stored = store.results()
+    assert set(df["kind"]) == {"sae", "foresight", "condition"} and set(df["action"]) == {label}
+    for row in df.itertuples(index=False):
+        log = read_log(run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}"))
+        assert int(log["fallback"].sum()) == row.fallback_frames and row.wall_seconds > 0
+        assert not (run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}") / "IMG").exists() or not any(
+            (run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}") / "IMG").iterdir())
+    cond = df[df["kind"] == "condition"].set_index("condition")
+    assert cond.loc["nominal", "fallback_frames"] == 0 and cond.loc["fog", "fallback_frames"] > 0
+    text = report.read_text()
+    assert "## Safety-cost curve" in text and "CONDITION ORACLE" in text and "FORESIGHT ORACLE" in text
+    assert "| " + label + " | SAE | 0.05 |" in text  # the time per setting, monitor and epsilon
+    assert {r["kind"] for r in stored["safety_cost"]} == {"sae", "foresight", "condition"}
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("drove a finished run again")
+
+    monkeypatch.setattr(grid, "drive", refuse)
+    assert run_study(cfg, log=lambda text: None) == report
