@@ -26,6 +26,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import results_path, write_results  # noqa: E402
+from selforacle.errors import DataError  # noqa: E402
 from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
 from selforacle.evaluation.labelling import label_run, score_windows  # noqa: E402
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
@@ -33,7 +34,7 @@ from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
 from selforacle.forecaster import NOMINAL, Forecaster  # noqa: E402
 from selforacle.monitors.forecaster_features import base_names, feature_names  # noqa: E402
-from selforacle.study.forecasting import StudyData, cross_fit, folds, provenance, study_runs  # noqa: E402
+from selforacle.study.forecasting import StudyData, StudyRun, cross_fit, folds, provenance, study_runs  # noqa: E402
 
 LABELLING = {"window": 30, "reaction": 50, "healing": 60}
 CEILING = "PRIVILEGED CEILING (given intensity and cte; upper reference, not a result)"
@@ -57,6 +58,20 @@ class ReadOnlyStore:
 
     def monitors(self) -> set[str]:
         return {r[0] for r in self.db.execute("SELECT DISTINCT monitor FROM distances")}
+
+
+def finished_runs(study: Path) -> list[StudyRun]:
+    """The grid recordings of a study whose run.json is written (finished), read from the folders."""
+    runs = []
+    for i, marker in enumerate(sorted((study / "grid" / "recordings").glob("*/run.json"))):
+        meta = json.loads(marker.read_text())
+        runs.append(StudyRun(marker.parent.name, -1 - i, str(meta["model"]), str(meta["track"]),
+                             str(meta["condition"]), str(marker.parent)))
+    tracks = {m: {r.track for r in runs if r.model == m} for m in {r.model for r in runs}}
+    runs = [r for r in runs if len(tracks[r.model]) >= 2]  # leaving a track out needs two
+    if not runs:
+        raise DataError(f"{study}: no driving model with finished recordings on two tracks")
+    return runs
 
 
 class Ceiling(Forecaster):
@@ -200,7 +215,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.cache and study in args.cache.resolve().parents:
         raise SystemExit("--cache must lie outside the study folder")
     store = ReadOnlyStore(study / "results.sqlite")
-    runs = study_runs(store, study)
+    try:
+        runs = study_runs(store, study)
+    except DataError:  # a study still simulating: its finished recordings, no stored monitor values
+        runs = finished_runs(study)
+        print(f"no stored settings yet: {len(runs)} finished recordings", flush=True)
     stored = store.monitors()
     inputs = tuple(n for n in args.inputs.split(",") if n and n.upper() in stored)
     plain = StudyData(store, runs, (), args.cache)
