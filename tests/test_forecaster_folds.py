@@ -55,3 +55,15 @@ def test_an_overlapping_fold_is_refused():
     foreign = Fold("dave2", "track", "lake", ["epoch-jungle-rain"], [], ["dave2-lake-rain"])
     with pytest.raises(DataError, match="another driving model"):
         check_fold(foreign, [*runs, *other_model])
+
+
+def test_the_study_forecaster_is_refused_by_the_closed_loop_in_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from selforacle.cli import main
+    from selforacle.study.kinds import closes_the_loop
+
+    assert not closes_the_loop("forecaster") and closes_the_loop("combo") and closes_the_loop("mcdropout")
+    result = CliRunner().invoke(main, ["study", "--out", str(tmp_path / "s"), "--healing", "handover",
+                                       "--healing-monitors", "sae,forecaster"])
+    assert result.exit_code == 2 and "forecaster" in result.output and "open loop only" in result.output

@@ -68,11 +68,16 @@ def trend_base(kind: str) -> str | None:
     return kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else None
 
 
+#: Study kinds that do not close the loop yet: the study's forecaster has one file per driving model and held-out
+#: track, which the closed loop's oracle cannot pick by the run's model alone.
+OPEN_LOOP_ONLY = ("forecaster",)
+
+
 def closes_the_loop(kind: str) -> bool:
-    """True for every study kind: each one runs online through `selforacle.study.online.monitor_for_run` (a
-    white-box kind with the monitor of the run's driving model, a trend with its streaming trend, `combo` with
-    both its parts). Kept for callers that asked before every kind could."""
-    return bool(kind)
+    """True for every study kind but `OPEN_LOOP_ONLY`: each runs online through
+    `selforacle.study.online.monitor_for_run` (a white-box kind with the monitor of the run's driving model, a
+    trend with its streaming trend, `combo` with both its parts)."""
+    return bool(kind) and kind not in OPEN_LOOP_ONLY
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
