@@ -5,6 +5,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import platform
+import subprocess
 from pathlib import Path
 
 import torch
@@ -19,9 +20,25 @@ def results_path(name: str) -> Path:
     return Path(os.environ.get(RESULTS_ENV) or HERE) / f"results-{name}.md"
 
 
+def commit() -> str:
+    """The checkout's short git commit, with "+changes" when tracked files differ from it ("unknown" outside git)."""
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(HERE), *args], capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+
+    try:
+        head = git("rev-parse", "--short", "HEAD")
+        return head + ("+changes" if git("status", "--porcelain", "--untracked-files=no") else "")
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def machine() -> str:
+    """What made a result: the machine, torch, selforacle's version and commit, and the date."""
+    from selforacle.version import __version__
+
     return (f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores visible, torch {torch.__version__}, "
-            f"{_dt.date.today().isoformat()}")
+            f"selforacle {__version__} (commit {commit()}), {_dt.date.today().isoformat()}")
 
 
 def write_results(name: str, title: str, command: str, body: str) -> Path:
@@ -43,5 +60,23 @@ def publish(name: str, title: str, command: str, intro: str, head: list[str] | t
     body = intro.strip() + "\n\n" + "\n".join(markdown_rows(list(head), [[str(v) for v in row] for row in rows]))
     print(body)
     path = write_results(name, title, command, body)
+    print(f"wrote {path}")
+    return path
+
+
+def publish_section(name: str, title: str, section: str, command: str, body: str) -> Path:
+    """Write `## section` of benchmarks/results-<name>.md (its machine line, command and `body`), keeping the file's
+    other sections: one file holds a benchmark's results on several inputs (e.g. recordings)."""
+    from selforacle.fileio import atomic_write_text
+
+    path = results_path(name)
+    sections: dict[str, str] = {}
+    if path.exists():
+        for part in path.read_text(encoding="utf-8").split("\n## ")[1:]:
+            heading, _, text = part.partition("\n")
+            sections[heading.strip()] = text.strip()
+    sections[section] = f"Measured on: {machine()}\n\nCommand: `{command}`\n\n{body.strip()}"
+    print(body)
+    atomic_write_text(path, f"# {title}\n" + "".join(f"\n## {h}\n\n{t}\n" for h, t in sections.items()))
     print(f"wrote {path}")
     return path

@@ -22,6 +22,7 @@ from benchmarks.common import write_results
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.filters import causal_mean
 from selforacle.monitors import make
+from selforacle.monitors.base import Monitor
 from selforacle.sim.synthetic import darken, dusk, fog, rain, snow
 
 CONDITIONS = {"night": lambda f: darken(f, 0.3), "dusk": lambda f: dusk(f, 0.5), "fog": lambda f: fog(f, 0.5),
@@ -38,9 +39,32 @@ def parse_option(option: str) -> dict[str, str]:
 
 
 def auc(clean: np.ndarray, bad: np.ndarray) -> float:
-    ok = np.isfinite(clean) & np.isfinite(bad)
-    labels = np.r_[np.zeros(ok.sum()), np.ones(ok.sum())]
-    return float(roc_auc_score(labels, np.r_[clean[ok], bad[ok]]))
+    """AUC-ROC of the finite scores of shifted frames (`bad`) against those of clean frames (any two sizes)."""
+    clean, bad = clean[np.isfinite(clean)], bad[np.isfinite(bad)]
+    labels = np.r_[np.zeros(len(clean)), np.ones(len(bad))]
+    return float(roc_auc_score(labels, np.r_[clean, bad]))
+
+
+def prepare(monitor: Monitor, frames: np.ndarray) -> np.ndarray:
+    """Raw camera frames -> the monitor's prepared frames."""
+    return np.stack([monitor.preprocess(f) for f in frames])
+
+
+def train_base(kind: str, train: np.ndarray, params: dict) -> tuple[Monitor, float]:
+    """One network of `kind` trained with the plain error on prepared frames, and its training time in s."""
+    base = make(kind, **params)
+    t = time.perf_counter()
+    base.fit(train)
+    return base, time.perf_counter() - t
+
+
+def alarm_rates(monitor: Monitor, scores: np.ndarray, epsilon: float = 0.05) -> tuple[float, float]:
+    """Share of frames alarmed at `epsilon`: filtered score (causal mean over k, as `monitor score` writes it)
+    >= theta, and raw score >= theta."""
+    theta = monitor.threshold(epsilon)
+    filtered = causal_mean(scores, monitor.filter_k_)
+    return (float(np.mean(filtered[np.isfinite(filtered)] >= theta)),
+            float(np.mean(scores[np.isfinite(scores)] >= theta)))
 
 
 def evaluate_kind(kind: str, raw: np.ndarray, split: int, epochs: int | None,
@@ -48,25 +72,20 @@ def evaluate_kind(kind: str, raw: np.ndarray, split: int, epochs: int | None,
     """Train one network of `kind`, then fit and test every score option on it."""
     params = {"seed": 0} | ({"epochs": epochs} if epochs else {})
     base = make(kind, **params)
-    prep = lambda frames: np.stack([base.preprocess(f) for f in frames])  # noqa: E731
-    train = prep(raw[:split])
-    t = time.perf_counter()
-    base.fit(train)
-    train_s = time.perf_counter() - t
+    train = prepare(base, raw[:split])
+    base, train_s = train_base(kind, train, params)
     test = raw[split:]
-    clean_frames = prep(test)
-    shifted = {name: prep(corrupt(test)) for name, corrupt in CONDITIONS.items()}
+    clean_frames = prepare(base, test)
+    shifted = {name: prepare(base, corrupt(test)) for name, corrupt in CONDITIONS.items()}
     rows = []
     for option in options:
         t = time.perf_counter()
         m = make(kind, **params, **parse_option(option)).fit(train, pretrained=base)
         clean = m.score(clean_frames)
-        theta = m.threshold(0.05)
-        filtered = causal_mean(clean, m.filter_k_)
+        filtered_rate, raw_rate = alarm_rates(m, clean)
         row: dict[str, float | str] = {
             "kind": kind, "option": option, "name": m.display_name, "train_s": train_s, "ks": m.gamma_.ks_statistic,
-            "k": m.filter_k_, "alarm_rate_filtered": float(np.mean(filtered[np.isfinite(filtered)] >= theta)),
-            "alarm_rate_raw": float(np.mean(clean[np.isfinite(clean)] >= theta))}
+            "k": m.filter_k_, "alarm_rate_filtered": filtered_rate, "alarm_rate_raw": raw_rate}
         for name, frames in shifted.items():
             row[f"auc_{name}"] = auc(clean, m.score(frames))
         row["score_s"] = time.perf_counter() - t

@@ -39,11 +39,14 @@ def monitor() -> None:
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the training and the calibration split.")
 @click.option("--calibration-split", type=click.FloatRange(0.0, 1.0, max_open=True), default=0.2, show_default=True,
               help="Held-out fraction of each recording the gamma is fitted on; 0 = fit on training errors (paper).")
+@click.option("--calibration-blocks", type=click.IntRange(min=1), default=None,
+              help="Spread the calibration split over N equal segments of each recording (the split fraction of "
+                   "each), so that it sees the whole lap (default: the kind's; 1 = the recording's end).")
 @click.option("--filter-k", type=click.IntRange(min=1), default=None,
               help="Moving-average length (default: chosen from the calibration errors).")
 @click.option("--score", "score_option", default=None,
               help="What is scored. Reconstructors: measures joined by '+': mse (default), ssim, gradient, vgradient, "
-                   "hgradient, "
+                   "hgradient, anisotropy, "
                    "mahalanobis (e.g. mse+mahalanobis). attention: mean (default) or derivative (the mean change "
                    "between consecutive maps). Checked against the kind's allowed values.")
 @click.option("--tails", type=click.Choice(["upper", "both"]), default=None,
@@ -76,8 +79,8 @@ def monitor() -> None:
 @click.option("--smoothgrad-samples", type=click.IntRange(min=1), default=None,
               help="attention: noisy copies per SmoothGrad map (default 16).")
 @exits_cleanly
-def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split, filter_k,
-          score_option, tails, side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride,
+def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split,
+          calibration_blocks, filter_k, score_option, tails, side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride,
           pca_frames, threshold_method, filter_, trend_horizon, driving_model, passes, mc_scope, members, member_epochs,
           smoothgrad_samples) -> None:
     """Train a monitor on nominal recordings and fit its threshold."""
@@ -90,8 +93,11 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):
         raise DataError(f"--score for {kind} is mean or derivative, got {attention_score!r}")
-    params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k,
-              "threshold_method": threshold_method, "filter": filter_, "trend_horizon": trend_horizon}
+    params = {"seed": seed, "calibration_split": calibration_split, "filter_k": filter_k, "filter": filter_,
+              "trend_horizon": trend_horizon}
+    # given only when asked for, so that a kind's own default (the registry's) stays in force otherwise
+    params.update({k: v for k, v in {"threshold_method": threshold_method,
+                                     "calibration_blocks": calibration_blocks}.items() if v is not None})
     params.update(_white_box_params(kind, takes, dirs, driving_model, score_stride, {
         "passes": passes, "scope": mc_scope, "members": members, "member_epochs": member_epochs,
         "map_score": attention_score, "smoothgrad_samples": smoothgrad_samples}))

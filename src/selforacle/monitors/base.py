@@ -75,16 +75,23 @@ def choose_filter_k(errors: np.ndarray, groups: np.ndarray | None = None) -> int
     return MAX_FILTER_K
 
 
-def calibration_mask(groups: np.ndarray, split: float) -> np.ndarray:
-    """True for the held-out calibration frames: the last `split` fraction of each run (contiguous, no leakage)."""
+def calibration_mask(groups: np.ndarray, split: float, blocks: int = 1) -> np.ndarray:
+    """True for the held-out calibration frames: the last `split` fraction of each of `blocks` equal segments of
+    each run (one block: the run's last frames, contiguous, no leakage).
+
+    More blocks spread the calibration frames over the run, so that they see every part of a lap and not only
+    its end; each block stays contiguous, so only its first frames neighbour training frames.
+    """
     mask = np.zeros(len(groups), dtype=bool)
     if split <= 0:
         return mask
     for g in np.unique(groups):
         idx = np.flatnonzero(groups == g)
-        n_cal = int(round(len(idx) * split))
-        if n_cal:
-            mask[idx[-n_cal:]] = True
+        edges = np.round(np.linspace(0, len(idx), max(1, min(int(blocks), len(idx))) + 1)).astype(int)
+        for start, stop in zip(edges[:-1], edges[1:], strict=True):
+            n_cal = int(round((stop - start) * split))
+            if n_cal:
+                mask[idx[stop - n_cal:stop]] = True
     return mask
 
 
@@ -155,6 +162,7 @@ class Monitor(ABC):
         learning_rate: float = 1e-3,
         seed: int = 0,
         calibration_split: float = 0.2,
+        calibration_blocks: int = 1,
         filter_k: int | None = None,
         augment: bool = True,
         crop_top: int = 60,
@@ -172,6 +180,7 @@ class Monitor(ABC):
         self.learning_rate = learning_rate
         self.seed = seed
         self.calibration_split = calibration_split
+        self.calibration_blocks = calibration_blocks
         self.filter_k = filter_k
         self.augment = augment
         self.crop_top = crop_top
@@ -263,7 +272,7 @@ class Monitor(ABC):
     def _check_params(self) -> None:
         if not 0 <= self.calibration_split < 1:
             raise DataError(f"calibration_split must be in [0, 1), got {self.calibration_split}")
-        for name in ("epochs", "batch_size"):
+        for name in ("epochs", "batch_size", "calibration_blocks"):
             if int(getattr(self, name)) < 1:
                 raise DataError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.samples_per_epoch is not None and int(self.samples_per_epoch) < 1:
@@ -347,8 +356,8 @@ class Monitor(ABC):
         """Train on prepared nominal frames, then fit the gamma on the calibration split and set thresholds.
 
         `groups` gives each frame's run (sequence models never cross runs; each run's last
-        `calibration_split` fraction is held out). With calibration_split = 0 the gamma is fitted on the
-        training errors, as in the paper (they run low: the model has seen those frames). `pretrained`, a
+        `calibration_split` fraction is held out, or that fraction of each of its `calibration_blocks` equal
+        segments). With calibration_split = 0 the gamma is fitted on the training errors, as in the paper (they run low: the model has seen those frames). `pretrained`, a
         fitted monitor of the same kind trained on the same frames, lends its network instead of training one
         (to compare score options on one network); the score and the threshold are fitted afresh.
         """
@@ -359,7 +368,7 @@ class Monitor(ABC):
         groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
         if len(groups) != len(frames):
             raise DataError(f"{len(groups)} group labels for {len(frames)} frames")
-        cal = calibration_mask(groups, self.calibration_split)
+        cal = calibration_mask(groups, self.calibration_split, int(self.calibration_blocks))
         train_idx = np.flatnonzero(~cal)
         if len(train_idx) < 2:
             raise DataError(f"too few training frames ({len(train_idx)}) after the calibration split")

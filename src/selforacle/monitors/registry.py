@@ -112,9 +112,11 @@ register("vae-mahalanobis", "selforacle.monitors.vae:VAE", scoring="mse+mahalano
          description="VAE scored by its pixel error plus the Mahalanobis distance of its latent mean (issue 15)")
 register("sae-gradient", "selforacle.monitors.sae:SAE", scoring="gradient", tails="both", in_study=True,
          description="SAE scored by the error of image gradients, both tails (sees a loss of contrast: issue 15)")
-register("sae-anisotropy", "selforacle.monitors.sae:SAE", scoring="hgradient+anisotropy", tails="both", in_study=True,
+register("sae-anisotropy", "selforacle.monitors.sae:SAE", scoring="hgradient+anisotropy", tails="both",
+         calibration_blocks=5, in_study=True,
          description="SAE scored by its horizontal gradient error and the horizontal/vertical ratio, both tails "
-                     "(also sees rain's vertical smear and streaks: issue 15)")
+                     "(also sees rain's vertical smear and streaks); calibration split spread over 5 "
+                     "segments of each recording")
 register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True, white_box=True,
          description="white-box: variance of the driving model's steering over N passes with dropout on")
 register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True, white_box=True,

@@ -34,7 +34,7 @@ INT_RANGES: dict[str, tuple[int, int]] = {
     "filter_k": (1, 10_000), "crop_top": (0, 10_000), "crop_bottom": (0, 10_000), "height": (1, 2048),
     "width": (1, 2048), "hidden": (1, 65_536), "channels": (1, 4096), "code": (1, 65_536), "latent": (1, 65_536),
     "sequence_length": (1, 1000), "pca_frames": (1, 10**9), "k_neighbours": (1, 10**9), "score_stride": (1, 10**6),
-    "pca_batch": (1, 10**6), "seed": (-(2**63), 2**64 - 1),
+    "pca_batch": (1, 10**6), "calibration_blocks": (1, 10**6), "seed": (-(2**63), 2**64 - 1),
 }
 #: Integer parameters that may be None (then the kind's default rule applies).
 OPTIONAL = {"samples_per_epoch", "filter_k", "k_neighbours"}
