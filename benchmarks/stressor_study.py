@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--study", required=True, type=Path, help="a finished study folder (read only)")
     args = parser.parse_args(argv)
-    grid = pd.read_csv(args.study / "grid.csv")
+    grid = pd.read_csv(args.study / "grid" / "grid.csv")
     stressed = grid[grid["condition"].isin(STRESSORS)]
     if stressed.empty:
         raise SystemExit(f"{args.study}: no stressor runs (run the study with --stressors speed,delay)")
