@@ -17,7 +17,6 @@ frame (use it as the `transform` of `selforacle.data.recordings.load_frames`). `
 from __future__ import annotations
 
 import copy
-import inspect
 import math
 import os
 from abc import ABC, abstractmethod
@@ -195,15 +194,9 @@ class Monitor(ABC):
     # -- parameters ---------------------------------------------------------------------------------------
     @classmethod
     def _param_names(cls) -> list[str]:
-        names: list[str] = []
-        for klass in cls.__mro__:
-            init = klass.__dict__.get("__init__")
-            if init is None or klass is object:
-                continue
-            for p in inspect.signature(init).parameters.values():
-                if p.kind == p.KEYWORD_ONLY and p.name not in names:
-                    names.append(p.name)
-        return names
+        from selforacle.monitors.validation import param_defaults
+
+        return list(param_defaults(cls))
 
     def get_params(self) -> dict[str, Any]:
         """Constructor parameters (scikit-learn style)."""
