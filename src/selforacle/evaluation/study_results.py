@@ -35,6 +35,7 @@ from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol
 from selforacle.evaluation.scores_io import check_scores
 from selforacle.evaluation.store import ResultsStore
 from selforacle.fileio import atomic_write_csv
+from selforacle.healing import TAKEOVER_S
 from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP, STRESSORS
 
 EPSILONS = (0.05, 0.01)
@@ -325,7 +326,7 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
                     models: Sequence[str], seed: int, grid: pd.DataFrame,
                     config: Mapping[str, Any] | None = None,
                     curve_thetas: Mapping[str, Mapping[float, float]] | None = None,
-                    takeover_s: float = 1.5) -> dict[str, Any]:
+                    takeover_s: float = TAKEOVER_S) -> dict[str, Any]:
     """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
 
     `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of

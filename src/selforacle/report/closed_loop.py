@@ -15,6 +15,7 @@ from pathlib import Path
 
 import pandas as pd
 
+from selforacle.healing import TAKEOVER_S
 from selforacle.report.plots import safety_cost_plot, tradeoff_plot
 
 
@@ -115,7 +116,7 @@ def driven_handover(tables: list[dict]) -> pd.DataFrame:
                                        "false_per_10min", "median_lead_s", "open_misbehaviours", "misbehaviours"])
 
 
-def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = 1.5
+def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = TAKEOVER_S
                          ) -> list[str]:
     """The safety-cost section: the estimated curve per monitor and epsilon with the driven figures beside it, the
     plot, and one sentence on the monitors that beat the condition oracle (empty without a curve)."""

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from selforacle.healing import TAKEOVER_S
+
 
 def study_choices() -> tuple[str, ...]:
     """Every name `--monitors` accepts: the registry's kinds, the study's per-driving-model white-box kinds and
@@ -63,7 +65,7 @@ class StudyConfig:
     #: 'handover': the agent that takes over (any agent spec; 'expert' stands in for a human safety driver) and
     #: the time it needs to [s] (`selforacle.healing.TAKEOVER_S`).
     closed_loop_fallback: str = "expert"
-    closed_loop_takeover_s: float = 1.5
+    closed_loop_takeover_s: float = TAKEOVER_S
 
     @classmethod
     def quick_config(cls, out: Path, **overrides: Any) -> StudyConfig:
