@@ -54,6 +54,11 @@ class Episodes:
         self.count = 0  # episodes started since construction (reset keeps it)
         self._calm = 0
 
+    @property
+    def ends_on_calm(self) -> bool:
+        """True when pushing a calm frame now ends the running episode (that frame is the first outside it)."""
+        return self.active and self._calm + 1 > self.healing_frames
+
     def push(self, alarm: bool) -> bool:
         """Add one frame; True when it belongs to an episode (an alarm, or one of the calm frames after one)."""
         self.started = False

@@ -153,6 +153,13 @@ class Controller:
         self._last_command = {"steering": steering, "throttle": throttle, "brake": brake}
         return Control(steering, throttle, brake, step, healing)
 
+    def model_command(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> tuple[float, float, float]:
+        """(steering, throttle, brake) the driving model gives with no healing: what it does once in control (a
+        look-ahead reference rolls it out, `selforacle.study.healing_bound.LookaheadForesight`)."""
+        steering, throttle = _command(self.agent, frame, telemetry)
+        throttle, brake = self.policy.control(throttle, float(telemetry["speed"]), None, speed_limit=self.speed_limit)
+        return steering, throttle, brake
+
     def _score(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> OracleStep | None:
         """The oracle's step for `frame`; one that reads telemetry (the forecaster) gets the speed now and the
         command of the frame before."""

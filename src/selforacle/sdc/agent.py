@@ -99,6 +99,16 @@ class ModelAgent:
         self._history.clear()
         self.last_steering = 0.0
 
+    def snapshot(self) -> tuple[list[torch.Tensor], float]:
+        """The agent's state (frame history, last steering), for `restore` after a look-ahead."""
+        return list(self._history), self.last_steering
+
+    def restore(self, state: tuple[list[torch.Tensor], float]) -> None:
+        """Go back to a `snapshot`."""
+        self._history.clear()
+        self._history.extend(state[0])
+        self.last_steering = state[1]
+
     def predict(self, frame: np.ndarray) -> float:
         """Steering for one RGB uint8 frame (160, 320, 3), clipped to [-1, 1]."""
         frame = np.asarray(frame)

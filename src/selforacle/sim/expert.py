@@ -8,7 +8,9 @@ ahead so that lateral acceleration stays below `max_lateral` [m/s^2].
 
 from __future__ import annotations
 
+import copy
 import math
+from typing import Any
 
 import numpy as np
 
@@ -16,6 +18,8 @@ from selforacle.sim.tracks import Track
 from selforacle.sim.vehicle import MAX_STEER, MPH, WHEELBASE
 
 Telemetry = dict[str, object]
+#: What changes while the expert drives (`ExpertDriver.snapshot`).
+_STATE: tuple[str, ...] = ("rng", "_offset", "_excursion", "_excursion_target", "_excursion_timer", "_hint", "_steer")
 
 
 class ExpertDriver:
@@ -54,6 +58,15 @@ class ExpertDriver:
         """Forget the lateral drift (after a restart)."""
         self._offset = self._excursion = self._excursion_target = self._excursion_timer = 0.0
         self._hint = None
+
+    def snapshot(self) -> dict[str, Any]:
+        """The driver's state (its drift, its random generator), for `restore` after a look-ahead."""
+        return copy.deepcopy({name: getattr(self, name) for name in _STATE})
+
+    def restore(self, state: dict[str, Any]) -> None:
+        """Go back to a `snapshot`."""
+        for name, value in copy.deepcopy(state).items():
+            setattr(self, name, value)
 
     def _update_offset(self) -> float:
         theta, sigma = 0.4, 0.45 * self.noise

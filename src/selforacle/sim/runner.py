@@ -76,6 +76,8 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
     after `takeover_s`). A restart of the car resets the agents, the oracle and the handover."""
     controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit, fallback=fallback,
                             takeover_frames=takeover_frames(takeover_s, sim.fps))
+    if hasattr(oracle, "attach"):  # a look-ahead reference rolls the driving model out on this simulator
+        oracle.attach(sim, controller)
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress
     frames, tel = sim.observe(), sim.telemetry
@@ -93,7 +95,7 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
             recorder.write(frames, tel, control.steering, control.throttle, control.brake, control.step, **extra)
         counts["frames"] += 1
         counts["misbehaviour_frames"] += int(tel["misbehaviour"])
-        frames, tel = sim.step(control.steering, control.throttle, control.brake)
+        frames, tel = sim.step(control.steering, control.throttle, control.brake, direct=control.fallback)
         if tel["restarted"]:
             controller.reset()  # ends the alarm episode, forgets the agent's frame history
         done_laps = (sim.progress - start_progress) / sim.track.length

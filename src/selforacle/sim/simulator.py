@@ -8,10 +8,14 @@ at rest, and the run goes on (the restart frame is the last flagged one; ``telem
 Under a stressor (`selforacle.sim.conditions.STRESSORS`) the image stays nominal: `speed` scales the car's
 ground speed over its speedometer's reading (`Environment.speed_factor`), `delay` applies each substep the
 latest steering command issued at least `Environment.steering_delay_s` before it (a delay line of commands).
+The delay is the latency of the automated driving system's command path: a command given `direct` (a fallback
+driver that has taken over, `selforacle.healing`) reaches the wheels at once, and the driving model's later
+commands queue behind it again. `snapshot` and `restore` let a reference oracle look ahead and come back.
 """
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from typing import Any
@@ -24,6 +28,11 @@ from selforacle.sim.conditions import appearance, check_condition, environment_a
 from selforacle.sim.scenery import get_scenery
 from selforacle.sim.tracks import check_direction, get_track
 from selforacle.sim.vehicle import MPH, TOP_SPEED, VehicleState, clip, step_vehicle
+
+#: The attributes that make up a running simulation's state (`Simulator.snapshot`); everything else is fixed at
+#: construction (track, scenery, ACODS, renderer, settings).
+_STATE: tuple[str, ...] = ("time_s", "frame", "obes", "crashes", "_pause_left", "_kind", "state", "_hint", "_proj",
+                           "progress", "_applied", "_restarted", "_commands", "telemetry", "environment")
 
 CAMERAS: tuple[str, ...] = ("center", "left", "right")
 #: Frame size (height, width) of every camera, like Udacity's.
@@ -141,13 +150,28 @@ class Simulator:
             "steering": self._applied[0], "throttle": self._applied[1], "brake": self._applied[2],
         }
 
+    def snapshot(self) -> dict[str, Any]:
+        """The simulation's whole mutable state (pose, time, counters, ACODS pause, delay line), for `restore`."""
+        return {name: copy.copy(getattr(self, name)) for name in _STATE}
+
+    def restore(self, snapshot: dict[str, Any]) -> None:
+        """Go back to a `snapshot`: the frames and telemetry that follow are those that followed it."""
+        for name in _STATE:
+            setattr(self, name, copy.copy(snapshot[name]))
+
     # ----------------------------------------------------------------- stepping
-    def advance(self, steering: float, throttle: float, brake: float = 0.0) -> Telemetry:
-        """Advance one frame of physics and ACODS without rendering; return the telemetry."""
+    def advance(self, steering: float, throttle: float, brake: float = 0.0, *, direct: bool = False) -> Telemetry:
+        """Advance one frame of physics and ACODS without rendering; return the telemetry. `direct`: the steering
+        bypasses the stressor's delay line (a fallback driver's command)."""
         steering, throttle, brake = clip(steering, -1, 1), clip(throttle, -1, 1), clip(brake, 0, 1)
         self._applied = (steering, throttle, brake)
         issued = self.time_s
-        self._commands.append((issued, steering))
+        if direct:
+            self._commands.clear()
+            issued_at = -math.inf  # due at once, and kept until a later command is due
+        else:
+            issued_at = issued
+        self._commands.append((issued_at, steering))
         self.frame += 1
         self.time_s = self.frame * self.dt
         self._restarted = False
@@ -209,9 +233,11 @@ class Simulator:
         return self._renderer.render(st.x, st.y, float(self.track.z[p.index]), st.yaw, math.atan(grade), look,
                                      self.environment, self.frame)
 
-    def step(self, steering: float, throttle: float, brake: float = 0.0) -> tuple[Frames, Telemetry]:
-        """Advance one frame and render it: returns (frames: camera -> uint8 (160, 320, 3) RGB, telemetry)."""
-        telemetry = self.advance(steering, throttle, brake)
+    def step(self, steering: float, throttle: float, brake: float = 0.0, *, direct: bool = False
+             ) -> tuple[Frames, Telemetry]:
+        """Advance one frame and render it: returns (frames: camera -> uint8 (160, 320, 3) RGB, telemetry);
+        `direct` as in `advance`."""
+        telemetry = self.advance(steering, throttle, brake, direct=direct)
         return self.observe(), telemetry
 
     def close(self) -> None:
