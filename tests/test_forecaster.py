@@ -196,7 +196,9 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
     from types import SimpleNamespace
 
     from selforacle.evaluation.store import ResultsStore
-    from selforacle.study.forecasting import study_forecaster
+    from selforacle.oracle import OnlineOracle
+    from selforacle.study.forecasting import load_study_forecaster, study_forecaster
+    from selforacle.study.online import monitor_for_run
     from selforacle.study.orchestrator import is_trained, monitor_file
 
     out = next(iter(runs.values())).parent
@@ -227,6 +229,20 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
                                                         member.score_recording(runs["train-a"])))
         again = study_forecaster(study, ids)  # resumed: nothing refitted or stored twice
         assert len(store.scores("FORECASTER")) == len(stored) and set(again.members) == set(kind.members)
+        study.cfg.tracks = ("lake", "jungle")
+        loaded = load_study_forecaster(study)  # what a closed-loop worker watches with
+        assert set(loaded.members) == set(kind.members)
+        oracle = OnlineOracle(monitor_for_run(loaded, "dave2", "lake"), 0.05)
+        assert oracle.needs_telemetry
+        rec = read_recording(runs["train-a"])
+        frames, _, _ = load_frames(rec)
+        online = []
+        for t, frame in enumerate(frames):  # speed now, the command of the frame before
+            prev = rec.log.iloc[t - 1] if t else None
+            tel = {"speed": float(rec.log["speed"].iloc[t]),
+                   **{c: float(prev[c]) if prev is not None else 0.0 for c in ("steering", "throttle", "brake")}}
+            online.append(oracle.step(frame, tel).loss)
+        np.testing.assert_allclose(np.asarray(online, dtype=float), lake, rtol=0, atol=1e-9)
 
 
 def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):

@@ -57,13 +57,14 @@ def test_an_overlapping_fold_is_refused():
         check_fold(foreign, [*runs, *other_model])
 
 
-def test_the_study_forecaster_is_refused_by_the_closed_loop_in_one_line(tmp_path):
-    from click.testing import CliRunner
-
-    from selforacle.cli import main
+def test_every_study_kind_closes_the_loop_and_the_forecaster_needs_the_run_s_track():
+    from selforacle.study.forecasting import ByHeldOutTrack, fold_name
     from selforacle.study.kinds import closes_the_loop
+    from selforacle.study.online import monitor_for_run
 
-    assert not closes_the_loop("forecaster") and closes_the_loop("combo") and closes_the_loop("mcdropout")
-    result = CliRunner().invoke(main, ["study", "--out", str(tmp_path / "s"), "--healing", "handover",
-                                       "--healing-monitors", "sae,forecaster"])
-    assert result.exit_code == 2 and "forecaster" in result.output and "open loop only" in result.output
+    assert all(closes_the_loop(k) for k in ("forecaster", "combo", "mcdropout", "lstm-trend"))
+    assert fold_name("dave2", "lake") == "forecaster-dave2-without-lake"
+    kind = object.__new__(ByHeldOutTrack)
+    kind.kind = "forecaster"
+    with pytest.raises(DataError, match="track"):
+        monitor_for_run(kind, "dave2")

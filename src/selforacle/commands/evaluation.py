@@ -203,12 +203,6 @@ def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, dee
         options["closed_loop"] = healing_action
         options["closed_loop_monitors"] = parse_list(healing_monitors, (*study_choices(), *REFERENCES),
                                                      "monitor kind")
-        from selforacle.study.kinds import closes_the_loop
-
-        unloopable = [k for k in options["closed_loop_monitors"] or () if not closes_the_loop(k)]
-        if unloopable:
-            raise click.UsageError(f"--healing-monitors {','.join(unloopable)}: scored open loop only in a study "
-                                   "(one file per driving model and held-out track)")
         options["closed_loop_fallback"] = check_fallback(fallback) if healing_action == "handover" else "expert"
         options["closed_loop_takeover_s"] = takeover_s
         options["closed_loop_epsilons"] = parse_epsilons(healing_epsilons)

@@ -22,6 +22,7 @@ import numpy as np
 
 from selforacle.errors import DataError
 from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run
+from selforacle.study.kinds import ByDrivingModel
 
 SCHEMES: tuple[str, ...] = ("track", "condition")
 
@@ -52,7 +53,12 @@ class Fold:
 
     @property
     def name(self) -> str:
-        return f"forecaster-{self.model}-without-{self.held_out}"
+        return fold_name(self.model, self.held_out)
+
+
+def fold_name(model: str, held_out: str) -> str:
+    """The monitor file name of the forecaster of `model` that left `held_out` out."""
+    return f"{KIND}-{model}-without-{held_out}"
 
 
 def study_runs(store: Any, out: Path) -> list[StudyRun]:
@@ -205,8 +211,6 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
     Writes monitors/forecaster-provenance.json. Returns the kind (a `ByDrivingModel` over the folds)."""
     from selforacle.fileio import atomic_write_json
     from selforacle.monitors import load_monitor
-    from selforacle.study.kinds import ByDrivingModel
-
     cfg = study.cfg
     runs = [r for r in study_runs(study.store, study.out) if r.name in ids]
     folds_ = folds(runs, "track", cfg.models)
@@ -229,7 +233,7 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
                                         gamma=forecaster.gamma_.to_dict(), filter_k=forecaster.filter_k_)
                 study.store.mark_done(f"monitor/{fold.name}", name=fold.name.upper())
         members[fold.name] = load_monitor(path)
-    kind = ByDrivingModel(KIND, members)
+    kind = ByHeldOutTrack(KIND, members)
     for fold in folds_:
         member = members[fold.name]
         for name in fold.test:
@@ -245,3 +249,24 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
                 study.store.put_distances(ids[name], "FORECASTER", frames, loss)
                 study.store.mark_done(f"score/FORECASTER/{name}")
     return kind
+
+
+class ByHeldOutTrack(ByDrivingModel):
+    """The study's forecaster kind: one member per driving model and held-out track (`fold_name`), its values on
+    the common scale of `ByDrivingModel`; a run is watched, offline and online, by the member that never saw its
+    track (`for_run`)."""
+
+    def for_run(self, model: str, track: str | None) -> Any:
+        if track is None:
+            raise DataError(f"{self.kind} watches a run with the member that left its track out: give the track")
+        return self.for_model(fold_name(model, track))
+
+
+def load_study_forecaster(study: Any) -> ByHeldOutTrack | None:
+    """The study's trained leave-one-track-out forecasters, loaded from their files (what a closed-loop worker
+    watches with), or None when the study has none."""
+    from selforacle.monitors import load_monitor
+
+    names = [fold_name(m, t) for m in study.cfg.models for t in study.cfg.tracks]
+    members = {n: load_monitor(study.monitor_file(n)) for n in names if study.is_trained(n)}
+    return ByHeldOutTrack(KIND, members) if members else None

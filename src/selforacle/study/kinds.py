@@ -68,15 +68,14 @@ def trend_base(kind: str) -> str | None:
     return kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else None
 
 
-#: Study kinds that do not close the loop yet: the study's forecaster has one file per driving model and held-out
-#: track, which the closed loop's oracle cannot pick by the run's model alone.
-OPEN_LOOP_ONLY = ("forecaster",)
+#: Study kinds that do not close the loop (none: the forecaster closes it with the member of the run's track).
+OPEN_LOOP_ONLY: tuple[str, ...] = ()
 
 
 def closes_the_loop(kind: str) -> bool:
-    """True for every study kind but `OPEN_LOOP_ONLY`: each runs online through
-    `selforacle.study.online.monitor_for_run` (a white-box kind with the monitor of the run's driving model, a
-    trend with its streaming trend, `combo` with both its parts)."""
+    """True for every study kind: each runs online through `selforacle.study.online.monitor_for_run` (a white-box
+    kind with the monitor of the run's driving model, the forecaster with the one that left the run's track out,
+    a trend with its streaming trend, `combo` with both its parts)."""
     return bool(kind) and kind not in OPEN_LOOP_ONLY
 
 
@@ -178,13 +177,15 @@ class _ForModel:
 
 
 class _Scaled:
-    """An online stream's values as (value - a) / b (None stays None)."""
+    """An online stream's values as (value - a) / b (None stays None); a stream that reads the telemetry (the
+    forecaster's) is given it."""
 
     def __init__(self, inner: Any, a: float, b: float) -> None:
         self.inner, self.a, self.b = inner, a, b
+        self.needs_telemetry = bool(getattr(inner, "needs_telemetry", False))
 
-    def push(self, frame: np.ndarray) -> float | None:
-        value = self.inner.push(frame)
+    def push(self, frame: np.ndarray, *telemetry: Any) -> float | None:
+        value = self.inner.push(frame, *telemetry)
         return None if value is None else (float(value) - self.a) / self.b
 
 

@@ -42,11 +42,15 @@ def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, rea
     return ForesightOracle(schedule, healing_frames)
 
 
-def monitor_for_run(monitor: Any, model: str) -> Any:
-    """What watches a run driven by `model`: `monitor.for_model(model)` for a kind that has one (one monitor per
-    driving model, a combination of kinds), else the monitor itself; strided white-box members score online the
-    frames their offline scoring scored."""
-    online = monitor.for_model(model) if hasattr(monitor, "for_model") else monitor
+def monitor_for_run(monitor: Any, model: str, track: str | None = None) -> Any:
+    """What watches a run driven by `model` on `track`: `monitor.for_run(model, track)` for a kind cross-fitted by
+    track (the forecaster: the member that never saw the track), `monitor.for_model(model)` for a kind that has one
+    (one monitor per driving model, a combination of kinds), else the monitor itself; strided white-box members
+    score online the frames their offline scoring scored."""
+    if hasattr(monitor, "for_run"):
+        online = monitor.for_run(model, track)
+    else:
+        online = monitor.for_model(model) if hasattr(monitor, "for_model") else monitor
     match_offline_stride(online)
     return online
 

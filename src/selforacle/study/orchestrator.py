@@ -526,7 +526,14 @@ def study_monitors(config: StudyConfig) -> dict[str, Any]:
 
     study = Study(replace(config, executor="local", workers=1), log=lambda text: None)
     try:
-        return study.trained_monitors()
+        monitors = study.trained_monitors()
+        if "forecaster" in config.monitors_or_default():
+            from selforacle.study.forecasting import load_study_forecaster
+
+            forecaster = load_study_forecaster(study)
+            if forecaster is not None:
+                monitors["forecaster"] = forecaster
+        return monitors
     finally:
         study.store.close()
 
