@@ -14,6 +14,7 @@ from pathlib import Path
 import pandas as pd
 
 from benchmarks.common import write_results
+from selforacle.report.summary import chance
 from selforacle.report.tables import markdown_rows
 from selforacle.sim.conditions import STRESSOR_GROUP, STRESSOR_MAX, STRESSORS
 
@@ -73,14 +74,16 @@ def main(argv: list[str] | None = None) -> None:
         if STRESSOR_GROUP not in by.index:
             continue
         s, t = by.loc[STRESSOR_GROUP], by.loc["total"]
-        body.append([monitor, _ci(s, "strict", "auc_prc"), _ci(s, "strict", "auc_roc"), _ci(s, "nominal", "auc_roc"),
-                     _ci(t, "strict", "auc_prc"), _ci(t, "strict", "auc_roc")])
+        body.append([monitor, _ci(s, "strict", "auc_prc"), f"{chance(s.to_dict(), 'strict'):.3f}",
+                     _ci(s, "strict", "auc_roc"), _ci(s, "nominal", "auc_roc"), _ci(t, "strict", "auc_prc"),
+                     f"{chance(t.to_dict(), 'strict'):.3f}", _ci(t, "strict", "auc_roc")])
     lines += ["", f"## Monitors on the stressor runs ({STRESSOR_GROUP}) against the weather total", "",
               "Strict AUC-PRC and AUC-ROC over every window of the stressor runs, nominal-protocol AUC-ROC (negatives "
               "from the nominal runs), 95% bootstrap intervals over runs; the last two columns are the same monitor's "
-              "strict figures over the weather and light runs.", ""]
-    lines += markdown_rows(["monitor", "strict AUC-PRC", "strict AUC-ROC", "nominal AUC-ROC", "weather strict AUC-PRC",
-                            "weather strict AUC-ROC"], body)
+              "strict figures over the weather and light runs. Chance is the AUC-PRC of chance, the anomalous share of "
+              "the monitor's windows (each monitor's filter k sets how many windows it scores).", ""]
+    lines += markdown_rows(["monitor", "strict AUC-PRC", "chance", "strict AUC-ROC", "nominal AUC-ROC",
+                            "weather strict AUC-PRC", "chance", "weather strict AUC-ROC"], body)
     lines += ["", PROBES]
     path = write_results("stressors", "Stressors: failures without a change of the image",
                          f"python -m benchmarks.stressor_study --study {args.study}", "\n".join(lines))
