@@ -204,8 +204,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--study", type=Path, required=True)
     p.add_argument("--cache", type=Path, default=None, help="where the runs' features are kept (outside the study)")
-    p.add_argument("--inputs", default="lstm-trend,mcdropout-trend,sae-anisotropy",
-                   help="monitors whose stored values the 'scores' rows read (those the study has)")
+    p.add_argument("--inputs", default="lstm-trend,mcdropout-trend",
+                   help="monitors whose stored values the 'scores' rows read, by their stored names (those the study "
+                        "has)")
     p.add_argument("--learner", default="hgb", choices=["hgb", "fusion"], help="the learner of the ablation rows")
     p.add_argument("--name", default="forecaster")
     p.add_argument("--baselines", default="COMBO,LSTM-TREND,MCDROPOUT-TREND,SAE",
@@ -221,7 +222,11 @@ def main(argv: list[str] | None = None) -> int:
         runs = finished_runs(study)
         print(f"no stored settings yet: {len(runs)} finished recordings", flush=True)
     stored = store.monitors()
-    inputs = tuple(n for n in args.inputs.split(",") if n and n.upper() in stored)
+    inputs = tuple(n for n in args.inputs.split(",") if n)
+    unknown = [n for n in inputs if n.upper() not in stored]
+    if unknown:
+        raise SystemExit(f"--inputs {','.join(unknown)}: no stored values of that name in the study (it has "
+                         f"{', '.join(sorted(stored))})")
     plain = StudyData(store, runs, (), args.cache)
     with_inputs = StudyData(store, runs, inputs, args.cache)
     started = time.perf_counter()

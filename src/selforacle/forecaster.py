@@ -48,6 +48,10 @@ from selforacle.monitors.gbtrees import TreeArrays
 from selforacle.provenance import stamp
 
 LEARNERS: tuple[str, ...] = ("hgb", "fusion")
+#: The default learner: on the 2026-12-18-b study (90 runs, leave one track out, strict) late fusion gave AUC-PRC
+#: 0.210 [0.155, 0.279] against boosting's 0.178 [0.128, 0.247], and fewer nominal alarms (benchmarks/
+#: results-forecaster.md).
+DEFAULT_LEARNER = "fusion"
 NOMINAL = "nominal"
 
 
@@ -166,7 +170,7 @@ class Forecaster(Monitor):
 
     kind = "forecaster"
 
-    def __init__(self, *, driving_model: str = "dave2", learner: str = "hgb", inputs: tuple[str, ...] = (),
+    def __init__(self, *, driving_model: str = "dave2", learner: str = DEFAULT_LEARNER, inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
                  healing: int = 60, max_iter: int = 120, boost_rate: float = 0.05, max_leaf_nodes: int = 8,
                  negative_stride: int = 3, **kwargs: Any) -> None:

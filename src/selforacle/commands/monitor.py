@@ -82,8 +82,8 @@ def monitor() -> None:
               help="forecaster: other monitors' files whose values it also reads (comma-separated); the simulator's "
                    "privileged columns (condition, intensity, cte, ...) are refused.")
 @click.option("--learner", type=click.Choice(["hgb", "fusion"]), default=None,
-              help="forecaster: gradient boosting over all features (hgb, default) or the late fusion of an image "
-                   "and a state model (fusion).")
+              help="forecaster: the late fusion of an image and a state model (fusion, default) or gradient "
+                   "boosting over all features (hgb).")
 @click.option("--labelling", default=None, metavar="WINDOW,REACTION,HEALING",
               help="forecaster: the labelling (frames) whose anomalous windows it learns to predict (default 30,50,60, "
                    "as `selforacle evaluate`).")
@@ -101,9 +101,10 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
     if kind == "forecaster":
         from selforacle.commands.forecaster import train_forecaster
+        from selforacle.forecaster import DEFAULT_LEARNER
 
         train_forecaster(dirs, out, driving_model=driving_model, seed=seed, threshold_method=threshold_method,
-                         inputs=inputs, learner=learner or "hgb", labelling=labelling)
+                         inputs=inputs, learner=learner or DEFAULT_LEARNER, labelling=labelling)
         return
     if inputs is not None or learner is not None or labelling is not None:
         raise DataError("--inputs, --learner and --labelling apply to --kind forecaster only")
