@@ -227,3 +227,13 @@ def test_a_white_box_kind_runs_online_for_its_driving_model_on_the_frames_scored
     assert all(v is None or np.isfinite(v) for v in values) and b > 0 and np.isfinite(a)
     steps = [OnlineOracle(online, 0.05).step(f) for f in raw[:2]]
     assert all(s.score is None for s in steps)  # nothing scored before the context and the stride
+
+
+def test_the_safety_cost_section_says_which_models_were_driven():
+    from selforacle.report.closed_loop import driven_scope
+
+    assert driven_scope([]) == ""
+    tables = [{"action": "handover", "rows": [{"model": "dave2"}, {"model": "dave2"}]},
+              {"action": "slow", "rows": [{"model": "epoch"}]}]
+    sentence = driven_scope(tables)
+    assert "runs of dave2 only" in sentence and "epoch" not in sentence

@@ -133,7 +133,7 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
              f"at least {takeover_s:g} s before it and lasted until it. *Driven*: the closed loop with 'handover'. "
              "*prevented*: share of the unexpected-condition misbehaviours; *handed over*: share of the "
              "unexpected-condition frames the fallback drove; *false*: episodes per 10 minutes of nominal driving; "
-             "*lead*: median seconds from the handover to the misbehaviour it prevented.", "",
+             "*lead*: median seconds from the handover to the misbehaviour it prevented." + driven_scope(tables), "",
              "| monitor | epsilon | prevented est. | prevented driven | handed over est. | handed over driven "
              "| false per 10 min est. | driven | lead [s] est. | driven |", "|" + "---|" * 10]
 
@@ -155,6 +155,17 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
               "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "
               "star (as many failures prevented, less driving handed over).", "", beats_sentence(est)]
     return lines
+
+
+def driven_scope(tables: list[dict]) -> str:
+    """A sentence naming the driving models whose runs were driven with 'handover' ('' when none was): the
+    estimates cover every run, the driven figures only those models' runs."""
+    models = sorted({str(r["model"]) for t in tables if str(t["action"]).startswith("handover")
+                     for r in t.get("rows", ())})
+    if not models:
+        return ""
+    return (f" The estimates cover every run; the driven figures cover the runs of {', '.join(models)} only, so "
+            "compare them with the estimate over the same runs where that differs.")
 
 
 def beats_sentence(curve: pd.DataFrame) -> str:
