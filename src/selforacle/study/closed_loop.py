@@ -141,10 +141,9 @@ def _drive_healed(job: dict[str, Any]) -> str:
 def default_monitors(study: StudyContext, monitors: dict[str, Any]) -> tuple[str, ...]:
     """The best two monitor kinds by AUC-PRC over the open-loop unexpected-condition runs, plus DeepRoad if present."""
     from selforacle.evaluation.study_results import Evaluation, monitor_info
-    from selforacle.study.kinds import closes_the_loop
 
     ev = Evaluation(study.store, {k: monitor_info(k, m) for k, m in monitors.items()}, study.labelling)
-    return pick_monitors({kind: ev.strict_auc_prc(kind) for kind in monitors if closes_the_loop(kind)})
+    return pick_monitors({kind: ev.strict_auc_prc(kind) for kind in monitors})
 
 
 def chosen_monitors(study: StudyContext, monitors: dict[str, Any]) -> tuple[str, ...]:

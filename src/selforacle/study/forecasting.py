@@ -211,6 +211,7 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
     Writes monitors/forecaster-provenance.json. Returns the kind (a `ByDrivingModel` over the folds)."""
     from selforacle.fileio import atomic_write_json
     from selforacle.monitors import load_monitor
+
     cfg = study.cfg
     runs = [r for r in study_runs(study.store, study.out) if r.name in ids]
     folds_ = folds(runs, "track", cfg.models)

@@ -68,15 +68,12 @@ def trend_base(kind: str) -> str | None:
     return kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else None
 
 
-#: Study kinds that do not close the loop (none: the forecaster closes it with the member of the run's track).
-OPEN_LOOP_ONLY: tuple[str, ...] = ()
-
-
 def closes_the_loop(kind: str) -> bool:
     """True for every study kind: each runs online through `selforacle.study.online.monitor_for_run` (a white-box
     kind with the monitor of the run's driving model, the forecaster with the one that left the run's track out,
-    a trend with its streaming trend, `combo` with both its parts)."""
-    return bool(kind) and kind not in OPEN_LOOP_ONLY
+    a trend with its streaming trend, `combo` with both its parts). Kept for callers that asked before every kind
+    could."""
+    return bool(kind)
 
 
 def check_study_monitors(monitors: tuple[str, ...]) -> None:

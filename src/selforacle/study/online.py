@@ -49,8 +49,10 @@ def monitor_for_run(monitor: Any, model: str, track: str | None = None) -> Any:
     score online the frames their offline scoring scored."""
     if hasattr(monitor, "for_run"):
         online = monitor.for_run(model, track)
+    elif hasattr(monitor, "for_model"):
+        online = monitor.for_model(model)
     else:
-        online = monitor.for_model(model) if hasattr(monitor, "for_model") else monitor
+        online = monitor
     match_offline_stride(online)
     return online
 
