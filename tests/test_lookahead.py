@@ -91,7 +91,7 @@ def test_the_look_ahead_foresight_holds_the_handover_where_the_model_would_fail_
     schedule = reference_oracle("foresight", open_log, window=30, reaction=50, healing_frames=60).schedule
     assert misbehaviours("plain", ForesightOracle(schedule, 60)) > 0  # control returns inside the stretch
     lookahead = reference_oracle("foresight", open_log, window=30, reaction=50, healing_frames=60)
-    assert isinstance(lookahead, LookaheadForesight) and lookahead.horizon == 80
+    assert isinstance(lookahead, LookaheadForesight) and (lookahead.horizon, lookahead.stride) == (80, 40)
     assert misbehaviours("lookahead", lookahead) == 0
     assert lookahead.rollouts >= 2  # one that failed (held), one that let the model drive again
 
@@ -107,9 +107,30 @@ def test_rollouts_that_find_no_failure_leave_the_run_as_it_was(tmp_path):
         return read_log(tmp_path / name)
 
     oracle = LookaheadForesight(schedule, 60, horizon=40)
+    shadowed = LookaheadForesight(schedule, 60, horizon=40, stride=20)
     plain, ahead = log_of("plain", ForesightOracle(schedule, 60)), log_of("ahead", oracle)
     assert oracle.rollouts == 1
     assert plain.equals(ahead)
+    assert plain.equals(log_of("shadowed", shadowed))
+    assert shadowed.rollouts > 1  # one where the episode would end, then one every 20 frames of model control
+
+
+def test_after_a_handover_the_shadow_rollouts_foresee_a_failure_that_the_schedule_does_not(tmp_path):
+    kwargs = {"max_seconds": 30.0, "progress": False, "seed": 1, "images": False}
+    run_simulation("lake", "nominal", 1, ZoneSwerve(120.0, 60.0), tmp_path / "open", **kwargs)
+    assert read_log(tmp_path / "open")["misbehaviour"].sum() > 0
+    schedule = np.zeros(1000, dtype=bool)
+    schedule[20:30] = True  # an early handover, long before the stretch where the model fails
+
+    def failures(name: str, oracle) -> int:
+        run_simulation("lake", "nominal", 1, ZoneSwerve(120.0, 60.0), tmp_path / name, healing="handover",
+                       oracle=oracle, fallback="expert", **kwargs)
+        return int(read_log(tmp_path / name)["misbehaviour"].sum())
+
+    assert failures("at-episode-end", LookaheadForesight(schedule, 60, horizon=80)) > 0
+    assert failures("shadowed", LookaheadForesight(schedule, 60, horizon=80, stride=40)) == 0
+    idle = LookaheadForesight(np.zeros(1000, dtype=bool), 60, horizon=80, stride=40)
+    assert failures("no-episode", idle) > 0 and idle.rollouts == 0  # no shadow before the first episode
 
 
 def test_the_look_ahead_needs_a_model_whose_state_can_be_restored(tmp_path):
@@ -119,6 +140,8 @@ def test_the_look_ahead_needs_a_model_whose_state_can_be_restored(tmp_path):
                        healing="handover", fallback="expert", max_seconds=1.0, progress=False, images=False)
     with pytest.raises(ValueError, match="horizon"):
         LookaheadForesight(np.zeros(3, dtype=bool), 5, horizon=0)
+    with pytest.raises(ValueError, match="stride"):
+        LookaheadForesight(np.zeros(3, dtype=bool), 5, horizon=5, stride=6)
 
 
 def test_an_episode_knows_when_a_calm_frame_ends_it():

@@ -7,7 +7,9 @@ them (`benchmarks/bench_healing_bound.py`). The episodes follow the online oracl
 where the episode would end (control would return to the driving model) it looks ahead. It rolls the driving
 model out from the simulator's current state for `horizon` frames and keeps the alarm on while that rollout
 misbehaves, then comes back to the state it left. So a handover does not end in the middle of the curve that the
-model fails on. The oracle reads the simulator, so it is a reference, never a monitor.
+model fails on. Once a handover has changed the run, the schedule no longer says where the model fails: from the
+first episode on, the oracle also rolls out every `stride` frames while the driving model is in control, and
+alarms where that rollout misbehaves. The oracle reads the simulator, so it is a reference, never a monitor.
 """
 
 from __future__ import annotations
@@ -49,13 +51,19 @@ class ForesightOracle:
 
 class LookaheadForesight(ForesightOracle):
     """`ForesightOracle` that, where its episode would end, holds the alarm while the driving model, given control
-    back now, would misbehave within `horizon` frames (a rollout on the attached simulator, `attach`)."""
+    back now, would misbehave within `horizon` frames (a rollout on the attached simulator, `attach`). After its
+    first episode it also rolls out every `stride` frames of the driving model's control (None: never), so a
+    failure that the changed run meets away from the schedule is foreseen `horizon - stride` frames or more ahead."""
 
-    def __init__(self, schedule: np.ndarray, healing_frames: int, horizon: int) -> None:
+    def __init__(self, schedule: np.ndarray, healing_frames: int, horizon: int, stride: int | None = None) -> None:
         super().__init__(schedule, healing_frames)
         if int(horizon) < 1:
             raise ValueError(f"horizon must be at least 1 frame, got {horizon}")
+        if stride is not None and not 1 <= int(stride) <= int(horizon):
+            raise ValueError(f"stride must lie in [1, horizon={horizon}] frames, got {stride}")
         self.horizon = int(horizon)
+        self.stride = None if stride is None else int(stride)
+        self._since_rollout = 0
         self.rollouts = 0
         self._sim: Any = None
         self._controller: Any = None
@@ -71,9 +79,17 @@ class LookaheadForesight(ForesightOracle):
 
     def step(self, frame: np.ndarray) -> OracleStep:
         alarm = self.scheduled()
-        if not alarm and self._episodes.ends_on_calm and self._sim is not None:
+        if not alarm and self._sim is not None and (self._episodes.ends_on_calm or self._shadow_due()):
             alarm = self.model_misbehaves(frame)
         return self._push(alarm)
+
+    def _shadow_due(self) -> bool:
+        """True on every `stride`-th frame of the driving model's control after the first episode."""
+        if self.stride is None or self._episodes.count == 0 or self._episodes.active:
+            self._since_rollout = 0
+            return False
+        self._since_rollout += 1
+        return self._since_rollout % self.stride == 0
 
     def model_misbehaves(self, frame: np.ndarray | None) -> bool:
         """True when the driving model, in control from the current frame on, misbehaves within `horizon`

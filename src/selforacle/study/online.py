@@ -10,8 +10,8 @@ Two references need no monitor (`REFERENCES`), both a fixed per-frame schedule r
 recording (`ForesightOracle`, the episodes by `selforacle.alarms`):
 - `foresight` alarms on the anomalous window before every open-loop misbehaviour (`reference_alarms`): the bound.
   Where its episode would end it rolls the driving model out `reaction + window` frames on the run's simulator
-  and holds the alarm while the rollout misbehaves (`LookaheadForesight`), since after a handover the car is
-  elsewhere than in the open-loop run;
+  and holds the alarm while the rollout misbehaves, and after its first episode it rolls out every half horizon
+  as well (`LookaheadForesight`), since after a handover the car is elsewhere than in the open-loop run;
 - `condition` alarms on every frame whose injected condition is not nominal (intensity > 0): a weather detector
   that knows the weather perfectly. The condition is a function of simulated time, and every frame advances the
   time by 1/fps, so the open-loop run's schedule is exact for the closed-loop run too.
@@ -33,12 +33,14 @@ __all__ = ["REFERENCES", "monitor_for_run", "reference_oracle"]
 def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, reaction: int,
                      healing_frames: int) -> ForesightOracle:
     """The `Oracle` of a reference for the closed-loop run of one open-loop recording's log; the foresight
-    reference looks ahead `reaction + window` frames where its episode would end (`LookaheadForesight`)."""
+    reference looks ahead `reaction + window` frames where its episode would end and, after its first episode, every
+    half horizon (`LookaheadForesight`)."""
     schedule = reference_alarms(reference, open_log["misbehaviour"].to_numpy(),
                                   open_log.get("intensity", pd.Series(np.zeros(len(open_log)))).to_numpy(),
                                   window=window, reaction=reaction)
     if reference == "foresight":
-        return LookaheadForesight(schedule, healing_frames, horizon=reaction + window)
+        return LookaheadForesight(schedule, healing_frames, horizon=reaction + window,
+                                 stride=max(1, (reaction + window) // 2))
     return ForesightOracle(schedule, healing_frames)
 
 
