@@ -41,6 +41,9 @@ SEVERITIES: tuple[int, ...] = (1, 2, 3, 4, 5)
 OPTIONS = ("mse", "gradient:both", "vgradient+hgradient:both", "hgradient+anisotropy:both")
 #: Criterion for weather and digital corruptions: AUC-ROC at least this from severity 3 on, and at severity 1.
 AUC_SEVERE, AUC_MILD = 0.95, 0.80
+#: Training augmentation of a network (`--augment`): the paper's, flips and shifts only, or none.
+AUGMENTATIONS: dict[str, dict[str, bool]] = {"all": {}, "geometric": {"photometric_augment": False},
+                                             "none": {"augment": False}}
 ALARM_LIMIT = 0.07
 INSTALL = "pip install 'selforacle[bench]'"
 
@@ -79,6 +82,9 @@ def main() -> None:
     parser.add_argument("--options", default=",".join(OPTIONS), help="scoring[:tails] options, comma-separated")
     parser.add_argument("--calibration-blocks", default="1,5",
                         help="calibration split spread over N segments of the training frames; comma-separated")
+    parser.add_argument("--augment", default="all",
+                        help="training augmentation of each network: all (the paper's), geometric (flip and shift "
+                             "only) or none; comma-separated")
     parser.add_argument("--train", type=int, default=1100, help="first frames: training and calibration")
     parser.add_argument("--test", type=int, default=500, help="the next frames: held out")
     parser.add_argument("--corrupt-every", type=int, default=3, help="corrupt every N-th held-out frame")
@@ -95,17 +101,22 @@ def main() -> None:
           flush=True)
     options = args.options.split(",")
     blocks = [int(b) for b in args.calibration_blocks.split(",")]
+    augmentations = args.augment.split(",")
+    unknown = sorted(set(augmentations) - set(AUGMENTATIONS))
+    if unknown:
+        raise SelfOracleError(f"--augment {','.join(unknown)}: not one of {', '.join(AUGMENTATIONS)}")
     t0 = time.perf_counter()
     monitors, training = {}, []
     for kind in args.kinds.split(","):
         params = {"seed": 0} | ({"epochs": args.epochs} if args.epochs else {})
         train = prepare(make(kind, **params), raw[:args.train])
-        for b in blocks:
-            base, train_s = train_base(kind, train, params | {"calibration_blocks": b})
-            training.append(f"{kind} ({b} block{'s' if b > 1 else ''}) {train_s:.0f} s")
+        for b, aug in ((b, aug) for aug in augmentations for b in blocks):
+            net = params | {"calibration_blocks": b} | AUGMENTATIONS[aug]
+            base, train_s = train_base(kind, train, net)
+            training.append(f"{kind} ({b} block{'s' if b > 1 else ''}, augmentation {aug}) {train_s:.0f} s")
             for option in options:
-                m = make(kind, **params, calibration_blocks=b, **parse_option(option)).fit(train, pretrained=base)
-                monitors[kind, option, b] = m
+                m = make(kind, **net, **parse_option(option)).fit(train, pretrained=base)
+                monitors[kind, option, b, aug] = m
     clean = {key: m.score(prepare(m, held_out)) for key, m in monitors.items()}
     aucs: dict[tuple, dict[tuple[str, int], float]] = {key: {} for key in monitors}
     for corruption in CORRUPTIONS:
@@ -122,21 +133,21 @@ def main() -> None:
         print(f"{corruption}: {time.perf_counter() - t:.0f} s", flush=True)
     rows, summary = [], []
     for key, m in monitors.items():
-        kind, option, b = key
+        kind, option, b, aug = key
         filtered, raw_rate = alarm_rates(m, clean[key])
         strict = [aucs[key][c, s] for f in ("weather", "digital") for c in FAMILIES[f] for s in SEVERITIES if s >= 3]
         mild = [aucs[key][c, 1] for f in ("weather", "digital") for c in FAMILIES[f]]
-        summary.append([kind, f"`{option}`", b, f"{filtered:.1%}", f"{raw_rate:.1%}", f"{m.gamma_.ks_statistic:.3f}",
+        summary.append([kind, f"`{option}`", b, aug, f"{filtered:.1%}", f"{raw_rate:.1%}", f"{m.gamma_.ks_statistic:.3f}",
                         m.filter_k_, f"{min(strict):.3f}", f"{min(mild):.3f}",
                         "yes" if meets(aucs[key], filtered) else ""])
         for corruption in CORRUPTIONS:
-            rows.append([kind, f"`{option}`", b, family_of(corruption), corruption,
+            rows.append([kind, f"`{option}`", b, aug, family_of(corruption), corruption,
                          *(f"{aucs[key][corruption, s]:.3f}" for s in SEVERITIES)])
     command = (f"python -m benchmarks.corruption_validation --data {args.data} --kinds {args.kinds} "
-               f"--calibration-blocks {args.calibration_blocks} --train {args.train} --test {args.test} "
+               f"--calibration-blocks {args.calibration_blocks} --augment {args.augment} --train {args.train} --test {args.test} "
                f"--corrupt-every {args.corrupt_every}" + (f" --epochs {args.epochs}" if args.epochs else "")
                + (f" --options {args.options}" if args.options != ",".join(OPTIONS) else ""))
-    head = ["kind", "option", "calibration blocks", "alarms on held-out nominal, eps 0.05 (filtered)",
+    head = ["kind", "option", "calibration blocks", "augmentation", "alarms on held-out nominal, eps 0.05 (filtered)",
             "same, raw score", "KS of gamma fit", "filter k", "lowest AUC weather+digital, severity 3-5",
             "lowest AUC weather+digital, severity 1", "criterion met"]
     summary_table = "\n".join(markdown_rows(head, [[str(v) for v in r] for r in summary]))
@@ -153,7 +164,7 @@ def main() -> None:
              f"Criterion: AUC-ROC >= {AUC_SEVERE} at severities 3-5 and >= {AUC_MILD} at severity 1 for every "
              f"weather and digital corruption, and at most {ALARM_LIMIT:.0%} filtered alarms on the held-out "
              f"nominal frames.\n\n{summary_table}\n\nAUC-ROC per corruption and severity:\n\n")
-    head = ["kind", "option", "calibration blocks", "family", "corruption", *(f"severity {s}" for s in SEVERITIES)]
+    head = ["kind", "option", "calibration blocks", "augmentation", "family", "corruption", *(f"severity {s}" for s in SEVERITIES)]
     body = intro + "\n".join(markdown_rows(head, [[str(v) for v in r] for r in rows]))
     publish_section("corruptions", "Monitors against the ImageNet-C corruptions on real Udacity recordings",
                     f"Recording `{args.data}`", command, body)

@@ -102,3 +102,21 @@ def test_augmenter_is_deterministic_and_adjusts_steering():
         assert ia.shape == img.shape and ia.dtype == np.uint8
     untouched, s = Augmenter(p=0.0)(img, 0.1)
     assert untouched is img and s == 0.1
+
+
+def test_geometric_only_augmentation_never_changes_a_uniform_frame_and_the_photometric_part_does():
+    uniform = np.full((40, 80, 3), 120, dtype=np.uint8)  # flips and reflected shifts leave it as it is
+    geometric = Augmenter(p=1.0, seed=3, photometric=False)
+    assert all(np.array_equal(geometric(uniform)[0], uniform) for _ in range(50))
+    paper = Augmenter(p=1.0, seed=3)
+    assert any(not np.array_equal(paper(uniform)[0], uniform) for _ in range(50))
+
+
+def test_a_monitor_trained_without_photometric_augmentation_keeps_the_setting_in_its_file(tmp_path):
+    from selforacle.monitors import load_monitor, make
+
+    frames = np.random.default_rng(0).integers(0, 255, (24, 160, 320, 3), dtype=np.uint8)
+    monitor = make("sae", epochs=1, samples_per_epoch=16, photometric_augment=False)
+    monitor.fit(np.stack([monitor.preprocess(f) for f in frames]))
+    monitor.save(tmp_path / "m.pt")
+    assert load_monitor(tmp_path / "m.pt").photometric_augment is False

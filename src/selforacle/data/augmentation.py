@@ -66,12 +66,15 @@ class Augmenter:
     p : fraction of images augmented (paper: 0.6).
     max_shift : (x, y) maximal translation in pixels, relative to a 320-pixel-wide frame (scaled to the image).
     seed : seed of the augmenter's own random generator.
+    photometric : also cast shadows and shift brightness (the paper's); False keeps the geometric flip and shift.
     """
 
-    def __init__(self, p: float = 0.6, max_shift: tuple[float, float] = (100.0, 10.0), seed: int = 0) -> None:
+    def __init__(self, p: float = 0.6, max_shift: tuple[float, float] = (100.0, 10.0), seed: int = 0,
+                 photometric: bool = True) -> None:
         self.p = p
         self.max_shift = max_shift
         self.rng = np.random.default_rng(seed)
+        self.photometric = photometric
 
     def __call__(self, image: np.ndarray, steering: float = 0.0) -> tuple[np.ndarray, float]:
         """Augment one RGB uint8 image (with probability p); return (image, adjusted steering)."""
@@ -86,7 +89,8 @@ class Augmenter:
         dy = self.rng.uniform(-self.max_shift[1], self.max_shift[1]) * scale
         image = translate(image, dx, dy)
         steering += dx / scale * STEERING_PER_PIXEL
-        image = adjust_brightness(add_shadow(image, self.rng), self.rng)
+        if self.photometric:
+            image = adjust_brightness(add_shadow(image, self.rng), self.rng)
         return image, steering
 
     def batch(self, images: np.ndarray) -> np.ndarray:

@@ -164,6 +164,7 @@ class Monitor(ABC):
         calibration_blocks: int = 1,
         filter_k: int | None = None,
         augment: bool = True,
+        photometric_augment: bool = True,
         crop_top: int = 60,
         crop_bottom: int = 25,
         height: int = 80,
@@ -182,6 +183,7 @@ class Monitor(ABC):
         self.calibration_blocks = calibration_blocks
         self.filter_k = filter_k
         self.augment = augment
+        self.photometric_augment = photometric_augment
         self.crop_top = crop_top
         self.crop_bottom = crop_bottom
         self.height = height

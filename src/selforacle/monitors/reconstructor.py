@@ -170,7 +170,8 @@ class ReconstructorMonitor(Monitor):
             raise DataError(f"no training items: {self.kind} needs a recording with more than {self.context_frames}"
                             f" training frames after the calibration split; the longest has {longest}")
         rng = np.random.default_rng(self.seed)
-        augmenter = Augmenter(p=0.6, seed=self.seed) if self.augment else None
+        augmenter = (Augmenter(p=0.6, seed=self.seed, photometric=bool(self.photometric_augment))
+                     if self.augment else None)
         # samples_per_epoch bounds the cost of an epoch on large data: each epoch draws that many items afresh
         per_epoch = len(items) if self.samples_per_epoch is None else min(len(items), int(self.samples_per_epoch))
         n_batches = int(np.ceil(per_epoch / self.batch_size))
