@@ -26,6 +26,7 @@ from benchmarks.common import publish_section
 from benchmarks.lake_validation import alarm_rates, auc, parse_option, prepare, train_base
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError, SelfOracleError
+from selforacle.filters import causal_mean
 from selforacle.monitors import make
 from selforacle.report.tables import markdown_rows
 
@@ -66,6 +67,14 @@ def corrupt_frames(frames: np.ndarray, corruption: str, severity: int, seed: int
     corrupt = corruptor()
     np.random.seed(seed + 100 * CORRUPTIONS.index(corruption) + severity)  # the package draws from numpy's global RNG
     return np.stack([corrupt(f, corruption_name=corruption, severity=severity) for f in frames])
+
+
+def conformal_alarm_rate(monitor, scores: np.ndarray, epsilon: float = 0.05) -> float:
+    """Share of frames whose filtered score reaches the conformal threshold at `epsilon` (the empirical quantile of
+    the filtered calibration scores), whatever threshold method the monitor uses."""
+    filtered = causal_mean(scores, monitor.filter_k_)
+    theta = monitor.conformal_.threshold(epsilon)
+    return float(np.mean(filtered[np.isfinite(filtered)] >= theta))
 
 
 def meets(aucs: dict[tuple[str, int], float], alarm: float) -> bool:
@@ -135,9 +144,11 @@ def main() -> None:
     for key, m in monitors.items():
         kind, option, b, aug = key
         filtered, raw_rate = alarm_rates(m, clean[key])
+        conformal = conformal_alarm_rate(m, clean[key])
         strict = [aucs[key][c, s] for f in ("weather", "digital") for c in FAMILIES[f] for s in SEVERITIES if s >= 3]
         mild = [aucs[key][c, 1] for f in ("weather", "digital") for c in FAMILIES[f]]
-        summary.append([kind, f"`{option}`", b, aug, f"{filtered:.1%}", f"{raw_rate:.1%}", f"{m.gamma_.ks_statistic:.3f}",
+        summary.append([kind, f"`{option}`", b, aug, f"{filtered:.1%}", f"{raw_rate:.1%}", f"{conformal:.1%}",
+                        f"{m.gamma_.ks_statistic:.3f}",
                         m.filter_k_, f"{min(strict):.3f}", f"{min(mild):.3f}",
                         "yes" if meets(aucs[key], filtered) else ""])
         for corruption in CORRUPTIONS:
@@ -148,7 +159,7 @@ def main() -> None:
                f"--corrupt-every {args.corrupt_every}" + (f" --epochs {args.epochs}" if args.epochs else "")
                + (f" --options {args.options}" if args.options != ",".join(OPTIONS) else ""))
     head = ["kind", "option", "calibration blocks", "augmentation", "alarms on held-out nominal, eps 0.05 (filtered)",
-            "same, raw score", "KS of gamma fit", "filter k", "lowest AUC weather+digital, severity 3-5",
+            "same, raw score", "same, conformal threshold (filtered)", "KS of gamma fit", "filter k", "lowest AUC weather+digital, severity 3-5",
             "lowest AUC weather+digital, severity 1", "criterion met"]
     summary_table = "\n".join(markdown_rows(head, [[str(v) for v in r] for r in summary]))
     intro = (f"Recording: `{args.data}` ({len(rec)} real Udacity lake-track frames, {report.summary()}). Each network "
