@@ -17,6 +17,7 @@ from selforacle.evaluation.safety_cost import (
     RunTruth,
     beats_condition,
     estimate_curve,
+    estimate_on_driven_runs,
     foresight_alarms,
     run_handover,
 )
@@ -233,7 +234,45 @@ def test_the_safety_cost_section_says_which_models_were_driven():
     from selforacle.report.closed_loop import driven_scope
 
     assert driven_scope([]) == ""
-    tables = [{"action": "handover", "rows": [{"model": "dave2"}, {"model": "dave2"}]},
-              {"action": "slow", "rows": [{"model": "epoch"}]}]
+    tables = [{"action": "handover", "monitor": "LSTM", "epsilon": 0.05,
+               "rows": [{"model": "dave2"}, {"model": "epoch"}]},
+              {"action": "handover", "monitor": "SAE", "epsilon": 0.05, "rows": [{"model": "dave2"}]},
+              {"action": "slow", "monitor": "SAE", "epsilon": 0.05, "rows": [{"model": "chauffeur"}]}]
     sentence = driven_scope(tables)
-    assert "runs of dave2 only" in sentence and "epoch" not in sentence
+    assert "runs of dave2, epoch" in sentence and "fewer models for SAE (dave2)" in sentence
+    assert "chauffeur" not in sentence and "LSTM" not in sentence
+
+
+def test_a_point_driven_on_some_models_is_estimated_over_those_models_runs_only():
+    import pandas as pd
+
+    n = 120
+    m = np.zeros(n, dtype=bool)
+    m[100:104] = True
+    truth = {1: RunTruth("fog", 12.0, m, np.linspace(0, 1, n)), 2: RunTruth("fog", 12.0, m, np.linspace(0, 1, n))}
+    caught, missed = np.zeros(n), np.zeros(n)
+    caught[80] = 5.0  # run 1 (dave2): its failure prevented; run 2 (epoch): no alarm
+    scores = {"k": pd.DataFrame({"setting_id": [1] * n + [2] * n, "frame": list(range(n)) * 2,
+                                 "loss": np.concatenate([caught, missed])})}
+    setup = {"healing_frames": 60, "window": 30, "reaction": 50, "takeover_s": 1.5}
+    monitors = {"k": ("K", 1, {0.05: 1.0, 0.1: 0.5})}
+    assert estimate_curve(scores, monitors, truth, **setup).iloc[0]["prevented"] == 0.5
+    driven = pd.DataFrame({"action": ["handover", "handover", "handover", "slow"], "kind": ["k", "k", "k", "k"],
+                           "epsilon": [0.05, 0.1, 0.1, 0.05], "model": ["dave2", "dave2", "epoch", "epoch"]})
+    same = estimate_on_driven_runs(scores, monitors, truth, {1: "dave2", 2: "epoch"}, driven, **setup)
+    assert len(same) == 1  # epsilon 0.1 covers both models; 'slow' is no handover point
+    row = same.iloc[0]
+    assert (row["monitor"], row["epsilon"], row["models"], row["prevented"]) == ("K", 0.05, "dave2", 1.0)
+
+def test_the_safety_cost_section_puts_the_like_for_like_estimate_beside_a_partly_driven_point(tmp_path):
+    from selforacle.report.closed_loop import safety_cost_markdown
+
+    curve = [{"monitor": "K", "kind": "k", "epsilon": 0.05, "prevented": 0.5, "handover_share": 0.2,
+              "false_per_10min": 1.0, "median_lead_s": 3.0}]
+    tables = [{"action": "handover", "monitor": "K", "epsilon": 0.05, "rows": [{"model": "dave2"}],
+               "total": {"prevented": 0.9, "handover_share": 0.3, "false_per_10min": 2.0, "median_lead_s": 4.0}}]
+    same = [{**curve[0], "prevented": 0.8, "models": "dave2"}]
+    text = "\n".join(safety_cost_markdown(curve, tables, tmp_path, 1.5, same))
+    assert "| K | 0.05 | dave2 | 80% | 90% | 20% | 30% | 1.00 | 2.00 |" in text
+    assert "fewer models" not in text  # the only driven point defines the driven scope
+    assert "| K | 0.05 | 50% | 90% |" in text

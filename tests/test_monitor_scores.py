@@ -20,6 +20,7 @@ from selforacle.monitors.scores import (
     LatentDensity,
     ScoreFunction,
     parse_score,
+    per_frame_blockiness,
     per_frame_gradient_anisotropy,
     per_frame_gradient_error,
     per_frame_horizontal_gradient_error,
@@ -249,3 +250,29 @@ def test_readme_recommended_line_is_one_command_that_builds_the_study_kind_sae_a
     built = make(option["--kind"], scoring=option["--score"], tails=option["--tails"])
     kind = make("sae-anisotropy")
     assert (built.kind, built.scoring, built.tails) == (kind.kind, kind.scoring, kind.tails)
+
+
+def jpeg(frame: np.ndarray, quality: int) -> np.ndarray:
+    """A camera frame compressed as JPEG at `quality` and decoded again (Pillow)."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(frame).save(buffer, format="JPEG", quality=quality)
+    return np.asarray(Image.open(io.BytesIO(buffer.getvalue())).convert("RGB"))
+
+
+def test_blockiness_sees_hard_jpeg_compression_of_a_camera_frame_and_nothing_else_moves_it_much():
+    m = make("sae")
+    frames = road_frames(12, seed=5)
+
+    def blockiness(fs):
+        x = to_tensor(np.stack([m.preprocess(f) for f in fs]))
+        return per_frame_blockiness(x, x).numpy()
+
+    clean, hard = blockiness(frames), blockiness([jpeg(f, 10) for f in frames])
+    assert auc(clean, hard) == 1.0
+    assert hard.mean() > clean.mean() + 0.1
+    brighter = blockiness([np.clip(f.astype(int) + 40, 0, 255).astype(np.uint8) for f in frames])
+    assert np.abs(brighter - clean).max() < 0.1

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -175,3 +176,31 @@ def beats_condition(curve: pd.DataFrame) -> list[dict[str, float | str]]:
                           "prevented": float(best["prevented"]), "handover_share": float(best["handover_share"]),
                           "saved_pp": 100.0 * (share - float(best["handover_share"]))})
     return sorted(found, key=lambda r: -float(r["saved_pp"]))
+
+
+def estimate_on_driven_runs(scores: Mapping[str, pd.DataFrame],
+                            monitors: Mapping[str, tuple[str, int, Mapping[float, float]]],
+                            truth: Mapping[int, RunTruth], run_models: Mapping[int, str], driven: pd.DataFrame,
+                            **kwargs: Any) -> pd.DataFrame:
+    """The estimate of each driven 'handover' point over the driving models whose runs it drove, where those are
+    not every model: the like-for-like figure beside the driven one. `driven` holds the closed-loop runs (kind,
+    epsilon, model, action), `run_models` a setting id's driving model; rows as `estimate_curve`'s, plus
+    'models'."""
+    every = set(run_models.values())
+    handover = driven[driven["action"].astype(str).str.startswith("handover")]
+    rows = []
+    for (kind, eps), part in handover.groupby(["kind", "epsilon"], sort=False):
+        models = set(part["model"].astype(str))
+        if models >= every:
+            continue
+        subset = {sid: t for sid, t in truth.items() if run_models.get(sid) in models}
+        if kind in REFERENCES:
+            est = estimate_curve(scores, {}, subset, references=(str(kind),), **kwargs)
+        elif kind in monitors:
+            name, k, thetas = monitors[kind]
+            picked = {e: th for e, th in thetas.items() if round(float(e), 6) == round(float(eps), 6)}
+            est = estimate_curve(scores, {kind: (name, k, picked)}, subset, references=(), **kwargs)
+        else:
+            continue
+        rows += [{**r, "models": ",".join(sorted(models))} for r in est.to_dict("records")]
+    return pd.DataFrame(rows, columns=[*CURVE_COLUMNS, "models"])

@@ -346,15 +346,22 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
     for name, table in tables.items():
         atomic_write_csv(report_dir / f"{name}.csv", table)
     atomic_write_csv(report_dir / "curves.csv", points)
-    safety = pd.DataFrame()
+    safety = same_runs = pd.DataFrame()
+    driven = closed_loop_rows(store)
     if curve_thetas:
-        from selforacle.evaluation.safety_cost import estimate_curve, study_truth
+        from selforacle.evaluation.safety_cost import estimate_curve, estimate_on_driven_runs, study_truth
 
-        safety = estimate_curve(ev.scores, {k: (monitors[k].name, monitors[k].filter_k, t)
-                                            for k, t in curve_thetas.items() if k in monitors},
-                                study_truth(store), healing_frames=labelling.healing, window=labelling.window,
-                                reaction=labelling.reaction, takeover_s=takeover_s)
+        curve_monitors = {k: (monitors[k].name, monitors[k].filter_k, t) for k, t in curve_thetas.items()
+                          if k in monitors}
+        truth = study_truth(store)
+        setup = {"healing_frames": labelling.healing, "window": labelling.window, "reaction": labelling.reaction,
+                 "takeover_s": takeover_s}
+        safety = estimate_curve(ev.scores, curve_monitors, truth, **setup)
         atomic_write_csv(report_dir / "safety_cost.csv", safety)
+        if not driven.empty:
+            settings = store.settings()
+            run_models = dict(zip(settings["id"].astype(int), settings["model"].astype(str), strict=True))
+            same_runs = estimate_on_driven_runs(ev.scores, curve_monitors, truth, run_models, driven, **setup)
     timelines = []
     for model, track, condition, direction in timeline_runs(grid):
         sid = store.setting_id(model, track, condition, direction)
@@ -366,8 +373,8 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
         "rows": rows, "rq2": _records(tables["rq2"]), "k_sweep": _records(tables["k_sweep"]),
         "per_condition": _records(tables["per_condition"]), "obe_vs_crash": _records(tables["obe_vs_crash"]),
         "left_out": list(ev.left_out.items()), "chance": chance, "timelines": timelines, "grid": _records(grid),
-        "closed_loop": closed_loop_tables(closed_loop_rows(store)),
-        "safety_cost": _records(safety), "takeover_s": takeover_s,
+        "closed_loop": closed_loop_tables(driven),
+        "safety_cost": _records(safety), "safety_cost_driven_runs": _records(same_runs), "takeover_s": takeover_s,
     }
     store.put_results(results)
     return store.results()

@@ -12,6 +12,9 @@ The options here see that too. A score is a `+`-joined list of measures:
   each sees its own side;
 - `anisotropy`: the horizontal over the vertical gradient error. Scene detail moves both errors together, so
   their ratio is steady on nominal frames while rain (and other direction-bound blur or streaks) shifts it;
+- `blockiness`: how much stronger the horizontal steps of x are across JPEG's 8-pixel block boundaries than
+  between them (a 320-pixel-wide camera frame at the default 160-pixel width: every 4th column). A frame that was
+  compressed hard shows its block grid; the reconstruction is not needed;
 - `mahalanobis`: squared Mahalanobis distance of the latent code to the training codes (Ledoit-Wolf covariance,
   scikit-learn), a latent-density score that also rises when the code moves *towards* low-detail frames.
 
@@ -35,8 +38,10 @@ from scipy import stats
 from selforacle.errors import DataError
 from selforacle.threshold import GammaFit, fit_gamma
 
-MEASURES: tuple[str, ...] = ("mse", "ssim", "gradient", "vgradient", "hgradient", "anisotropy",
+MEASURES: tuple[str, ...] = ("mse", "ssim", "gradient", "vgradient", "hgradient", "anisotropy", "blockiness",
                                "mahalanobis")
+#: Columns between JPEG block boundaries in a prepared frame (8 camera pixels, halved by the default resize).
+BLOCK_PERIOD = 4
 TAILS: tuple[str, ...] = ("upper", "both")
 #: Latent codes used to estimate the covariance (a random subset of the training frames when there are more).
 MAX_COVARIANCE_FRAMES = 5000
@@ -101,9 +106,17 @@ def per_frame_gradient_anisotropy(x: torch.Tensor, y: torch.Tensor) -> torch.Ten
     return per_frame_horizontal_gradient_error(x, y).clamp_min(1e-12) / v
 
 
+def per_frame_blockiness(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean absolute horizontal step of x across block boundaries (between columns BLOCK_PERIOD k - 1 and
+    BLOCK_PERIOD k) over the mean step elsewhere, per frame; y is not used."""
+    steps = (x[..., :, 1:] - x[..., :, :-1]).abs().mean(dim=(1, 2))  # (N, W - 1)
+    boundary = (torch.arange(steps.shape[1]) % BLOCK_PERIOD) == BLOCK_PERIOD - 1
+    return steps[:, boundary].mean(dim=1) / steps[:, ~boundary].mean(dim=1).clamp_min(1e-6)
+
+
 PIXEL_MEASURES = {"mse": per_frame_mse, "ssim": per_frame_ssim_error, "gradient": per_frame_gradient_error,
                   "vgradient": per_frame_vertical_gradient_error, "hgradient": per_frame_horizontal_gradient_error,
-                  "anisotropy": per_frame_gradient_anisotropy}
+                  "anisotropy": per_frame_gradient_anisotropy, "blockiness": per_frame_blockiness}
 
 
 class LatentDensity:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 
@@ -116,10 +117,11 @@ def driven_handover(tables: list[dict]) -> pd.DataFrame:
                                        "false_per_10min", "median_lead_s", "open_misbehaviours", "misbehaviours"])
 
 
-def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = TAKEOVER_S
-                         ) -> list[str]:
+def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = TAKEOVER_S,
+                         same_runs: list[dict] | None = None) -> list[str]:
     """The safety-cost section: the estimated curve per monitor and epsilon with the driven figures beside it, the
-    plot, and one sentence on the monitors that beat the condition oracle (empty without a curve)."""
+    estimate over the driven runs where a point was driven on some driving models only (`same_runs`), the plot, and
+    one sentence on the monitors that beat the condition oracle (empty without a curve)."""
     if not curve:
         return []
 
@@ -150,6 +152,7 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
                      f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
                      f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
                      f"{_num(r['median_lead_s'])} | {_num(d.get('median_lead_s'))} |")
+    lines += same_runs_lines(same_runs or [], driven_of)
     figure = safety_cost_plot(est, driven, report_dir / "safety_cost.png")
     lines += ["", f"![prevented vs handed over]({figure})", "",
               "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "
@@ -157,15 +160,36 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
     return lines
 
 
+def same_runs_lines(same_runs: list[dict], driven_of: Any) -> list[str]:
+    """The driven points of some driving models only, beside the estimate over the same runs (like for like)."""
+    if not same_runs:
+        return []
+    lines = ["", "Driven on some driving models only, beside the estimate over the same runs:", "",
+             "| monitor | epsilon | driven models | prevented est. | prevented driven | handed over est. | handed over "
+             "driven | false per 10 min est. | driven |", "|" + "---|" * 9]
+    for r in same_runs:
+        eps = float(r["epsilon"]) if r.get("epsilon") is not None else math.nan
+        d = driven_of(r["monitor"], eps)
+        lines.append(f"| {r['monitor']} | {'reference' if not math.isfinite(eps) else f'{eps:g}'} | "
+                     f"{r['models'].replace(',', ', ')} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
+                     f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
+                     f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} |")
+    return lines
+
+
 def driven_scope(tables: list[dict]) -> str:
-    """A sentence naming the driving models whose runs were driven with 'handover' ('' when none was): the
-    estimates cover every run, the driven figures only those models' runs."""
-    models = sorted({str(r["model"]) for t in tables if str(t["action"]).startswith("handover")
-                     for r in t.get("rows", ())})
-    if not models:
+    """A sentence naming, per driven 'handover' point that covers some driving models only, those models ('' when
+    every driven point covers the same models, or none was driven)."""
+    scopes = {(str(t["monitor"]), float(t["epsilon"])): sorted({str(r["model"]) for r in t.get("rows", ())})
+              for t in tables if str(t["action"]).startswith("handover")}
+    every = sorted({m for models in scopes.values() for m in models})
+    partial = [f"{monitor} ({', '.join(models)})" for (monitor, _), models in scopes.items() if models != every]
+    if not scopes:
         return ""
-    return (f" The estimates cover every run; the driven figures cover the runs of {', '.join(models)} only, so "
-            "compare them with the estimate over the same runs where that differs.")
+    text = f" The estimates cover every run; the driven figures cover the runs of {', '.join(every)}"
+    if partial:
+        text += f", and of fewer models for {'; '.join(partial)}"
+    return text + "."
 
 
 def beats_sentence(curve: pd.DataFrame) -> str:
