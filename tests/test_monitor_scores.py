@@ -24,6 +24,7 @@ from selforacle.monitors.scores import (
     per_frame_gradient_anisotropy,
     per_frame_gradient_error,
     per_frame_horizontal_gradient_error,
+    per_frame_intensity,
     per_frame_ssim_error,
     per_frame_vertical_gradient_error,
     tail_surprise,
@@ -276,3 +277,18 @@ def test_blockiness_sees_hard_jpeg_compression_of_a_camera_frame_and_nothing_els
     assert hard.mean() > clean.mean() + 0.1
     brighter = blockiness([np.clip(f.astype(int) + 40, 0, 255).astype(np.uint8) for f in frames])
     assert np.abs(brighter - clean).max() < 0.1
+
+
+def test_intensity_follows_a_brightness_shift_either_way_and_ignores_the_reconstruction():
+    m = make("sae")
+    frames = road_frames(8, seed=6)
+
+    def intensity(fs, other=None):
+        x = to_tensor(np.stack([m.preprocess(f) for f in fs]))
+        return per_frame_intensity(x, other if other is not None else x).numpy()
+
+    clean = intensity(frames)
+    brighter = intensity([np.clip(f.astype(int) + 30, 0, 255).astype(np.uint8) for f in frames])
+    darker = intensity([(f * 0.5).astype(np.uint8) for f in frames])
+    assert (brighter > clean).all() and (darker < clean).all()
+    assert np.array_equal(intensity(frames, torch.zeros(8, 3, 80, 160)), clean)

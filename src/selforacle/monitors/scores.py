@@ -15,6 +15,7 @@ The options here see that too. A score is a `+`-joined list of measures:
 - `blockiness`: how much stronger the horizontal steps of x are across JPEG's 8-pixel block boundaries than
   between them (a 320-pixel-wide camera frame at the default 160-pixel width: every 4th column). A frame that was
   compressed hard shows its block grid; the reconstruction is not needed;
+- `intensity`: the mean intensity of x itself, a brightness shift either way (two-sided: brighter or darker);
 - `mahalanobis`: squared Mahalanobis distance of the latent code to the training codes (Ledoit-Wolf covariance,
   scikit-learn), a latent-density score that also rises when the code moves *towards* low-detail frames.
 
@@ -39,7 +40,7 @@ from selforacle.errors import DataError
 from selforacle.threshold import GammaFit, fit_gamma
 
 MEASURES: tuple[str, ...] = ("mse", "ssim", "gradient", "vgradient", "hgradient", "anisotropy", "blockiness",
-                               "mahalanobis")
+                               "intensity", "mahalanobis")
 #: Columns between JPEG block boundaries in a prepared frame (8 camera pixels, halved by the default resize).
 BLOCK_PERIOD = 4
 TAILS: tuple[str, ...] = ("upper", "both")
@@ -114,9 +115,15 @@ def per_frame_blockiness(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     return steps[:, boundary].mean(dim=1) / steps[:, ~boundary].mean(dim=1).clamp_min(1e-6)
 
 
+def per_frame_intensity(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+    """Mean intensity of x per frame (channels and pixels, floored above 0 for the gamma fit); y is not used."""
+    return x.flatten(1).mean(dim=1).clamp_min(1e-6)
+
+
 PIXEL_MEASURES = {"mse": per_frame_mse, "ssim": per_frame_ssim_error, "gradient": per_frame_gradient_error,
                   "vgradient": per_frame_vertical_gradient_error, "hgradient": per_frame_horizontal_gradient_error,
-                  "anisotropy": per_frame_gradient_anisotropy, "blockiness": per_frame_blockiness}
+                  "anisotropy": per_frame_gradient_anisotropy, "blockiness": per_frame_blockiness,
+                  "intensity": per_frame_intensity}
 
 
 class LatentDensity:
