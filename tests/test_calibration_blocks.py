@@ -87,7 +87,7 @@ def test_readme_recommended_line_is_the_registry_kind():
     ctx = train.make_context("train", list(args), resilient_parsing=True)  # every option exists and parses
     given = {k: v for k, v in ctx.params.items() if k in ("score_option", "tails", "calibration_blocks",
                                                           "threshold_method", "kind")}
-    recommended = spec("sae-mse-anisotropy")
+    recommended = spec("sae-camera")
     assert spec(given["kind"]).entry_point == recommended.entry_point
     stated = {"scoring": given["score_option"], "tails": given["tails"],
               "calibration_blocks": given["calibration_blocks"], "threshold_method": given["threshold_method"]}

@@ -46,7 +46,7 @@ def monitor() -> None:
               help="Moving-average length (default: chosen from the calibration errors).")
 @click.option("--score", "score_option", default=None,
               help="What is scored. Reconstructors: measures joined by '+': mse (default), ssim, gradient, vgradient, "
-                   "hgradient, anisotropy, "
+                   "hgradient, anisotropy, blockiness (the JPEG block grid), intensity (mean brightness), "
                    "mahalanobis (e.g. mse+mahalanobis). attention: mean (default) or derivative (the mean change "
                    "between consecutive maps). Checked against the kind's allowed values.")
 @click.option("--tails", type=click.Choice(["upper", "both"]), default=None,

@@ -117,9 +117,11 @@ register("sae-anisotropy", "selforacle.monitors.sae:SAE", scoring="hgradient+ani
          description="SAE scored by its horizontal gradient error and the horizontal/vertical ratio, both tails "
                      "(also sees rain's vertical smear and streaks); calibration split spread over 5 "
                      "segments of each recording")
-register("sae-mse-anisotropy", "selforacle.monitors.sae:SAE", scoring="mse+hgradient+anisotropy", tails="both",
-         description="SAE scored by its pixel error, its horizontal gradient error and the horizontal/vertical "
-                     "ratio, both tails: the recommended monitor for real camera frames (README)")
+register("sae-camera", "selforacle.monitors.sae:SAE", scoring="hgradient+anisotropy+blockiness+intensity",
+         tails="both", threshold_method="conformal",
+         description="SAE scored by its horizontal gradient error, the horizontal/vertical ratio, the JPEG block "
+                     "grid and the mean intensity, both tails, conformal threshold: the recommended monitor for "
+                     "real camera frames")
 register("mcdropout", "selforacle.monitors.mcdropout:MCDropout", in_study=True, white_box=True,
          description="white-box: variance of the driving model's steering over N passes with dropout on")
 register("ensemble", "selforacle.monitors.ensemble:Ensemble", in_study=True, white_box=True,
