@@ -100,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--study", type=Path, required=True)
     p.add_argument("--cache", type=Path, required=True, help="the forecaster benchmark's cache, outside the study")
+    p.add_argument("--models", default=None, help="driving models to measure, comma-separated (default: all)")
     args = p.parse_args(argv)
     study = args.study.resolve()
     if study in args.cache.resolve().parents:
@@ -107,6 +108,10 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     store = ReadOnlyStore(study / "results.sqlite")
     runs = study_runs(store, study)
+    if args.models:
+        runs = [r for r in runs if r.model in args.models.split(",")]
+        if not runs:
+            raise SystemExit(f"--models {args.models}: no run of the study")
     plain = StudyData(store, runs, (), args.cache)
     started, agents = time.perf_counter(), {}
     values = {}
@@ -135,14 +140,15 @@ def main(argv: list[str] | None = None) -> int:
                         f"{fmt(res['total']['roc'], res['total']['roc_ci'])} | {fmt(w['prc'], w['prc_ci'])} | "
                         f"{fmt(w['roc'], w['roc_ci'])} | {res['alarm_rate']:.4f} | {time.perf_counter() - t0:.0f} s |")
             print(rows[-1], flush=True)
-    body = (f"Study folder `{args.study}` ({len(runs)} runs). Leave one track out per driving model, strict protocol "
+    body = (f"Study folder `{args.study}` ({len(runs)} runs of {', '.join(sorted({r.model for r in runs}))}). Leave one track out per driving model, strict protocol "
             f"(window {LABELLING['window']}, reaction {LABELLING['reaction']}, healing {LABELLING['healing']} "
             "frames), 95% bootstrap intervals resampling runs. *All unexpected*: every unexpected-condition run, "
             "stressors included; *weather*: without the stressor runs (delay, speed), the study's Table 1 scope. "
             f"Driving-model values ({', '.join(NAMES)}): read in {read_s:.0f} s.\n\n"
             "| learner | inputs | AUC-PRC all unexpected | AUC-ROC | AUC-PRC weather | AUC-ROC | nominal frame "
             "alarm rate @0.05 | time |\n|---|---|---|---|---|---|---|---|\n" + "\n".join(rows))
-    command = f"PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_model_features --study {args.study} --cache DIR"
+    command = (f"PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_model_features --study {args.study} "
+               "--cache DIR" + (f" --models {args.models}" if args.models else ""))
     print(f"wrote {write_results('forecaster-model-features', 'Forecaster: the driving model as an input', command, body)}")
     return 0
 

@@ -236,7 +236,7 @@ def test_registered_option_kind_for_the_study():
     assert make("vae-mahalanobis", scoring="ssim").scoring == "ssim"
 
 
-def test_readme_recommended_line_is_one_command_that_builds_the_study_kind_sae_anisotropy():
+def test_readme_recommended_line_is_one_command_that_builds_the_kind_sae_camera():
     import re
     import shlex
     from pathlib import Path
@@ -248,9 +248,11 @@ def test_readme_recommended_line_is_one_command_that_builds_the_study_kind_sae_a
     words = shlex.split(block[0])
     assert words[:3] == ["selforacle", "monitor", "train"] and words[-4:] == ["--data", "DIR", "--out", "FILE"]
     option = dict(zip(words[3:-4:2], words[4:-4:2], strict=True))
-    built = make(option["--kind"], scoring=option["--score"], tails=option["--tails"])
-    kind = make("sae-anisotropy")
-    assert (built.kind, built.scoring, built.tails) == (kind.kind, kind.scoring, kind.tails)
+    built = make(option["--kind"], scoring=option["--score"], tails=option["--tails"],
+                 threshold_method=option["--threshold-method"])
+    kind = make("sae-camera")
+    assert (built.kind, built.scoring, built.tails, built.threshold_method) == (
+        kind.kind, kind.scoring, kind.tails, kind.threshold_method)
 
 
 def jpeg(frame: np.ndarray, quality: int) -> np.ndarray:
