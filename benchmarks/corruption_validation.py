@@ -26,7 +26,6 @@ from benchmarks.common import publish_section
 from benchmarks.lake_validation import alarm_rates, auc, parse_option, prepare, train_base
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError, SelfOracleError
-from selforacle.filters import causal_mean
 from selforacle.monitors import make
 from selforacle.report.tables import markdown_rows
 
@@ -67,14 +66,6 @@ def corrupt_frames(frames: np.ndarray, corruption: str, severity: int, seed: int
     corrupt = corruptor()
     np.random.seed(seed + 100 * CORRUPTIONS.index(corruption) + severity)  # the package draws from numpy's global RNG
     return np.stack([corrupt(f, corruption_name=corruption, severity=severity) for f in frames])
-
-
-def conformal_alarm_rate(monitor, scores: np.ndarray, epsilon: float = 0.05) -> float:
-    """Share of frames whose filtered score reaches the conformal threshold at `epsilon` (the empirical quantile of
-    the filtered calibration scores), whatever threshold method the monitor uses."""
-    filtered = causal_mean(scores, monitor.filter_k_)
-    theta = monitor.conformal_.threshold(epsilon)
-    return float(np.mean(filtered[np.isfinite(filtered)] >= theta))
 
 
 def meets(aucs: dict[tuple[str, int], float], alarm: float) -> bool:
@@ -144,7 +135,7 @@ def main() -> None:
     for key, m in monitors.items():
         kind, option, b, aug = key
         filtered, raw_rate = alarm_rates(m, clean[key])
-        conformal = conformal_alarm_rate(m, clean[key])
+        conformal = alarm_rates(m, clean[key], theta=m.conformal_.threshold(0.05))[0]  # whatever the method
         strict = [aucs[key][c, s] for f in ("weather", "digital") for c in FAMILIES[f] for s in SEVERITIES if s >= 3]
         mild = [aucs[key][c, 1] for f in ("weather", "digital") for c in FAMILIES[f]]
         summary.append([kind, f"`{option}`", b, aug, f"{filtered:.1%}", f"{raw_rate:.1%}", f"{conformal:.1%}",

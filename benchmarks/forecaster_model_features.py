@@ -23,12 +23,13 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import write_results  # noqa: E402
-from benchmarks.forecaster_study import LABELLING, ReadOnlyStore, evaluate, fmt  # noqa: E402
+from benchmarks.forecaster_study import LABELLING, ReadOnlyStore, aucs, evaluate, fmt  # noqa: E402
 from selforacle.data.recordings import load_frames, read_recording  # noqa: E402
 from selforacle.fileio import replacing  # noqa: E402
 from selforacle.forecaster import Forecaster, RunData  # noqa: E402
 from selforacle.sdc.agent import load_agent  # noqa: E402
 from selforacle.sdc.model_input import to_tensor_layout  # noqa: E402
+from selforacle.sim.conditions import STRESSORS  # noqa: E402
 from selforacle.study.forecasting import StudyData, StudyRun, cross_fit, folds, study_runs  # noqa: E402
 
 NAMES: tuple[str, ...] = ("model_steering", "model_norm", "model_active", "model_turn")
@@ -132,9 +133,7 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             res = evaluate(label, cross_fit(loto, data, lambda m, learner=learner, sources=sources, ins=ins: Forecaster(
                 driving_model=m, learner=learner, sources=sources, inputs=ins, **LABELLING)), data)
-            weather = res["windows"][~res["windows"]["condition"].isin(["delay", "speed"])]
-            from benchmarks.forecaster_study import aucs
-
+            weather = res["windows"][~res["windows"]["condition"].isin(STRESSORS)]
             w = aucs(weather)
             rows.append(f"| {learner} | {label} | {fmt(res['total']['prc'], res['total']['prc_ci'])} | "
                         f"{fmt(res['total']['roc'], res['total']['roc_ci'])} | {fmt(w['prc'], w['prc_ci'])} | "

@@ -58,10 +58,11 @@ def train_base(kind: str, train: np.ndarray, params: dict) -> tuple[Monitor, flo
     return base, time.perf_counter() - t
 
 
-def alarm_rates(monitor: Monitor, scores: np.ndarray, epsilon: float = 0.05) -> tuple[float, float]:
+def alarm_rates(monitor: Monitor, scores: np.ndarray, epsilon: float = 0.05,
+                theta: float | None = None) -> tuple[float, float]:
     """Share of frames alarmed at `epsilon`: filtered score (causal mean over k, as `monitor score` writes it)
-    >= theta, and raw score >= theta."""
-    theta = monitor.threshold(epsilon)
+    >= theta, and raw score >= theta; theta is the monitor's own at `epsilon` unless given."""
+    theta = monitor.threshold(epsilon) if theta is None else theta
     filtered = causal_mean(scores, monitor.filter_k_)
     return (float(np.mean(filtered[np.isfinite(filtered)] >= theta)),
             float(np.mean(scores[np.isfinite(scores)] >= theta)))

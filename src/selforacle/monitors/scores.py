@@ -110,7 +110,7 @@ def per_frame_gradient_anisotropy(x: torch.Tensor, y: torch.Tensor) -> torch.Ten
 def per_frame_blockiness(x: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
     """Mean absolute horizontal step of x across block boundaries (between columns BLOCK_PERIOD k - 1 and
     BLOCK_PERIOD k) over the mean step elsewhere, per frame; y is not used."""
-    steps = (x[..., :, 1:] - x[..., :, :-1]).abs().mean(dim=(1, 2))  # (N, W - 1)
+    steps = image_gradients(x)[1].abs().mean(dim=(1, 2))  # (N, W - 1)
     boundary = (torch.arange(steps.shape[1]) % BLOCK_PERIOD) == BLOCK_PERIOD - 1
     return steps[:, boundary].mean(dim=1) / steps[:, ~boundary].mean(dim=1).clamp_min(1e-6)
 

@@ -182,10 +182,10 @@ def driven_scope(tables: list[dict]) -> str:
     every driven point covers the same models, or none was driven)."""
     scopes = {(str(t["monitor"]), float(t["epsilon"])): sorted({str(r["model"]) for r in t.get("rows", ())})
               for t in tables if str(t["action"]).startswith("handover")}
-    every = sorted({m for models in scopes.values() for m in models})
-    partial = [f"{monitor} ({', '.join(models)})" for (monitor, _), models in scopes.items() if models != every]
     if not scopes:
         return ""
+    every = sorted({m for models in scopes.values() for m in models})
+    partial = [f"{monitor} ({', '.join(models)})" for (monitor, _), models in scopes.items() if models != every]
     text = f" The estimates cover every run; the driven figures cover the runs of {', '.join(every)}"
     if partial:
         text += f", and of fewer models for {'; '.join(partial)}"

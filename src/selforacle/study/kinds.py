@@ -71,8 +71,7 @@ def trend_base(kind: str) -> str | None:
 def closes_the_loop(kind: str) -> bool:
     """True for every study kind: each runs online through `selforacle.study.online.monitor_for_run` (a white-box
     kind with the monitor of the run's driving model, the forecaster with the one that left the run's track out,
-    a trend with its streaming trend, `combo` with both its parts). Kept for callers that asked before every kind
-    could."""
+    a trend with its streaming trend, `combo` with both its parts)."""
     return bool(kind)
 
 
