@@ -16,9 +16,12 @@ from selforacle.evaluation.labelling import episodes
 from selforacle.evaluation.safety_cost import (
     RunTruth,
     beats_condition,
+    beats_intensity,
     estimate_curve,
     estimate_on_driven_runs,
     foresight_alarms,
+    intensity_alarms,
+    reference_alarms,
     run_handover,
 )
 from selforacle.healing import TAKEOVER_S, Takeover, takeover_frames
@@ -276,3 +279,71 @@ def test_the_safety_cost_section_puts_the_like_for_like_estimate_beside_a_partly
     assert "| K | 0.05 | dave2 | 80% | 90% | 20% | 30% | 1.00 | 2.00 |" in text
     assert "fewer models" not in text  # the only driven point defines the driven scope
     assert "| K | 0.05 | 50% | 90% |" in text
+
+
+def _one_failure_curve(levels):
+    import pandas as pd
+
+    n = 120
+    m = np.zeros(n, dtype=bool)
+    m[100:104] = True
+    truth = {1: RunTruth("fog", 12.0, m, np.linspace(0, 1, n)), 2: RunTruth("nominal", 12.0, np.zeros(n, bool),
+                                                                             np.zeros(n))}
+    loss = np.zeros(n)
+    loss[80] = 5.0  # K: one episode from frame 80, 20 frames before the failure
+    scores = {"k": pd.DataFrame({"setting_id": [1] * n + [2] * n, "frame": list(range(n)) * 2,
+                                 "loss": np.concatenate([loss, np.zeros(n)])})}
+    return estimate_curve(scores, {"k": ("K", 1, {0.05: 1.0})}, truth, healing_frames=60, window=30, reaction=50,
+                          takeover_s=1.5, intensity_levels=levels)
+
+
+def test_the_intensity_oracle_hands_over_while_the_intensity_exceeds_its_level():
+    curve = _one_failure_curve((0.6, 0.7))
+    graded = curve[curve["kind"] == "intensity"].set_index("level")
+    # intensity i/119 exceeds 0.6 from frame 72 (lead 28 >= the 18 takeover frames), 0.7 from frame 84 (lead 16)
+    assert graded.loc[0.6, "prevented"] == 1.0 and graded.loc[0.7, "prevented"] == 0.0
+    assert graded.loc[0.6, "handover_share"] == pytest.approx((119 - 90 + 1) / 120)
+    assert graded.loc[0.6, "median_lead_s"] == pytest.approx(28 / 12)
+    assert curve[curve["kind"] != "intensity"]["level"].isna().all()
+    assert not (_one_failure_curve(())["kind"] == "intensity").any()
+
+
+def test_the_monitor_that_hands_over_less_than_the_cheapest_oracle_point_preventing_as_much_is_named():
+    curve = _one_failure_curve((0.6, 0.7))
+    winners = beats_intensity(curve)
+    assert len(winners) == 1
+    w = winners[0]
+    # K: 100% with 22/120; the cheapest oracle point preventing 100% is intensity > 0.6 with 30/120
+    assert (w["monitor"], w["level"], w["oracle_prevented"]) == ("K", 0.6, 1.0)
+    assert w["saved_pp"] == pytest.approx(100 * 8 / 120)
+    worse = curve.copy()
+    worse.loc[worse["kind"] == "k", "handover_share"] = 0.5
+    assert beats_intensity(worse) == []
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.floats(0, 1), min_size=1, max_size=60), st.lists(st.booleans(), min_size=1, max_size=60),
+       st.integers(0, 6), st.integers(0, 8))
+def test_a_higher_intensity_level_never_hands_over_more_nor_prevents_more(values, mis, h, t):
+    n = min(len(values), len(mis))
+    intensity, m = np.asarray(values[:n]), np.asarray(mis[:n], dtype=bool)
+    assert np.array_equal(intensity_alarms(intensity, 0.0),
+                          reference_alarms("condition", m, intensity, window=3, reaction=2))
+    before = None
+    for level in (0.0, 0.25, 0.5, 0.75):
+        got = run_handover(intensity_alarms(intensity, level), m, healing_frames=h, takeover=t)
+        if before is not None:
+            assert got.fallback_frames <= before.fallback_frames and got.prevented <= before.prevented
+        before = got
+
+
+def test_the_safety_cost_section_shows_the_intensity_levels_and_renders_results_stored_without_them(tmp_path):
+    from selforacle.report.closed_loop import safety_cost_markdown
+
+    curve = _one_failure_curve((0.6, 0.7)).to_dict("records")
+    text = "\n".join(safety_cost_markdown(curve, [], tmp_path, 1.5))
+    assert "| INTENSITY ORACLE | intensity > 0.6 | 100% |" in text
+    assert "K at epsilon 0.05 (100% with 18% against intensity > 0.6: 100% with 25%, 7 points less)" in text
+    old = [{k: v for k, v in r.items() if k != "level"} for r in curve if r["kind"] != "intensity"]
+    text = "\n".join(safety_cost_markdown(old, [], tmp_path, 1.5))
+    assert "intensity >" not in text and "| CONDITION ORACLE | reference |" in text

@@ -14,7 +14,11 @@ s + T to e, T the takeover delay in frames. Then, over the study's runs:
 The estimate assumes the run goes on as in the open loop; the driven closed loop (`selforacle.study.closed_loop`
 with 'handover') measures the same four numbers for the points that validate it. Two references have fixed
 alarm schedules (`reference_alarms`): the foresight oracle (the anomalous window before every misbehaviour, the
-bound) and the condition oracle (every frame whose injected condition is not nominal).
+bound) and the condition oracle (every frame whose injected condition is not nominal). A third, estimated only,
+grades the condition oracle: the intensity oracle hands over while the injected intensity exceeds a level
+(`INTENSITY_LEVELS`), a weather gauge that knows how bad the weather is. Its curve gives the condition oracle's
+handover share at the prevented shares the monitors reach, so "as many failures prevented with less driving handed
+over" has a like-for-like comparison below 100% (`beats_intensity`).
 """
 
 from __future__ import annotations
@@ -36,9 +40,13 @@ from selforacle.filters import causal_mean
 CURVE_EPSILONS = (0.2, 0.1, 0.05, 0.01, 0.001)
 #: The reference oracles: alarms on the anomalous windows / whenever the condition is not nominal.
 REFERENCES = ("foresight", "condition")
-#: Columns of the curve table.
-CURVE_COLUMNS = ("monitor", "kind", "epsilon", "misbehaviours", "prevented_count", "prevented", "handover_share",
-                 "false_per_10min", "median_lead_s", "nominal_minutes")
+#: The graded reference (estimated only): hands over while the injected intensity exceeds a level.
+INTENSITY = "intensity"
+#: Its levels (intensity runs from 0 to 1 over a phase; level 0 is the condition oracle itself).
+INTENSITY_LEVELS = (0.2, 0.4, 0.5, 0.6, 0.7, 0.8)
+#: Columns of the curve table ('level': the intensity oracle's level, NaN on every other row).
+CURVE_COLUMNS = ("monitor", "kind", "epsilon", "level", "misbehaviours", "prevented_count", "prevented",
+                 "handover_share", "false_per_10min", "median_lead_s", "nominal_minutes")
 
 
 def foresight_alarms(misbehaviour: np.ndarray, window: int, reaction: int, *, through: bool = False) -> np.ndarray:
@@ -59,9 +67,14 @@ def reference_alarms(reference: str, misbehaviour: np.ndarray, intensity: np.nda
     if reference == "foresight":
         return foresight_alarms(np.asarray(misbehaviour, dtype=bool), window, reaction)
     if reference == "condition":
-        values = pd.to_numeric(pd.Series(np.asarray(intensity)), errors="coerce").fillna(0.0).to_numpy()
-        return values > 0
+        return intensity_alarms(intensity, 0.0)
     raise DataError(f"unknown reference oracle {reference!r} (known: {', '.join(REFERENCES)})")
+
+
+def intensity_alarms(intensity: np.ndarray, level: float) -> np.ndarray:
+    """Per-frame alarm flags of the intensity oracle: the injected intensity exceeds `level` (missing: nominal)."""
+    values = pd.to_numeric(pd.Series(np.asarray(intensity)), errors="coerce").fillna(0.0).to_numpy()
+    return values > level
 
 
 @dataclass(frozen=True)
@@ -129,8 +142,10 @@ def curve_point(per_run: Sequence[tuple[RunTruth, RunHandover, int]]) -> dict[st
 
 def estimate_curve(scores: Mapping[str, pd.DataFrame], monitors: Mapping[str, tuple[str, int, Mapping[float, float]]],
                    truth: Mapping[int, RunTruth], *, healing_frames: int, window: int, reaction: int,
-                   takeover_s: float, references: Sequence[str] = REFERENCES) -> pd.DataFrame:
-    """The estimated curve: one row per monitor and epsilon (`CURVE_COLUMNS`), then one per reference.
+                   takeover_s: float, references: Sequence[str] = REFERENCES,
+                   intensity_levels: Sequence[float] = INTENSITY_LEVELS) -> pd.DataFrame:
+    """The estimated curve: one row per monitor and epsilon (`CURVE_COLUMNS`), one per reference, then one per
+    level of the intensity oracle (none when `intensity_levels` is empty).
 
     `scores` maps a kind to its stored scores table (run, frame, loss, setting_id; `ResultsStore.scores`),
     `monitors` a kind to (name, filter k, {epsilon: theta}), `truth` a setting id to its `RunTruth`.
@@ -138,26 +153,36 @@ def estimate_curve(scores: Mapping[str, pd.DataFrame], monitors: Mapping[str, tu
     from selforacle.healing import takeover_frames
 
     rows = []
+
+    def handover(alarm: np.ndarray, t: RunTruth) -> RunHandover:
+        return run_handover(alarm, t.misbehaviour[:len(alarm)], healing_frames=healing_frames,
+                            takeover=takeover_frames(takeover_s, t.fps))
+
     for kind, (name, filter_k, thetas) in monitors.items():
         df = scores[kind]
         runs = [(int(sid), causal_mean(part["loss"].to_numpy(), int(filter_k)))
                 for sid, part in df.sort_values(["setting_id", "frame"]).groupby("setting_id", sort=False)
                 if int(sid) in truth]
         for eps, theta in thetas.items():
-            per_run = []
-            for sid, s in runs:
-                t = truth[sid]
-                per_run.append((t, run_handover(alarms(s, theta), t.misbehaviour[:len(s)],
-                                                healing_frames=healing_frames,
-                                                takeover=takeover_frames(takeover_s, t.fps)), len(s)))
-            rows.append({"monitor": name, "kind": kind, "epsilon": float(eps), **curve_point(per_run)})
+            per_run = [(truth[sid], handover(alarms(s, theta), truth[sid]), len(s)) for sid, s in runs]
+            rows.append({"monitor": name, "kind": kind, "epsilon": float(eps), "level": math.nan,
+                         **curve_point(per_run)})
     for ref in references:
-        per_run = [(t, run_handover(reference_alarms(ref, t.misbehaviour, t.intensity, window=window,
-                                                     reaction=reaction), t.misbehaviour,
-                                    healing_frames=healing_frames, takeover=takeover_frames(takeover_s, t.fps)),
-                    len(t.misbehaviour)) for t in truth.values()]
-        rows.append({"monitor": f"{ref.upper()} ORACLE", "kind": ref, "epsilon": math.nan, **curve_point(per_run)})
+        per_run = [(t, handover(reference_alarms(ref, t.misbehaviour, t.intensity, window=window, reaction=reaction),
+                                t), len(t.misbehaviour)) for t in truth.values()]
+        rows.append({"monitor": f"{ref.upper()} ORACLE", "kind": ref, "epsilon": math.nan, "level": math.nan,
+                     **curve_point(per_run)})
+    for level in intensity_levels:
+        per_run = [(t, handover(intensity_alarms(t.intensity, float(level)), t), len(t.misbehaviour))
+                   for t in truth.values()]
+        rows.append({"monitor": f"{INTENSITY.upper()} ORACLE", "kind": INTENSITY, "epsilon": math.nan,
+                     "level": float(level), **curve_point(per_run)})
     return pd.DataFrame(rows, columns=list(CURVE_COLUMNS))
+
+
+def monitor_rows(curve: pd.DataFrame) -> pd.DataFrame:
+    """The rows of real monitors (no reference, no intensity level)."""
+    return curve[~curve["kind"].isin((*REFERENCES, INTENSITY))]
 
 
 def beats_condition(curve: pd.DataFrame) -> list[dict[str, float | str]]:
@@ -168,7 +193,7 @@ def beats_condition(curve: pd.DataFrame) -> list[dict[str, float | str]]:
         return []
     prevented, share = float(cond["prevented"].iloc[0]), float(cond["handover_share"].iloc[0])
     found = []
-    for monitor, part in curve[~curve["kind"].isin(REFERENCES)].groupby("monitor", sort=False):
+    for monitor, part in monitor_rows(curve).groupby("monitor", sort=False):
         better = part[(part["prevented"] >= prevented) & (part["handover_share"] < share)]
         if len(better):
             best = better.sort_values("handover_share").iloc[0]
@@ -195,12 +220,40 @@ def estimate_on_driven_runs(scores: Mapping[str, pd.DataFrame],
             continue
         subset = {sid: t for sid, t in truth.items() if run_models.get(sid) in models}
         if kind in REFERENCES:
-            est = estimate_curve(scores, {}, subset, references=(str(kind),), **kwargs)
+            est = estimate_curve(scores, {}, subset, references=(str(kind),), intensity_levels=(), **kwargs)
         elif kind in monitors:
             name, k, thetas = monitors[kind]
             picked = {e: th for e, th in thetas.items() if round(float(e), 6) == round(float(eps), 6)}
-            est = estimate_curve(scores, {kind: (name, k, picked)}, subset, references=(), **kwargs)
+            est = estimate_curve(scores, {kind: (name, k, picked)}, subset, references=(), intensity_levels=(),
+                                 **kwargs)
         else:
             continue
         rows += [{**r, "models": ",".join(sorted(models))} for r in est.to_dict("records")]
     return pd.DataFrame(rows, columns=[*CURVE_COLUMNS, "models"])
+
+
+def beats_intensity(curve: pd.DataFrame) -> list[dict[str, float | str]]:
+    """Monitors with a point that hands over less than the cheapest condition or intensity oracle point preventing
+    at least as much: per monitor its point of largest saving, with the oracle point it is compared with."""
+    oracle = curve[curve["kind"].isin(("condition", INTENSITY))]
+    oracle = oracle[np.isfinite(oracle["prevented"].astype(float))]
+    if oracle.empty:
+        return []
+    found = []
+    for monitor, part in monitor_rows(curve).groupby("monitor", sort=False):
+        best: dict[str, float | str] | None = None
+        for r in part.to_dict("records"):
+            rival = oracle[oracle["prevented"].astype(float) >= float(r["prevented"])]
+            if rival.empty:
+                continue
+            cheapest = rival.sort_values("handover_share").iloc[0]
+            saved = 100.0 * (float(cheapest["handover_share"]) - float(r["handover_share"]))
+            if saved > 0 and (best is None or saved > float(best["saved_pp"])):
+                level = float(cheapest["level"]) if math.isfinite(float(cheapest["level"])) else 0.0
+                best = {"monitor": str(monitor), "epsilon": float(r["epsilon"]), "prevented": float(r["prevented"]),
+                        "handover_share": float(r["handover_share"]), "level": level,
+                        "oracle_prevented": float(cheapest["prevented"]),
+                        "oracle_handover_share": float(cheapest["handover_share"]), "saved_pp": saved}
+        if best is not None:
+            found.append(best)
+    return sorted(found, key=lambda r: -float(r["saved_pp"]))

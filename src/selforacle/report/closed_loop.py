@@ -126,7 +126,9 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
         return []
 
     est = pd.DataFrame(curve)
-    est = est.astype({c: float for c in ("epsilon", "prevented", "handover_share", "false_per_10min",
+    if "level" not in est:
+        est["level"] = math.nan  # results stored before the intensity oracle
+    est = est.astype({c: float for c in ("epsilon", "level", "prevented", "handover_share", "false_per_10min",
                                          "median_lead_s")})
     driven = driven_handover(tables)
     lines = ["## Safety-cost curve: what each alarm buys with a handover", "",
@@ -147,7 +149,8 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
 
     for r in est.to_dict("records"):
         d = driven_of(r["monitor"], r["epsilon"])
-        eps = "reference" if not math.isfinite(r["epsilon"]) else f"{r['epsilon']:g}"
+        eps = (f"{r['epsilon']:g}" if math.isfinite(r["epsilon"]) else
+               f"intensity > {r['level']:g}" if math.isfinite(r["level"]) else "reference")
         lines.append(f"| {r['monitor']} | {eps} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
                      f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
                      f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
@@ -156,7 +159,9 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
     figure = safety_cost_plot(est, driven, report_dir / "safety_cost.png")
     lines += ["", f"![prevented vs handed over]({figure})", "",
               "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "
-              "star (as many failures prevented, less driving handed over).", "", beats_sentence(est)]
+              "star (as many failures prevented, less driving handed over). The dashed line is the intensity "
+              "oracle, which hands over while the injected intensity exceeds a level: a weather gauge that knows "
+              "how bad the weather is (estimated only).", "", beats_sentence(est), "", beats_intensity_sentence(est)]
     return lines
 
 
@@ -207,3 +212,22 @@ def beats_sentence(curve: pd.DataFrame) -> str:
     parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])}, "
              f"{w['saved_pp']:.0f} points less)" for w in winners]
     return f"Beating {ref}, estimated: " + "; ".join(parts) + "."
+
+
+def beats_intensity_sentence(curve: pd.DataFrame) -> str:
+    """One sentence: which monitors hand over less than the condition or intensity oracle at equal prevented share
+    (estimated), and by how much."""
+    from selforacle.evaluation.safety_cost import INTENSITY, beats_intensity
+
+    if not (curve["kind"] == INTENSITY).any():
+        return ""
+    winners = beats_intensity(curve)
+    if not winners:
+        return ("At equal prevented share no monitor hands over less than the condition oracle or its intensity "
+                "levels: every monitor point is matched by an oracle point that prevents at least as many "
+                "misbehaviours with no more driving handed over.")
+    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])} "
+             f"against intensity > {w['level']:g}: {_pct(w['oracle_prevented'])} with "
+             f"{_pct(w['oracle_handover_share'])}, {w['saved_pp']:.0f} points less)" for w in winners]
+    return "Handing over less than the condition oracle or its intensity levels at equal prevented share, " \
+           "estimated: " + "; ".join(parts) + "."

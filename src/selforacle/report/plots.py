@@ -188,9 +188,18 @@ def tradeoff_plot(points: pd.DataFrame, path: Path) -> str:
 
 def safety_cost_plot(estimated: pd.DataFrame, driven: pd.DataFrame, path: Path) -> str:
     """Share of misbehaviours prevented against the handover share: one line per monitor over its epsilons
-    (estimated, from the open-loop scores), the references as stars, driven points as hollow markers beside them."""
+    (estimated, from the open-loop scores), the references as stars, the intensity
+    oracle's levels as a dashed line, driven points as hollow markers beside them."""
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     colours: dict[str, str] = {}
+    levels = estimated["level"].notna() if "level" in estimated else pd.Series(False, index=estimated.index)
+    graded = estimated[levels].sort_values("handover_share")
+    if len(graded):
+        ax.plot(100 * graded["handover_share"], 100 * graded["prevented"], ls="--", color="grey", marker=".",
+                label=f"{graded['monitor'].iloc[0]} (estimated; intensity levels)")
+        for r in graded.itertuples(index=False):
+            ax.annotate(f">{r.level:g}", (100 * r.handover_share, 100 * r.prevented), fontsize=6, color="grey")
+    estimated = estimated[~levels]
     refs = estimated["epsilon"].isna() if len(estimated) else pd.Series(dtype=bool)
     for monitor, part in estimated[~refs].groupby("monitor", sort=False):
         part = part.sort_values("handover_share")
