@@ -5,11 +5,12 @@ frames before a misbehaviour), learnt from recorded runs of one driving model th
 misbehaviour column.
 
 Inputs are what the car knows up to the frame (`forecaster_features`): the camera frame's statistics, the
-telemetry, optionally other monitors' values (`inputs`), each with its recent history. Two learners:
+telemetry, optionally the road's curvature ahead on its route map (source `route`) and other monitors' values
+(`inputs`), each with its recent history. Two learners:
 
 * `hgb`: scikit-learn's HistGradientBoostingClassifier over all features;
 * `fusion`: late fusion (Kuhn et al., IEEE T-ITS 2022): one boosted model over the image features, one over the
-  state (telemetry and input monitors), their probabilities averaged.
+  state (telemetry, route and input monitors), their probabilities averaged.
 
 Both are stored as plain tree arrays (`gbtrees.TreeArrays`), so the file loads without code. Positive frames are
 those of anomalous windows, negatives those of normal windows (`evaluation.labelling.label_run`); the other
@@ -36,11 +37,14 @@ from selforacle.monitors.base import Monitor
 from selforacle.monitors.forecaster_features import (
     SOURCES,
     History,
+    Odometer,
+    Route,
     TelemetryState,
     base_names,
     check_inputs,
     feature_names,
     image_stats,
+    route_rows,
     source_columns,
     telemetry_rows,
 )
@@ -48,10 +52,17 @@ from selforacle.monitors.gbtrees import TreeArrays
 from selforacle.provenance import stamp
 
 LEARNERS: tuple[str, ...] = ("hgb", "fusion")
-#: The default learner: on the 2026-12-18-b study (90 runs, leave one track out, strict) late fusion gave AUC-PRC
-#: 0.210 [0.155, 0.279] against boosting's 0.178 [0.128, 0.247], and fewer nominal alarms (benchmarks/
-#: results-forecaster.md).
+#: The default learner from the camera and the telemetry: on the 2026-12-18-b study (90 runs, leave one track out,
+#: strict) late fusion gave AUC-PRC 0.210 [0.155, 0.279] against boosting's 0.178 [0.128, 0.247], and fewer
+#: nominal alarms (benchmarks/results-forecaster.md).
 DEFAULT_LEARNER = "fusion"
+#: The default learner once the route map is an input (benchmarks/results-forecaster-variants.md).
+ROUTE_LEARNER = "hgb"
+
+
+def default_learner(sources: tuple[str, ...] | list[str]) -> str:
+    """The learner that measured best for these input sources."""
+    return ROUTE_LEARNER if "route" in sources else DEFAULT_LEARNER
 NOMINAL = "nominal"
 
 
@@ -83,10 +94,22 @@ def run_meta(folder: Path) -> dict[str, Any]:
         return {}
 
 
+def run_route(folder: str | os.PathLike, given: str = "") -> Route:
+    """The route a recording drove: `given` ('track[:direction]') or its run.json's track and direction."""
+    if given:
+        return Route.parse(given)
+    meta = run_meta(Path(folder))
+    if not meta.get("track"):
+        raise DataError(f"{folder}: no run.json naming the track, so the route is unknown: give the route "
+                        "(track[:direction]) or train without the source 'route'")
+    return Route(str(meta["track"]), str(meta.get("direction") or "normal"))
+
+
 def load_run(folder: str | os.PathLike, scores: dict[str, np.ndarray] | None = None,
-             inputs: tuple[str, ...] = ()) -> RunData:
-    """A recording folder as `RunData`: every centre frame decoded once, `scores` (monitor name -> per-row values)
-    giving the input monitors' columns. Needs the misbehaviour column to train; scoring works without it."""
+             inputs: tuple[str, ...] = (), route: Route | None = None, fps: float = 12.0) -> RunData:
+    """A recording folder as `RunData`: every centre frame decoded once, `route` (when given) adding the road's
+    curvature ahead from the run's speed at `fps`, `scores` (monitor name -> per-row values) giving the input
+    monitors' columns. Needs the misbehaviour column to train; scoring works without it."""
     folder = Path(folder)
     rec = read_recording(folder)
     stats, kept, _ = load_frames(rec, transform=image_stats)
@@ -94,6 +117,8 @@ def load_run(folder: str | os.PathLike, scores: dict[str, np.ndarray] | None = N
         raise DataError(f"{folder}: {len(rec) - len(kept)} centre frames could not be read")
     log = rec.log
     cols = [stats, telemetry_rows(log)]
+    if route is not None:
+        cols.append(route_rows(route, log["speed"].to_numpy(dtype=np.float64), fps))
     scores = scores or {}
     for name in inputs:
         if name not in scores:
@@ -173,7 +198,7 @@ class Forecaster(Monitor):
     def __init__(self, *, driving_model: str = "dave2", learner: str = DEFAULT_LEARNER, inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
                  healing: int = 60, max_iter: int = 120, boost_rate: float = 0.05, max_leaf_nodes: int = 8,
-                 negative_stride: int = 3, **kwargs: Any) -> None:
+                 negative_stride: int = 3, route: str = "", fps: float = 12.0, **kwargs: Any) -> None:
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
         kwargs.setdefault("calibration_split", 0.0)
@@ -186,6 +211,20 @@ class Forecaster(Monitor):
         self.window, self.reaction, self.healing = window, reaction, healing
         self.max_iter, self.boost_rate, self.max_leaf_nodes = max_iter, boost_rate, max_leaf_nodes
         self.negative_stride = negative_stride
+        self.route = route  # 'track[:direction]' of the road driven online (a recording's run.json names its own)
+        self.fps = fps
+
+    @property
+    def uses_route(self) -> bool:
+        return "route" in self.sources
+
+    def set_route(self, route: str) -> Forecaster:
+        """Drive `route` ('track[:direction]') from its start: the streams that follow share one odometer, so a
+        restart (a new stream) keeps the car's place on the route."""
+        Route.parse(route)
+        self.route = route
+        self.odometer_ = Odometer(self.fps)
+        return self
 
     # -- checks and features ----------------------------------------------------------------------------------
     def _check_params(self) -> None:
@@ -197,17 +236,22 @@ class Forecaster(Monitor):
             raise DataError(f"sources must be a non-empty subset of {', '.join(SOURCES)}, got {self.sources!r}")
         if self.sources == ("scores",) and not self.inputs:
             raise DataError("sources 'scores' alone needs input monitors (inputs)")
+        if not (isinstance(self.fps, int | float) and self.fps > 0):
+            raise DataError(f"fps must be a positive frame rate, got {self.fps!r}")
+        if self.route:
+            Route.parse(self.route)  # an unknown track or direction is refused here
 
     @property
     def feature_names_(self) -> list[str]:
-        return feature_names(base_names(self.inputs))
+        return feature_names(base_names(self.inputs, self.uses_route))
 
     def features(self, run: RunData) -> np.ndarray:
         """All features of every frame of one run."""
-        expected = len(base_names(self.inputs))
+        expected = len(base_names(self.inputs, self.uses_route))
         if run.base.shape[1] != expected:
             raise DataError(f"{run.name}: {run.base.shape[1]} base values per frame, this forecaster reads {expected}"
-                            f" (inputs {', '.join(self.inputs) or 'none'})")
+                            f" (inputs {', '.join(self.inputs) or 'none'}, route "
+                            f"{'yes' if self.uses_route else 'no'})")
         if run.history_ is None:
             run.history_ = History.run(run.base)
         return run.history_
@@ -247,7 +291,7 @@ class Forecaster(Monitor):
         if self.learner == "hgb":
             self.learner_ = Learner([(chosen, fit_trees(X[:, chosen], y, **boost))])
         else:
-            state = [s for s in ("telemetry", "scores") if s in self.sources]
+            state = [s for s in ("telemetry", "route", "scores") if s in self.sources]
             groups = [g for g in (["image"] if "image" in self.sources else [], state) if g]
             parts = []
             for group in groups:
@@ -296,7 +340,8 @@ class Forecaster(Monitor):
         """Per-frame forecast of every frame of a recording folder (`scores`: the input monitors' values)."""
         self._check_fitted()
         self.check_recording(folder)
-        return self.score_run(load_run(folder, scores, self.inputs))
+        route = run_route(folder, self.route) if self.uses_route else None
+        return self.score_run(load_run(folder, scores, self.inputs, route, self.fps))
 
     def check_recording(self, folder: str | os.PathLike) -> None:
         """DataError when the recording's run.json names another driving model than this forecaster's."""
@@ -321,7 +366,7 @@ class Forecaster(Monitor):
     def info(self) -> dict[str, Any]:
         details = super().info()
         details["forecaster"] = {"learner": self.learner, "inputs": list(self.inputs), "sources": list(self.sources),
-                                 "features": len(self.feature_names_)}
+                                 "features": len(self.feature_names_), "route": self.route or None}
         return details
 
 
@@ -333,7 +378,16 @@ class ForecastStream:
     def __init__(self, monitor: Forecaster) -> None:
         self.monitor = monitor
         self.telemetry = TelemetryState()
-        self.history = History(len(base_names(monitor.inputs)))
+        self.history = History(len(base_names(monitor.inputs, monitor.uses_route)))
+        self.route: Route | None = None
+        if monitor.uses_route:
+            if not monitor.route:
+                raise DataError("this forecaster reads the route: set its route ('track[:direction]', "
+                                "Forecaster.set_route) before streaming")
+            self.route = Route.parse(monitor.route)
+            if getattr(monitor, "odometer_", None) is None:
+                monitor.odometer_ = Odometer(monitor.fps)
+            self.odometer = monitor.odometer_
 
     def push(self, frame: np.ndarray, telemetry: dict[str, float] | None = None,
              scores: dict[str, float] | None = None) -> float | None:
@@ -342,6 +396,9 @@ class ForecastStream:
             raise DataError("the forecaster's stream needs the telemetry of each frame (speed, last command)")
         scores = scores or {}
         extra = [float(scores.get(n, np.nan)) for n in m.inputs]
-        base = np.concatenate([image_stats(frame), self.telemetry.push(telemetry), np.asarray(extra)])
+        row = self.telemetry.push(telemetry)
+        ahead = (self.route.curvature_ahead(np.array([self.odometer.push(float(telemetry["speed"]))]))[0]
+                 if self.route is not None else np.zeros(0))
+        base = np.concatenate([image_stats(frame), row, ahead, np.asarray(extra)])
         value = float(m.learner_.predict(self.history.push(base)[None])[0])
         return value if np.isfinite(value) else None

@@ -83,7 +83,11 @@ def monitor() -> None:
                    "privileged columns (condition, intensity, cte, ...) are refused.")
 @click.option("--learner", type=click.Choice(["hgb", "fusion"]), default=None,
               help="forecaster: the late fusion of an image and a state model (fusion, default) or gradient "
-                   "boosting over all features (hgb).")
+                   "boosting over all features (hgb, default with --route-map).")
+@click.option("--route-map/--no-route-map", "route_map", default=None,
+              help="forecaster: also read the road's curvature ahead on the route map, placed by the car's own speed "
+                   "from the route's start (each recording's run.json names its track and direction; online, "
+                   "Forecaster.set_route). Default: off.")
 @click.option("--labelling", default=None, metavar="WINDOW,REACTION,HEALING",
               help="forecaster: the labelling (frames) whose anomalous windows it learns to predict (default 30,50,60, "
                    "as `selforacle evaluate`).")
@@ -91,7 +95,7 @@ def monitor() -> None:
 def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, seed, calibration_split,
           calibration_blocks, filter_k, score_option, tails, side_cameras, skip_bad, vgg_weights, deeproad_standin, deeproad_input, score_stride,
           pca_frames, threshold_method, filter_, trend_horizon, driving_model, passes, mc_scope, members, member_epochs,
-          smoothgrad_samples, inputs, learner, labelling) -> None:
+          smoothgrad_samples, inputs, learner, route_map, labelling) -> None:
     """Train a monitor on nominal recordings and fit its threshold (the forecaster: on labelled runs of any
     condition, its threshold on the nominal ones)."""
     from selforacle.monitors import make, spec
@@ -101,13 +105,15 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
     if kind == "forecaster":
         from selforacle.commands.forecaster import train_forecaster
-        from selforacle.forecaster import DEFAULT_LEARNER
+        from selforacle.forecaster import default_learner
 
+        sources = ("image", "telemetry", "route", "scores") if route_map else ("image", "telemetry", "scores")
         train_forecaster(dirs, out, driving_model=driving_model, seed=seed, threshold_method=threshold_method,
-                         inputs=inputs, learner=learner or DEFAULT_LEARNER, labelling=labelling)
+                         inputs=inputs, learner=learner or default_learner(sources), labelling=labelling,
+                         sources=sources)
         return
-    if inputs is not None or learner is not None or labelling is not None:
-        raise DataError("--inputs, --learner and --labelling apply to --kind forecaster only")
+    if inputs is not None or learner is not None or labelling is not None or route_map is not None:
+        raise DataError("--inputs, --learner, --route-map and --labelling apply to --kind forecaster only")
     takes = set(spec(kind).load()._param_names())  # what the kind's class takes decides which options apply
     attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):

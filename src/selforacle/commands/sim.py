@@ -90,7 +90,10 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
         from selforacle.monitors import load_monitor
         from selforacle.oracle import OnlineOracle
 
-        oracle = OnlineOracle(load_monitor(monitor), epsilon=epsilon, runtime=oracle_runtime)
+        watcher = load_monitor(monitor)
+        if getattr(watcher, "uses_route", False):
+            watcher.set_route(f"{track}:{direction}")  # a forecaster with the route map drives this run's route
+        oracle = OnlineOracle(watcher, epsilon=epsilon, runtime=oracle_runtime)
     from selforacle.sim.runner import run_simulation
 
     cams = tuple(c.strip() for c in cameras.split(",") if c.strip())

@@ -9,8 +9,15 @@ its slow standard deviation, and its deviation from the run's own start (the fas
 run's first `BASELINE` values: what changed since this drive began, whatever the track looks like). The update is one recursion run frame by frame in batch and online alike, so online
 scores equal offline ones exactly.
 
+Optionally (source `route`) the car also knows its route: the map of the road it drives, as a navigation system
+has it. `Odometer` places the car on the route by integrating its own speed from the route's start (a restart puts
+the car back at the nearest centre point, so the integral stays on the road), and `Route` reads the road's
+curvature at points ahead of it (`ROUTE_AHEAD_M`). The camera does not show the road 45-70 m ahead, where the
+curve lies that a misbehaviour 4-7 s later happens in; the map does.
+
 The simulator's privileged columns (the injected condition, its intensity and daylight, the cross-track error,
-the misbehaviour labels and the pose) describe the truth: `check_inputs` refuses them as inputs.
+the misbehaviour labels and the pose) describe the truth: `check_inputs` refuses them as inputs. The route's
+position comes from the speed, never from the recorded pose.
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import DataError
+from selforacle.sim.vehicle import MPH
 
 #: Columns of a recording that encode the injected condition or the truth: labels and references, never inputs.
 PRIVILEGED: frozenset[str] = frozenset({
@@ -40,7 +48,11 @@ FAST, SLOW = 1.0 / 6.0, 1.0 / 48.0
 #: Frames over which a run's own baseline is averaged (its first 10 s at 12 fps); "dev" is the fast mean minus it.
 BASELINE = 120
 STATS: tuple[str, ...] = ("now", "fast", "slow", "rise", "std", "dev")
-SOURCES: tuple[str, ...] = ("image", "telemetry", "scores")
+SOURCES: tuple[str, ...] = ("image", "telemetry", "route", "scores")
+#: Metres ahead of the car at which the route's curvature is read, and the stretch [m] averaged around each.
+ROUTE_AHEAD_M: tuple[int, ...] = (0, 20, 40, 60, 80)
+ROUTE_SMOOTH_M = 10.0
+ROUTE_NAMES: tuple[str, ...] = tuple(f"curvature_{a}m" for a in ROUTE_AHEAD_M)
 
 
 def check_inputs(inputs: Sequence[str]) -> tuple[str, ...]:
@@ -119,6 +131,62 @@ class TelemetryState:
         return row
 
 
+class Route:
+    """The map of one route (a simulator track in a direction): the road's mean |curvature| [1/m] over
+    `ROUTE_SMOOTH_M` m around each point `ROUTE_AHEAD_M` ahead of an arc position."""
+
+    def __init__(self, track: str, direction: str = "normal") -> None:
+        from selforacle.sim.tracks import check_direction, check_track, get_track
+
+        try:
+            road = get_track(check_track(track), check_direction(direction))
+        except (LookupError, ValueError) as exc:
+            raise DataError(f"route {track}:{direction}: {exc}") from None
+        self.track, self.direction, self.length = road.name, road.direction, float(road.length)
+        n = len(road)
+        width = max(1, int(round(ROUTE_SMOOTH_M / (self.length / n))))
+        kappa = np.abs(road.curvature)
+        self._smooth = np.convolve(np.tile(kappa, 3), np.ones(width) / width, mode="same")[n:2 * n]
+
+    @classmethod
+    def parse(cls, spec: str) -> Route:
+        """'track' or 'track:direction' (e.g. 'lake', 'mountain:reverse')."""
+        track, _, direction = str(spec).partition(":")
+        return cls(track.strip(), direction.strip() or "normal")
+
+    def curvature_ahead(self, s: np.ndarray) -> np.ndarray:
+        """(n, len(ROUTE_AHEAD_M)) route rows at arc positions `s` [m]."""
+        n = len(self._smooth)
+        s = np.asarray(s, dtype=np.float64)[:, None] + np.asarray(ROUTE_AHEAD_M, dtype=np.float64)[None]
+        return self._smooth[np.round((s % self.length) / self.length * n).astype(np.int64) % n]
+
+
+class Odometer:
+    """Arc position [m] along the route from the car's own speed [mph]: s_t = sum of v_i / fps for i <= t."""
+
+    def __init__(self, fps: float) -> None:
+        if not fps > 0:
+            raise DataError(f"the odometer needs a positive frame rate, got {fps!r}")
+        self.step_m = MPH / float(fps)
+        self.s = 0.0
+
+    def push(self, speed: float) -> float:
+        self.s += float(speed) * self.step_m
+        return self.s
+
+    def run(self, speed: np.ndarray) -> np.ndarray:
+        """The positions of a whole run, as `push` gives them frame by frame."""
+        out = np.empty(len(speed))
+        for t, v in enumerate(np.asarray(speed, dtype=np.float64)):
+            out[t] = self.push(v)
+        return out
+
+
+def route_rows(route: Route, speed: np.ndarray, fps: float) -> np.ndarray:
+    """(n, len(ROUTE_NAMES)) route base rows of one run from its speed column."""
+    return route.curvature_ahead(Odometer(fps).run(speed))
+
+
 class History:
     """Per base value: now, fast and slow exponential means, rise (fast - slow), slow standard deviation and the
     deviation of the fast mean from the run's baseline (the mean of its first `BASELINE` finite values).
@@ -168,10 +236,11 @@ def feature_names(base_names: Sequence[str]) -> list[str]:
     return [f"{stat}:{name}" for stat in STATS for name in base_names]
 
 
-def base_names(inputs: Sequence[str]) -> list[str]:
-    """Base-row names: the image statistics, the telemetry, then one per input monitor."""
+def base_names(inputs: Sequence[str], route: bool = False) -> list[str]:
+    """Base-row names: the image statistics, the telemetry, the route's (with `route`), then one per input
+    monitor."""
     return [*(f"image.{n}" for n in IMAGE_NAMES), *(f"telemetry.{n}" for n in TELEMETRY_NAMES),
-            *(f"scores.{n}" for n in inputs)]
+            *(f"route.{n}" for n in ROUTE_NAMES if route), *(f"scores.{n}" for n in inputs)]
 
 
 def source_columns(names: Sequence[str], sources: Sequence[str]) -> np.ndarray:

@@ -102,7 +102,8 @@ def _oracle(job: dict[str, Any]) -> Any:
     if key not in _STUDY_MONITORS:
         _STUDY_MONITORS.clear()
         _STUDY_MONITORS[key] = job["loader"](config)
-    monitor = monitor_for_run(_STUDY_MONITORS[key][job["kind"]], job["model"], job["track"])
+    monitor = monitor_for_run(_STUDY_MONITORS[key][job["kind"]], job["model"], job["track"],
+                              job.get("direction", "normal"))
     return OnlineOracle(monitor, epsilon=job["epsilon"], healing_frames=job["healing_frames"])
 
 

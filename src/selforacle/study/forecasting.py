@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import DataError
-from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run
+from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run, run_meta
 from selforacle.study.kinds import ByDrivingModel
 
 SCHEMES: tuple[str, ...] = ("track", "condition")
@@ -117,13 +117,15 @@ def check_fold(fold: Fold, runs: Sequence[StudyRun]) -> None:
 
 
 class StudyData:
-    """Each run's `RunData` (frame statistics, telemetry, the input monitors' stored values), read once; `cache`
-    (a folder outside the study) keeps them between invocations as .npz files."""
+    """Each run's `RunData` (frame statistics, telemetry, with `route` the road's curvature ahead, the input
+    monitors' stored values), read once; `cache` keeps the frame statistics and telemetry between invocations as
+    .npz files."""
 
     def __init__(self, store: Any, runs: Sequence[StudyRun], inputs: Sequence[str] = (),
-                 cache: Path | None = None) -> None:
+                 cache: Path | None = None, route: bool = False, fps: float = 12.0) -> None:
         self.store, self.runs = store, {r.name: r for r in runs}
         self.inputs = tuple(inputs)
+        self.route, self.fps = route, fps
         self.cache = Path(cache) if cache else None
         self._data: dict[str, RunData] = {}
         self.read_seconds = 0.0
@@ -161,11 +163,25 @@ class StudyData:
                 with replacing(path) as tmp, open(tmp, "wb") as fh:
                     np.savez(fh, base=data.base, misbehaviour=data.misbehaviour,
                              **{f"extra_{k}": v for k, v in data.extra.items()})
+        if self.route:
+            data = RunData(data.name, np.column_stack([data.base, self.route_rows(run, data)]), data.misbehaviour,
+                           data.condition, data.track, data.model, data.extra)
         if self.inputs:
             extra = self.stored_scores(run, len(data))
             data = RunData(data.name, np.column_stack([data.base, *(extra[n][:, None] for n in self.inputs)]),
                            data.misbehaviour, data.condition, data.track, data.model, data.extra)
         return data
+
+
+    def route_rows(self, run: StudyRun, data: RunData) -> np.ndarray:
+        """The run's route base rows from its recorded speed (the telemetry's speed column) and its route."""
+        from selforacle.forecaster import run_route
+        from selforacle.monitors.forecaster_features import IMAGE_NAMES, TELEMETRY_NAMES, route_rows
+
+        speed = data.base[:, len(IMAGE_NAMES) + TELEMETRY_NAMES.index("speed")]
+        meta = run_meta(Path(run.recording))
+        route = run_route(run.recording, f"{run.track}:{meta.get('direction') or 'normal'}")
+        return route_rows(route, speed, self.fps)
 
 
 @dataclass
@@ -204,10 +220,41 @@ def provenance(folds_: Sequence[Fold]) -> list[dict[str, Any]]:
 KIND = "forecaster"
 
 
+#: What the study's forecaster reads: the camera frame's statistics, the telemetry and the route map.
+STUDY_SOURCES: tuple[str, ...] = ("image", "telemetry", "route")
+#: Where a study keeps each run's frame statistics and telemetry (read once; a retraining reuses them).
+FEATURES_DIR = "forecaster-features"
+#: Parameters that, when a trained file differs in one, make the study train that forecaster again.
+DEFINING = ("sources", "learner", "inputs", "window", "reaction", "healing", "fps")
+
+
+def study_params(cfg: Any, model: str) -> dict[str, Any]:
+    """The parameters of the study's forecaster of `model`."""
+    from selforacle.forecaster import default_learner
+
+    return {"driving_model": model, "seed": cfg.seed, "window": cfg.window, "reaction": cfg.reaction,
+            "healing": cfg.healing, "sources": STUDY_SOURCES, "learner": default_learner(STUDY_SOURCES)}
+
+
+def is_current(study: Any, name: str, wanted: Forecaster) -> bool:
+    """Whether the study's trained forecaster `name` was trained with the parameters the study now gives it."""
+    from selforacle.monitors import load_monitor
+
+    if not study.is_trained(name):
+        return False
+    have, want = load_monitor(study.monitor_file(name)).get_params(), wanted.get_params()
+    return all(_same(have.get(k), want.get(k)) for k in DEFINING)
+
+
+def _same(a: Any, b: Any) -> bool:
+    return (tuple(a) == tuple(b)) if isinstance(a, list | tuple) and isinstance(b, list | tuple) else a == b
+
+
 def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
     """Leave-one-track-out forecasters of every driving model of a study, fitted (or reused) and their scores of
     the held-out runs stored as FORECASTER, each fold's on the common scale of `kinds.ByDrivingModel` (0 = its
-    median nominal value, 1 = its own 5% threshold), thresholded conformally over the pooled nominal values.
+    median nominal value, 1 = its own 5% threshold), thresholded conformally over the pooled nominal values. A
+    file trained with other parameters (`DEFINING`) than `study_params` is trained again and its runs scored again.
     Writes monitors/forecaster-provenance.json. Returns the kind (a `ByDrivingModel` over the folds)."""
     from selforacle.fileio import atomic_write_json
     from selforacle.monitors import load_monitor
@@ -217,13 +264,16 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
     folds_ = folds(runs, "track", cfg.models)
     atomic_write_json(study.monitor_file(KIND).with_name(f"{KIND}-provenance.json"),
                       {"scheme": "leave one track out, per driving model", "folds": provenance(folds_)})
-    data = StudyData(study.store, runs)
+    data = StudyData(study.store, runs, cache=Path(study.out) / FEATURES_DIR, route="route" in STUDY_SOURCES)
     members = {}
     for fold in folds_:
         path = study.monitor_file(fold.name)
-        if not study.is_trained(fold.name):
-            forecaster = Forecaster(driving_model=fold.model, seed=cfg.seed, window=cfg.window,
-                                    reaction=cfg.reaction, healing=cfg.healing)
+        forecaster = Forecaster(**study_params(cfg, fold.model))
+        if not is_current(study, fold.name, forecaster):
+            if study.is_trained(fold.name):
+                study.log(f"training {fold.name} again: its file's parameters differ from the study's")
+                for name in fold.test:
+                    study.store.forget(f"score/FORECASTER/{name}")
             study.log(f"training {fold.name} on {len(fold.train)} runs (threshold: {len(fold.nominal)} nominal)")
             started = time.perf_counter()
             forecaster.fit_runs([data[n] for n in fold.train], [data[n] for n in fold.nominal])
@@ -257,10 +307,16 @@ class ByHeldOutTrack(ByDrivingModel):
     the common scale of `ByDrivingModel`; a run is watched, offline and online, by the member that never saw its
     track (`for_run`)."""
 
-    def for_run(self, model: str, track: str | None) -> Any:
+    def for_run(self, model: str, track: str | None, direction: str = "normal") -> Any:
+        """The member that left `track` out, on the common scale; one that reads the route drives the run's route
+        from its start."""
         if track is None:
             raise DataError(f"{self.kind} watches a run with the member that left its track out: give the track")
-        return self.for_model(fold_name(model, track))
+        name = fold_name(model, track)
+        member = self.member(name)
+        if getattr(member, "uses_route", False):
+            member.set_route(f"{track}:{direction}")
+        return self.for_model(name)
 
 
 def load_study_forecaster(study: Any) -> ByHeldOutTrack | None:

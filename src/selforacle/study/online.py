@@ -44,13 +44,14 @@ def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, rea
     return ForesightOracle(schedule, healing_frames)
 
 
-def monitor_for_run(monitor: Any, model: str, track: str | None = None) -> Any:
-    """What watches a run driven by `model` on `track`: `monitor.for_run(model, track)` for a kind cross-fitted by
-    track (the forecaster: the member that never saw the track), `monitor.for_model(model)` for a kind that has one
+def monitor_for_run(monitor: Any, model: str, track: str | None = None, direction: str = "normal") -> Any:
+    """What watches a run driven by `model` on `track` in `direction`: `monitor.for_run(model, track, direction)` for
+    a kind cross-fitted by track (the forecaster: the member that never saw the track, on the run's route),
+    `monitor.for_model(model)` for a kind that has one
     (one monitor per driving model, a combination of kinds), else the monitor itself; strided white-box members
     score online the frames their offline scoring scored."""
     if hasattr(monitor, "for_run"):
-        online = monitor.for_run(model, track)
+        online = monitor.for_run(model, track, direction)
     elif hasattr(monitor, "for_model"):
         online = monitor.for_model(model)
     else:
