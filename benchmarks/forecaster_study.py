@@ -87,7 +87,7 @@ class Ceiling(Forecaster):
 
     @property
     def feature_names_(self) -> list[str]:
-        return feature_names(base_names(self.inputs))
+        return feature_names(base_names(self.inputs, self.uses_route))
 
 
 def with_privileged(data: StudyData) -> StudyData:
@@ -208,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="monitors whose stored values the 'scores' rows read, by their stored names (those the study "
                         "has)")
     p.add_argument("--learner", default="hgb", choices=["hgb", "fusion"], help="the learner of the ablation rows")
+    p.add_argument("--route", action="store_true",
+                   help="every forecaster also reads the route map (source 'route'); the ablation gets a route row")
     p.add_argument("--name", default="forecaster")
     p.add_argument("--baselines", default="COMBO,LSTM-TREND,MCDROPOUT-TREND,SAE",
                    help="stored monitors shown on the same windows (those the study has)")
@@ -227,8 +229,10 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         raise SystemExit(f"--inputs {','.join(unknown)}: no stored values of that name in the study (it has "
                          f"{', '.join(sorted(stored))})")
-    plain = StudyData(store, runs, (), args.cache)
-    with_inputs = StudyData(store, runs, inputs, args.cache)
+    plain = StudyData(store, runs, (), args.cache, route=args.route)
+    with_inputs = StudyData(store, runs, inputs, args.cache, route=args.route)
+    seen = ("image", "telemetry", "route") if args.route else ("image", "telemetry")
+    what = "image + telemetry" + (" + route" if args.route else "")
     started = time.perf_counter()
     for r in runs:  # read every run once (decode, statistics) and time it
         plain[r.name]
@@ -242,26 +246,24 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     timings = {}
     variants = {
-        "hgb, image + telemetry": (plain, make("hgb", ("image", "telemetry"), ())),
-        "fusion, image + telemetry": (plain, make("fusion", ("image", "telemetry"), ())),
+        f"hgb, {what}": (plain, make("hgb", seen, ())),
+        f"fusion, {what}": (plain, make("fusion", seen, ())),
     }
     if inputs:
-        variants["hgb, image + telemetry + monitors"] = (with_inputs, make("hgb", ("image", "telemetry", "scores"),
-                                                                           inputs))
-        variants["fusion, image + telemetry + monitors"] = (with_inputs, make("fusion", ("image", "telemetry",
-                                                                                         "scores"), inputs))
+        variants[f"hgb, {what} + monitors"] = (with_inputs, make("hgb", (*seen, "scores"), inputs))
+        variants[f"fusion, {what} + monitors"] = (with_inputs, make("fusion", (*seen, "scores"), inputs))
     for label, (data, factory) in variants.items():
         t0 = time.perf_counter()
         results[label] = evaluate(label, cross_fit(loto, data, factory), data)
         timings[label] = time.perf_counter() - t0
         print(label, fmt(results[label]["total"]["prc"], results[label]["total"]["prc_ci"]), flush=True)
     ablation = {}
-    full_sources = ("image", "telemetry", "scores") if inputs else ("image", "telemetry")
+    full_sources = (*seen, "scores") if inputs else seen
     ab_data = with_inputs if inputs else plain
-    all_label = f"{args.learner}, image + telemetry" + (" + monitors" if inputs else "")
+    all_label = f"{args.learner}, {what}" + (" + monitors" if inputs else "")
     for label, sources in (("image only", ("image",)), ("telemetry only", ("telemetry",)),
-                           ("monitor values only", ("scores",)), ("all", full_sources)):
-        if "scores" in sources and not inputs:
+                           ("route only", ("route",)), ("monitor values only", ("scores",)), ("all", full_sources)):
+        if ("scores" in sources and not inputs) or ("route" in sources and not args.route):
             continue
         if label == "all":  # the same fit as the learner's row above
             ablation[label] = results[all_label]
@@ -270,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
                                        ab_data)
         print("ablation", label, fmt(ablation[label]["total"]["prc"]), flush=True)
     ceiling_data = with_privileged(ab_data)
-    ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, ("image", "telemetry", "scores"),
+    ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, (*seen, "scores"),
                                                                    (*inputs, "intensity", "cte"), Ceiling)),
                        ceiling_data)
     default_label = max(results, key=lambda k: results[k]["total"]["prc"] or 0)
@@ -288,7 +290,8 @@ def main(argv: list[str] | None = None) -> int:
                   runs, study, args)
     body += "\n\n" + online
     command = ("PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study " + str(args.study)
-               + (f" --inputs {args.inputs}" if args.inputs else ""))
+               + (f" --cache {args.cache}" if args.cache else "") + f" --inputs {args.inputs}"
+               + f" --learner {args.learner}" + (" --route" if args.route else "") + f" --name {args.name}")
     print(body)
     print(f"wrote {write_results(args.name, 'Forecaster: cross-fitted, strict protocol', command, body)}")
     prov = results_path(f"{args.name}-provenance").with_suffix(".json")
