@@ -168,6 +168,11 @@ def online_timing(cf, data: StudyData, frames: int = 600) -> str:
     forecaster = cf.forecasters[cf.fold_of[name].name]
     if forecaster.inputs:
         return "## Online\n\nThe default reads other monitors' values: timed with them in the study only."
+    if forecaster.uses_route:
+        from selforacle.forecaster import run_meta
+
+        direction = run_meta(Path(data.runs[name].recording)).get("direction") or "normal"
+        forecaster.set_route(f"{data.runs[name].track}:{direction}")
     rec = read_recording(data.runs[name].recording)
     n = min(frames, len(rec))
     images, _, _ = load_frames(rec, rows=range(n))

@@ -6,7 +6,7 @@ Each variant is cross-fitted leaving one track out like benchmarks/forecaster_st
 image and telemetry inputs) and scored strictly over the unexpected-condition runs' windows, in total and over the
 weather conditions only (the stressors left out, as in the study's Table 1):
 
-- `default`: the shipped forecaster;
+- `default`: the forecaster from the camera and the telemetry (late fusion, the default without the route);
 - `reaction-positive`: the reaction frames between an anomalous window and its misbehaviour also train as positives
   (they are never scored);
 - `pooled`: each held-out track's forecaster learns from every driving model's runs of the other tracks (the model
@@ -86,7 +86,7 @@ def measure(variant: str, runs: list[StudyRun], data: StudyData) -> dict:
     return res
 
 
-LABELS = {"default": "shipped forecaster (fusion, image + telemetry)",
+LABELS = {"default": "image + telemetry (fusion; the default without the route)",
           "reaction-positive": "reaction frames trained as positives",
           "pooled": "every driving model's runs in training",
           "route": "with the route map (fusion)", "route-hgb": "with the route map (hgb)"}
