@@ -313,9 +313,18 @@ def test_the_monitor_that_hands_over_less_than_the_cheapest_oracle_point_prevent
     winners = beats_intensity(curve)
     assert len(winners) == 1
     w = winners[0]
-    # K: 100% with 22/120; the cheapest oracle point preventing 100% is intensity > 0.6 with 30/120
-    assert (w["monitor"], w["level"], w["oracle_prevented"]) == ("K", 0.6, 1.0)
+    # K: 100% with 22/120; at 100% the oracle's line hands over 30/120 (intensity > 0.6)
+    assert w["monitor"] == "K" and w["oracle_handover_share"] == pytest.approx(30 / 120)
     assert w["saved_pp"] == pytest.approx(100 * 8 / 120)
+    # between the oracle's points its handover share is interpolated: level 0.7 prevents 0% with 18/120
+    half = curve.copy()
+    half.loc[half["kind"] == "k", ["prevented", "handover_share"]] = [0.5, 0.15]
+    (w,) = beats_intensity(half)
+    assert w["oracle_handover_share"] == pytest.approx((18 + 30) / 2 / 120)
+    assert w["saved_pp"] == pytest.approx(100 * (24 / 120 - 0.15))
+    below = curve[curve["kind"] != "intensity"].copy()
+    below.loc[below["kind"] == "k", "prevented"] = 0.5  # outside the range of the oracle's points (100% only)
+    assert beats_intensity(below) == []
     worse = curve.copy()
     worse.loc[worse["kind"] == "k", "handover_share"] = 0.5
     assert beats_intensity(worse) == []
@@ -343,7 +352,7 @@ def test_the_safety_cost_section_shows_the_intensity_levels_and_renders_results_
     curve = _one_failure_curve((0.6, 0.7)).to_dict("records")
     text = "\n".join(safety_cost_markdown(curve, [], tmp_path, 1.5))
     assert "| INTENSITY ORACLE | intensity > 0.6 | 100% |" in text
-    assert "K at epsilon 0.05 (100% with 18% against intensity > 0.6: 100% with 25%, 7 points less)" in text
+    assert "K at epsilon 0.05 (100% with 18% against the oracle's 25%, 7 points less)" in text
     old = [{k: v for k, v in r.items() if k != "level"} for r in curve if r["kind"] != "intensity"]
     text = "\n".join(safety_cost_markdown(old, [], tmp_path, 1.5))
     assert "intensity >" not in text and "| CONDITION ORACLE | reference |" in text

@@ -43,7 +43,7 @@ REFERENCES = ("foresight", "condition")
 #: The graded reference (estimated only): hands over while the injected intensity exceeds a level.
 INTENSITY = "intensity"
 #: Its levels (intensity runs from 0 to 1 over a phase; level 0 is the condition oracle itself).
-INTENSITY_LEVELS = (0.2, 0.4, 0.5, 0.6, 0.7, 0.8)
+INTENSITY_LEVELS = (0.2, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)
 #: Columns of the curve table ('level': the intensity oracle's level, NaN on every other row).
 CURVE_COLUMNS = ("monitor", "kind", "epsilon", "level", "misbehaviours", "prevented_count", "prevented",
                  "handover_share", "false_per_10min", "median_lead_s", "nominal_minutes")
@@ -233,27 +233,28 @@ def estimate_on_driven_runs(scores: Mapping[str, pd.DataFrame],
 
 
 def beats_intensity(curve: pd.DataFrame) -> list[dict[str, float | str]]:
-    """Monitors with a point that hands over less than the cheapest condition or intensity oracle point preventing
-    at least as much: per monitor its point of largest saving, with the oracle point it is compared with."""
-    oracle = curve[curve["kind"].isin(("condition", INTENSITY))]
-    oracle = oracle[np.isfinite(oracle["prevented"].astype(float))]
+    """Monitors with a point that hands over less than the condition and intensity oracle at the same prevented
+    share: the oracle's handover share there is interpolated linearly between its points (at each prevented share
+    its least handover share), and only monitor points within the oracle's range of prevented shares are compared.
+    Per monitor its point of largest saving."""
+    oracle = curve[curve["kind"].isin(("condition", INTENSITY))].astype({"prevented": float, "handover_share": float})
+    oracle = oracle[np.isfinite(oracle["prevented"]) & np.isfinite(oracle["handover_share"])]
     if oracle.empty:
         return []
+    line = oracle.groupby("prevented")["handover_share"].min().sort_index()
+    low, high = float(line.index.min()), float(line.index.max())
     found = []
     for monitor, part in monitor_rows(curve).groupby("monitor", sort=False):
         best: dict[str, float | str] | None = None
         for r in part.to_dict("records"):
-            rival = oracle[oracle["prevented"].astype(float) >= float(r["prevented"])]
-            if rival.empty:
+            p, h = float(r["prevented"]), float(r["handover_share"])
+            if not (math.isfinite(p) and low <= p <= high):
                 continue
-            cheapest = rival.sort_values("handover_share").iloc[0]
-            saved = 100.0 * (float(cheapest["handover_share"]) - float(r["handover_share"]))
+            rival = float(np.interp(p, line.index.to_numpy(), line.to_numpy()))
+            saved = 100.0 * (rival - h)
             if saved > 0 and (best is None or saved > float(best["saved_pp"])):
-                level = float(cheapest["level"]) if math.isfinite(float(cheapest["level"])) else 0.0
-                best = {"monitor": str(monitor), "epsilon": float(r["epsilon"]), "prevented": float(r["prevented"]),
-                        "handover_share": float(r["handover_share"]), "level": level,
-                        "oracle_prevented": float(cheapest["prevented"]),
-                        "oracle_handover_share": float(cheapest["handover_share"]), "saved_pp": saved}
+                best = {"monitor": str(monitor), "epsilon": float(r["epsilon"]), "prevented": p,
+                        "handover_share": h, "oracle_handover_share": rival, "saved_pp": saved}
         if best is not None:
             found.append(best)
     return sorted(found, key=lambda r: -float(r["saved_pp"]))

@@ -215,19 +215,19 @@ def beats_sentence(curve: pd.DataFrame) -> str:
 
 
 def beats_intensity_sentence(curve: pd.DataFrame) -> str:
-    """One sentence: which monitors hand over less than the condition or intensity oracle at equal prevented share
-    (estimated), and by how much."""
+    """One sentence: which monitors hand over less than the condition and intensity oracle at the same prevented
+    share (estimated, `beats_intensity`), and by how much."""
     from selforacle.evaluation.safety_cost import INTENSITY, beats_intensity
 
     if not (curve["kind"] == INTENSITY).any():
         return ""
     winners = beats_intensity(curve)
     if not winners:
-        return ("At equal prevented share no monitor hands over less than the condition oracle or its intensity "
-                "levels: every monitor point is matched by an oracle point that prevents at least as many "
-                "misbehaviours with no more driving handed over.")
+        return ("At equal prevented share no monitor hands over less than the condition oracle graded by "
+                "intensity: within the prevented shares its levels reach, every monitor point hands over at least "
+                "as much as the oracle's line.")
     parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])} "
-             f"against intensity > {w['level']:g}: {_pct(w['oracle_prevented'])} with "
-             f"{_pct(w['oracle_handover_share'])}, {w['saved_pp']:.0f} points less)" for w in winners]
-    return "Handing over less than the condition oracle or its intensity levels at equal prevented share, " \
-           "estimated: " + "; ".join(parts) + "."
+             f"against the oracle's {_pct(w['oracle_handover_share'])}, {w['saved_pp']:.0f} points less)"
+             for w in winners]
+    return "Handing over less than the condition oracle graded by intensity at equal prevented share, estimated: " \
+           + "; ".join(parts) + "."
