@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import write_results  # noqa: E402
 from benchmarks.forecaster_study import LABELLING, ReadOnlyStore, aucs, evaluate, fmt  # noqa: E402
 from selforacle.evaluation.labelling import episodes  # noqa: E402
-from selforacle.forecaster import Forecaster, RunData, frame_targets  # noqa: E402
+from selforacle.forecaster import Forecaster, RunData  # noqa: E402
 from selforacle.sim.conditions import STRESSORS  # noqa: E402
 from selforacle.study.forecasting import Fold, StudyData, StudyRun, cross_fit, folds, study_runs  # noqa: E402
 
@@ -42,18 +42,11 @@ VARIANTS: tuple[str, ...] = ("default", "reaction-positive", "pooled", "route", 
 class ReactionPositive(Forecaster):
     """The forecaster with the reaction frames before each misbehaviour trained as positives too."""
 
-    def _training_matrix(self, runs: list[RunData]) -> tuple[np.ndarray, np.ndarray]:
-        xs, ys = [], []
-        for run in runs:
-            y = frame_targets(run.misbehaviour, self.window, self.reaction, self.healing)
-            for t in episodes(np.asarray(run.misbehaviour, dtype=bool))[0]:
-                y[max(0, t - self.reaction):t] = 1.0
-            keep = np.isfinite(y)
-            neg = np.flatnonzero(keep & (y == 0))
-            keep[neg[np.arange(len(neg)) % max(1, int(self.negative_stride)) != 0]] = False
-            xs.append(self.features(run)[keep])
-            ys.append(y[keep])
-        return np.concatenate(xs), np.concatenate(ys)
+    def targets(self, run: RunData) -> np.ndarray:
+        y = super().targets(run)
+        for t in episodes(np.asarray(run.misbehaviour, dtype=bool))[0]:
+            y[max(0, t - self.reaction):t] = 1.0
+        return y
 
 
 def pooled_folds(runs: list[StudyRun]) -> list[Fold]:

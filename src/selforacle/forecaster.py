@@ -261,10 +261,14 @@ class Forecaster(Monitor):
         return image_stats(frame)
 
     # -- training ---------------------------------------------------------------------------------------------
+    def targets(self, run: RunData) -> np.ndarray:
+        """Per frame of a labelled run: 1 (anomalous window), 0 (normal window) or NaN (not trained on)."""
+        return frame_targets(run.misbehaviour, self.window, self.reaction, self.healing)
+
     def _training_matrix(self, runs: list[RunData]) -> tuple[np.ndarray, np.ndarray]:
         xs, ys = [], []
         for run in runs:
-            y = frame_targets(run.misbehaviour, self.window, self.reaction, self.healing)
+            y = self.targets(run)
             keep = np.isfinite(y)
             neg = np.flatnonzero(keep & (y == 0))
             keep[neg[np.arange(len(neg)) % max(1, int(self.negative_stride)) != 0]] = False  # thin the negatives
