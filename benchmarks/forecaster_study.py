@@ -273,8 +273,9 @@ def main(argv: list[str] | None = None) -> int:
         if label == "all":  # the same fit as the learner's row above
             ablation[label] = results[all_label]
         else:
-            ablation[label] = evaluate(label, cross_fit(loto, ab_data, make(args.learner, sources, inputs)),
-                                       ab_data)
+            # a row without the route reads runs without the route's columns
+            rows = ab_data if "route" in sources or not args.route else StudyData(store, runs, inputs, args.cache)
+            ablation[label] = evaluate(label, cross_fit(loto, rows, make(args.learner, sources, inputs)), rows)
         print("ablation", label, fmt(ablation[label]["total"]["prc"]), flush=True)
     ceiling_data = with_privileged(ab_data)
     ceiling = evaluate(CEILING, cross_fit(loto, ceiling_data, make(args.learner, (*seen, "scores"),
