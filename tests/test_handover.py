@@ -352,7 +352,7 @@ def test_the_safety_cost_section_shows_the_intensity_levels_and_renders_results_
     curve = _one_failure_curve((0.6, 0.7)).to_dict("records")
     text = "\n".join(safety_cost_markdown(curve, [], tmp_path, 1.5))
     assert "| INTENSITY ORACLE | intensity > 0.6 | 100% |" in text
-    assert "K at epsilon 0.05 (100% with 18% against the oracle's 25%, 7 points less)" in text
+    assert "K at epsilon 0.05 (100% with 18% against the oracle's 25%, 6.7 points less)" in text
     old = [{k: v for k, v in r.items() if k != "level"} for r in curve if r["kind"] != "intensity"]
     text = "\n".join(safety_cost_markdown(old, [], tmp_path, 1.5))
     assert "intensity >" not in text and "| CONDITION ORACLE | reference |" in text

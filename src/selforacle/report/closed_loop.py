@@ -227,7 +227,7 @@ def beats_intensity_sentence(curve: pd.DataFrame) -> str:
                 "intensity: within the prevented shares its levels reach, every monitor point hands over at least "
                 "as much as the oracle's line.")
     parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])} "
-             f"against the oracle's {_pct(w['oracle_handover_share'])}, {w['saved_pp']:.0f} points less)"
+             f"against the oracle's {_pct(w['oracle_handover_share'])}, {w['saved_pp']:.1f} points less)"
              for w in winners]
     return "Handing over less than the condition oracle graded by intensity at equal prevented share, estimated: " \
            + "; ".join(parts) + "."
