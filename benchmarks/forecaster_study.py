@@ -296,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
                   runs, study, args)
     body += "\n\n" + online
     command = ("PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study " + str(args.study)
-               + (f" --cache {args.cache}" if args.cache else "") + f" --inputs {args.inputs}"
+               + (f" --cache {args.cache}" if args.cache else "") + f" --inputs '{args.inputs}'"
                + f" --learner {args.learner}" + (" --route" if args.route else "") + f" --name {args.name}")
     print(body)
     print(f"wrote {write_results(args.name, 'Forecaster: cross-fitted, strict protocol', command, body)}")
