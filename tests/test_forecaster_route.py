@@ -107,3 +107,24 @@ def test_online_equals_offline_with_the_route_and_a_restart_keeps_the_place(rout
         online.append(stream.push(frames[t], tel))
     np.testing.assert_allclose(np.asarray(online[:120], dtype=float), offline[:120], rtol=0, atol=1e-12)
     assert route_forecaster.set_route("lake").stream().odometer.s == 0.0  # a new run starts at the route's start
+
+
+def test_the_threshold_values_of_a_nominal_run_come_from_a_learner_that_never_saw_its_track(route_runs):
+    import dataclasses
+
+    data = {k: load_run(v, route=run_route(v)) for k, v in route_runs.items()}
+    a, b = dataclasses.replace(data["a"], track="lake"), dataclasses.replace(data["b"], track="jungle")
+    nominal = dataclasses.replace(data["nominal"], track="lake")
+    params = {"driving_model": "dave2", "max_iter": 40, "negative_stride": 1,
+              "sources": ("image", "telemetry", "route"), **LABELS}
+    crossed = Forecaster(**params).fit_runs([a, b], [nominal])
+    plain = Forecaster(cross_track_calibration=False, **params).fit_runs([a, b], [nominal])
+    only_b = Forecaster(cross_track_calibration=False, **params).fit_runs([b], [nominal])
+    # the learner itself is the same; only the nominal values behind the threshold differ
+    np.testing.assert_array_equal(crossed.score_run(data["test"]), plain.score_run(data["test"]))
+    np.testing.assert_array_equal(plain.calibration_errors_, plain.score_run(nominal))
+    np.testing.assert_array_equal(crossed.calibration_errors_, only_b.score_run(nominal))
+    assert not np.array_equal(crossed.calibration_errors_, plain.calibration_errors_)
+    # with one track only there is no other track to learn from: the fitted learner's values
+    same = Forecaster(**params).fit_runs([a], [nominal])
+    np.testing.assert_array_equal(same.calibration_errors_, same.score_run(nominal))

@@ -198,7 +198,8 @@ class Forecaster(Monitor):
     def __init__(self, *, driving_model: str = "dave2", learner: str = DEFAULT_LEARNER, inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
                  healing: int = 60, max_iter: int = 120, boost_rate: float = 0.05, max_leaf_nodes: int = 8,
-                 negative_stride: int = 3, route: str = "", fps: float = 12.0, **kwargs: Any) -> None:
+                 negative_stride: int = 3, route: str = "", fps: float = 12.0,
+                 cross_track_calibration: bool = True, **kwargs: Any) -> None:
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
         kwargs.setdefault("calibration_split", 0.0)
@@ -213,6 +214,7 @@ class Forecaster(Monitor):
         self.negative_stride = negative_stride
         self.route = route  # 'track[:direction]' of the road driven online (a recording's run.json names its own)
         self.fps = fps
+        self.cross_track_calibration = cross_track_calibration
 
     @property
     def uses_route(self) -> bool:
@@ -276,6 +278,36 @@ class Forecaster(Monitor):
             ys.append(y[keep])
         return np.concatenate(xs), np.concatenate(ys)
 
+    def _fit_learner(self, runs: list[RunData]) -> tuple[Learner, np.ndarray]:
+        """The tree models of this forecaster's learner fitted on labelled `runs`, and the targets they learnt."""
+        X, y = self._training_matrix(runs)
+        names = self.feature_names_
+        boost = {"seed": self.seed, "max_iter": int(self.max_iter), "rate": float(self.boost_rate),
+                 "leaves": int(self.max_leaf_nodes)}
+        if self.learner == "hgb":
+            chosen = source_columns(names, self.sources)
+            return Learner([(chosen, fit_trees(X[:, chosen], y, **boost))]), y
+        state = [s for s in ("telemetry", "route", "scores") if s in self.sources]
+        parts = []
+        for group in (["image"] if "image" in self.sources else [], state):
+            cols = source_columns(names, group) if group else np.zeros(0, dtype=np.int64)
+            if len(cols):
+                parts.append((cols, fit_trees(X[:, cols], y, **boost)))
+        return Learner(parts), y
+
+    def _calibration_values(self, run: RunData, runs: list[RunData]) -> np.ndarray:
+        """A nominal run's values for the threshold. With `cross_track_calibration`, when the labelled runs hold
+        another track than the run's, they come from a learner fitted on the labelled runs of the other tracks
+        only: on a track it never learnt, as a forecaster meets the road it is deployed on."""
+        if self.cross_track_calibration and run.track:
+            others = [r for r in runs if r.track and r.track != run.track]
+            if others and any(r.misbehaviour.any() for r in others):
+                key = run.track
+                if key not in self._cross_learners:
+                    self._cross_learners[key] = self._fit_learner(others)[0]
+                return self._cross_learners[key].predict(self.features(run))
+        return self.score_run(run)
+
     def fit_runs(self, runs: list[RunData], nominal: list[RunData], *,
                  epsilons: tuple[float, ...] | None = None) -> Forecaster:
         """Learn from `runs` (labelled, any condition), then fit the threshold on the values of `nominal` runs."""
@@ -286,33 +318,20 @@ class Forecaster(Monitor):
             raise DataError("the forecaster needs labelled runs to learn from")
         if not nominal:
             raise DataError("the forecaster needs nominal runs to fit its threshold on")
+        self._cross_learners: dict[str, Learner] = {}
         started = time.perf_counter()
-        X, y = self._training_matrix(runs)
-        names = self.feature_names_
-        boost = {"seed": self.seed, "max_iter": int(self.max_iter), "rate": float(self.boost_rate),
-               "leaves": int(self.max_leaf_nodes)}
-        chosen = source_columns(names, self.sources)
-        if self.learner == "hgb":
-            self.learner_ = Learner([(chosen, fit_trees(X[:, chosen], y, **boost))])
-        else:
-            state = [s for s in ("telemetry", "route", "scores") if s in self.sources]
-            groups = [g for g in (["image"] if "image" in self.sources else [], state) if g]
-            parts = []
-            for group in groups:
-                cols = source_columns(names, group)
-                if len(cols):
-                    parts.append((cols, fit_trees(X[:, cols], y, **boost)))
-            self.learner_ = Learner(parts)
+        self.learner_, y = self._fit_learner(runs)
         fit_s = time.perf_counter() - started
         values, groups_ = [], []
         for i, run in enumerate(nominal):
-            v = self.score_run(run)
+            v = self._calibration_values(run, runs)
             values.append(v)
             groups_.append(np.full(len(v), i, dtype=np.int64))
         nominal_values = np.concatenate(values)
         if np.ptp(nominal_values) == 0:
             raise DataError(f"the forecasts of all {len(nominal_values)} nominal frames are equal: the labelled runs "
                             "hold too few failures to learn from")
+        self._cross_learners.clear()
         self._calibrate(nominal_values, np.concatenate(groups_), epsilons or DEFAULT_EPSILONS)
         self.provenance_ = stamp(self.seed)
         self.training_ = {
@@ -322,6 +341,7 @@ class Forecaster(Monitor):
             "calibration_error_mean": float(np.nanmean(np.concatenate(values))), "fit_seconds": fit_s,
             "training_runs": [r.name for r in runs], "nominal_runs": [r.name for r in nominal],
             "driving_model": self.driving_model, "learner": self.learner,
+            "threshold_values": "cross-track" if self.cross_track_calibration else "the fitted learner's",
         }
         return self
 
