@@ -128,3 +128,28 @@ def test_the_threshold_values_of_a_nominal_run_come_from_a_learner_that_never_sa
     # with one track only there is no other track to learn from: the fitted learner's values
     same = Forecaster(**params).fit_runs([a], [nominal])
     np.testing.assert_array_equal(same.calibration_errors_, same.score_run(nominal))
+
+
+def test_the_study_trains_a_forecaster_again_when_its_file_was_made_with_other_parameters(route_forecaster,
+                                                                                         tmp_path):
+    import torch
+
+    from selforacle.study.forecasting import is_current
+
+    path = tmp_path / "f.pt"
+    route_forecaster.save(path)
+
+    class Study:
+        def is_trained(self, name):
+            return True
+
+        def monitor_file(self, name):
+            return path
+
+    same = Forecaster(**{k: v for k, v in route_forecaster.get_params().items()})
+    assert is_current(Study(), "f", same)
+    assert not is_current(Study(), "f", Forecaster(**{**same.get_params(), "learner": "hgb"}))
+    payload = torch.load(path, weights_only=True)
+    del payload["params"]["cross_track_calibration"]  # a file written before the parameter existed
+    torch.save(payload, path)
+    assert not is_current(Study(), "f", same)

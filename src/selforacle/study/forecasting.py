@@ -238,12 +238,13 @@ def study_params(cfg: Any, model: str) -> dict[str, Any]:
 
 def is_current(study: Any, name: str, wanted: Forecaster) -> bool:
     """Whether the study's trained forecaster `name` was trained with the parameters the study now gives it."""
-    from selforacle.monitors import load_monitor
+    from selforacle.monitors.base import read_monitor_file
 
     if not study.is_trained(name):
         return False
-    have, want = load_monitor(study.monitor_file(name)).get_params(), wanted.get_params()
-    return all(_same(have.get(k), want.get(k)) for k in DEFINING)
+    # the parameters as written in the file: one it lacks (an older file) counts as different
+    have, want = read_monitor_file(study.monitor_file(name)).get("params", {}), wanted.get_params()
+    return all(k in have and _same(have[k], want.get(k)) for k in DEFINING)
 
 
 def _same(a: Any, b: Any) -> bool:
