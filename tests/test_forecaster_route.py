@@ -117,8 +117,8 @@ def test_the_threshold_values_of_a_nominal_run_come_from_a_learner_that_never_sa
     nominal = dataclasses.replace(data["nominal"], track="lake")
     params = {"driving_model": "dave2", "max_iter": 40, "negative_stride": 1,
               "sources": ("image", "telemetry", "route"), **LABELS}
-    crossed = Forecaster(**params).fit_runs([a, b], [nominal])
-    plain = Forecaster(cross_track_calibration=False, **params).fit_runs([a, b], [nominal])
+    crossed = Forecaster(cross_track_calibration=True, **params).fit_runs([a, b], [nominal])
+    plain = Forecaster(**params).fit_runs([a, b], [nominal])
     only_b = Forecaster(cross_track_calibration=False, **params).fit_runs([b], [nominal])
     # the learner itself is the same; only the nominal values behind the threshold differ
     np.testing.assert_array_equal(crossed.score_run(data["test"]), plain.score_run(data["test"]))
@@ -126,7 +126,7 @@ def test_the_threshold_values_of_a_nominal_run_come_from_a_learner_that_never_sa
     np.testing.assert_array_equal(crossed.calibration_errors_, only_b.score_run(nominal))
     assert not np.array_equal(crossed.calibration_errors_, plain.calibration_errors_)
     # with one track only there is no other track to learn from: the fitted learner's values
-    same = Forecaster(**params).fit_runs([a], [nominal])
+    same = Forecaster(cross_track_calibration=True, **params).fit_runs([a], [nominal])
     np.testing.assert_array_equal(same.calibration_errors_, same.score_run(nominal))
 
 

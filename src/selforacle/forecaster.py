@@ -199,7 +199,7 @@ class Forecaster(Monitor):
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
                  healing: int = 60, max_iter: int = 120, boost_rate: float = 0.05, max_leaf_nodes: int = 8,
                  negative_stride: int = 3, route: str = "", fps: float = 12.0,
-                 cross_track_calibration: bool = True, **kwargs: Any) -> None:
+                 cross_track_calibration: bool = False, **kwargs: Any) -> None:
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
         kwargs.setdefault("calibration_split", 0.0)
@@ -296,9 +296,11 @@ class Forecaster(Monitor):
         return Learner(parts), y
 
     def _calibration_values(self, run: RunData, runs: list[RunData]) -> np.ndarray:
-        """A nominal run's values for the threshold. With `cross_track_calibration`, when the labelled runs hold
-        another track than the run's, they come from a learner fitted on the labelled runs of the other tracks
-        only: on a track it never learnt, as a forecaster meets the road it is deployed on."""
+        """A nominal run's values for the threshold: the fitted learner's. With `cross_track_calibration` (off by
+        default), when the labelled runs hold another track than the run's, they come from a learner fitted on the
+        labelled runs of the other tracks only, on a track it never learnt. Measured in the 2026-12-18-d study
+        folder it raised the held-out nominal alarm rate at epsilon 0.05 from 7.3% to 10.3%: that learner, fitted
+        on fewer runs, gives values on another scale than the forecaster's own."""
         if self.cross_track_calibration and run.track:
             others = [r for r in runs if r.track and r.track != run.track]
             if others and any(r.misbehaviour.any() for r in others):
