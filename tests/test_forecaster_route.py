@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from tests.test_forecaster import LABELS, scripted, write_run
 
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
@@ -17,6 +16,7 @@ from selforacle.forecaster import Forecaster, load_run, run_route
 from selforacle.monitors.forecaster_features import ROUTE_AHEAD_M, Odometer, Route, base_names, route_rows
 from selforacle.sim.tracks import get_track
 from selforacle.sim.vehicle import MPH
+from test_forecaster import LABELS, scripted, write_run
 
 
 @settings(max_examples=60, deadline=None)
