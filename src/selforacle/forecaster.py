@@ -63,6 +63,8 @@ ROUTE_LEARNER = "hgb"
 def default_learner(sources: tuple[str, ...] | list[str]) -> str:
     """The learner that measured best for these input sources."""
     return ROUTE_LEARNER if "route" in sources else DEFAULT_LEARNER
+
+
 NOMINAL = "nominal"
 
 

@@ -7,7 +7,8 @@
 
 `check_fold` refuses a fold whose scored runs overlap its training or threshold runs (or, leaving a track out,
 share a track with them); `provenance` says which runs trained which forecaster. The run data (frame statistics,
-telemetry, the input monitors' stored values) are read once per run (`StudyData`).
+telemetry, with the route the road's curvature ahead, the input monitors' stored values) are read once per run
+(`StudyData`).
 """
 
 from __future__ import annotations
