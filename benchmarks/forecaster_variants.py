@@ -12,7 +12,7 @@ weather conditions only (the stressors left out, as in the study's Table 1):
 - `pooled`: each held-out track's forecaster learns from every driving model's runs of the other tracks (the model
   is not an input);
 - `route`, `route-hgb`: the forecaster also reads its route map (source `route`): the road's curvature 0, 20, 40,
-  60 and 80 m ahead of the place that its own speed integrates to (`forecaster_features.Route`, `Odometer`), with
+  60 and 80 m ahead of the place that its own speed integrates to (`route_map.Route`, `Odometer`), with
   late fusion and with boosting. The camera does not show the road 45-70 m ahead, where the curve lies that a
   misbehaviour 4-7 s later happens in.
 

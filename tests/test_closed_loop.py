@@ -154,7 +154,7 @@ def test_handover_closed_loop_drives_monitors_and_references_resumes_and_reports
     text = report.read_text()
     assert "## Safety-cost curve" in text and "CONDITION ORACLE" in text and "FORESIGHT ORACLE" in text
     assert "| " + label + " | SAE | 0.05 |" in text  # the time per setting, monitor and epsilon
-    assert {r["kind"] for r in stored["safety_cost"]} == {"sae", "foresight", "condition"}
+    assert {r["kind"] for r in stored["safety_cost"]} == {"sae", "foresight", "condition", "intensity"}
 
     def refuse(*args, **kwargs):
         raise AssertionError("drove a finished run again")

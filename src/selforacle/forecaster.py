@@ -37,19 +37,17 @@ from selforacle.monitors.base import Monitor
 from selforacle.monitors.forecaster_features import (
     SOURCES,
     History,
-    Odometer,
-    Route,
     TelemetryState,
     base_names,
     check_inputs,
     feature_names,
     image_stats,
-    route_rows,
     source_columns,
     telemetry_rows,
 )
 from selforacle.monitors.gbtrees import TreeArrays
 from selforacle.provenance import stamp
+from selforacle.route_map import Odometer, Route, route_rows
 
 LEARNERS: tuple[str, ...] = ("hgb", "fusion")
 #: The default learner from the camera and the telemetry: on the 2026-12-18-b study (90 runs, leave one track out,

@@ -177,7 +177,8 @@ class StudyData:
     def route_rows(self, run: StudyRun, data: RunData) -> np.ndarray:
         """The run's route base rows from its recorded speed (the telemetry's speed column) and its route."""
         from selforacle.forecaster import run_route
-        from selforacle.monitors.forecaster_features import IMAGE_NAMES, TELEMETRY_NAMES, route_rows
+        from selforacle.monitors.forecaster_features import IMAGE_NAMES, TELEMETRY_NAMES
+        from selforacle.route_map import route_rows
 
         speed = data.base[:, len(IMAGE_NAMES) + TELEMETRY_NAMES.index("speed")]
         meta = run_meta(Path(run.recording))
