@@ -288,14 +288,15 @@ class Forecaster(Monitor):
             chosen = source_columns(names, self.sources)
             return Learner([(chosen, fit_trees(X[:, chosen], y, **boost))]), y
         state = [s for s in ("telemetry", "route", "scores") if s in self.sources]
+        groups = [g for g in (["image"] if "image" in self.sources else [], state) if g]
         parts = []
-        for group in (["image"] if "image" in self.sources else [], state):
-            cols = source_columns(names, group) if group else np.zeros(0, dtype=np.int64)
+        for group in groups:
+            cols = source_columns(names, group)
             if len(cols):
                 parts.append((cols, fit_trees(X[:, cols], y, **boost)))
         return Learner(parts), y
 
-    def _calibration_values(self, run: RunData, runs: list[RunData]) -> np.ndarray:
+    def _calibration_values(self, run: RunData, runs: list[RunData], by_track: dict[str, Learner]) -> np.ndarray:
         """A nominal run's values for the threshold: the fitted learner's. With `cross_track_calibration` (off by
         default), when the labelled runs hold another track than the run's, they come from a learner fitted on the
         labelled runs of the other tracks only, on a track it never learnt. Measured in the 2026-12-18-d study
@@ -304,10 +305,9 @@ class Forecaster(Monitor):
         if self.cross_track_calibration and run.track:
             others = [r for r in runs if r.track and r.track != run.track]
             if others and any(r.misbehaviour.any() for r in others):
-                key = run.track
-                if key not in self._cross_learners:
-                    self._cross_learners[key] = self._fit_learner(others)[0]
-                return self._cross_learners[key].predict(self.features(run))
+                if run.track not in by_track:  # one learner per held-back track, shared by its nominal runs
+                    by_track[run.track] = self._fit_learner(others)[0]
+                return by_track[run.track].predict(self.features(run))
         return self.score_run(run)
 
     def fit_runs(self, runs: list[RunData], nominal: list[RunData], *,
@@ -320,20 +320,18 @@ class Forecaster(Monitor):
             raise DataError("the forecaster needs labelled runs to learn from")
         if not nominal:
             raise DataError("the forecaster needs nominal runs to fit its threshold on")
-        self._cross_learners: dict[str, Learner] = {}
         started = time.perf_counter()
         self.learner_, y = self._fit_learner(runs)
         fit_s = time.perf_counter() - started
-        values, groups_ = [], []
+        values, groups_, by_track = [], [], {}
         for i, run in enumerate(nominal):
-            v = self._calibration_values(run, runs)
+            v = self._calibration_values(run, runs, by_track)
             values.append(v)
             groups_.append(np.full(len(v), i, dtype=np.int64))
         nominal_values = np.concatenate(values)
         if np.ptp(nominal_values) == 0:
             raise DataError(f"the forecasts of all {len(nominal_values)} nominal frames are equal: the labelled runs "
                             "hold too few failures to learn from")
-        self._cross_learners.clear()
         self._calibrate(nominal_values, np.concatenate(groups_), epsilons or DEFAULT_EPSILONS)
         self.provenance_ = stamp(self.seed)
         self.training_ = {

@@ -48,6 +48,7 @@ def train_forecaster(dirs: tuple[str, ...] | list[str], out: str, *, driving_mod
                         "give recordings with the misbehaviour column and some failures")
     forecaster.fit_runs(labelled, nominal)
     forecaster.save(out)
-    click.echo(f"wrote {out}: forecaster of {driving_model} ({learner}{', route map' if forecaster.uses_route else ''}) on {len(labelled)} labelled and "
+    what = learner + (", route map" if forecaster.uses_route else "")
+    click.echo(f"wrote {out}: forecaster of {driving_model} ({what}) on {len(labelled)} labelled and "
                f"{len(nominal)} nominal runs; {forecaster.threshold_method_} theta(0.05)="
                f"{forecaster.threshold(0.05):.6g}, k={forecaster.filter_k_}")

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import DataError
-from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run, run_meta
+from selforacle.forecaster import NOMINAL, Forecaster, RunData, load_run
 from selforacle.study.kinds import ByDrivingModel
 
 SCHEMES: tuple[str, ...] = ("track", "condition")
@@ -173,17 +173,15 @@ class StudyData:
                            data.misbehaviour, data.condition, data.track, data.model, data.extra)
         return data
 
-
     def route_rows(self, run: StudyRun, data: RunData) -> np.ndarray:
-        """The run's route base rows from its recorded speed (the telemetry's speed column) and its route."""
+        """The run's route base rows from its recorded speed (the telemetry's speed column) and the route its
+        run.json names."""
         from selforacle.forecaster import run_route
         from selforacle.monitors.forecaster_features import IMAGE_NAMES, TELEMETRY_NAMES
         from selforacle.route_map import route_rows
 
         speed = data.base[:, len(IMAGE_NAMES) + TELEMETRY_NAMES.index("speed")]
-        meta = run_meta(Path(run.recording))
-        route = run_route(run.recording, f"{run.track}:{meta.get('direction') or 'normal'}")
-        return route_rows(route, speed, self.fps)
+        return route_rows(run_route(run.recording), speed, self.fps)
 
 
 @dataclass
