@@ -183,9 +183,12 @@ def test_beats_an_autoencoder_on_scripted_runs(forecaster, runs):
 
 
 def test_nominal_threshold_and_refusals(forecaster, runs):
-    nominal = np.concatenate([forecaster.score_run(load_run(runs[k])) for k in ("nominal-a", "nominal-b")])
+    per_run = [forecaster.score_run(load_run(runs[k])) for k in ("nominal-a", "nominal-b")]
     theta = forecaster.threshold(0.05)
-    assert np.mean(nominal > theta) <= 0.05 + 1e-9
+    assert forecaster.threshold_method_ == "conformal-per-run"
+    assert max(np.mean(v > theta) for v in per_run) <= 0.05 + 1e-9  # no nominal run alarms on more than 5%
+    pooled = forecaster.with_filter("mean", threshold_method="conformal")
+    assert pooled.threshold(0.05) <= theta
     with pytest.raises(DataError, match="labelled runs"):
         forecaster.fit(np.zeros((3, 8, 8, 3), dtype=np.uint8))
     with pytest.raises(DataError, match="no anomalous window"):

@@ -203,7 +203,8 @@ class Forecaster(Monitor):
         kwargs.setdefault("augment", False)
         kwargs.setdefault("epochs", 1)
         kwargs.setdefault("calibration_split", 0.0)
-        kwargs.setdefault("threshold_method", "conformal")
+        # its nominal runs come from other roads than those it will watch: bound every run's rate, not the mixture's
+        kwargs.setdefault("threshold_method", "conformal-per-run")
         super().__init__(**kwargs)
         self.driving_model = driving_model
         self.learner = learner

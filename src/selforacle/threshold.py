@@ -113,7 +113,9 @@ def fit_gamma(errors: Iterable[float]) -> GammaFit:
 
 
 #: How a monitor turns its calibration scores into thresholds.
-THRESHOLD_METHODS: tuple[str, ...] = ("gamma", "conformal")
+THRESHOLD_METHODS: tuple[str, ...] = ("gamma", "conformal", "conformal-per-run")
+#: The methods whose thresholds are conformal quantiles (pooled, or the highest of each calibration run's).
+CONFORMAL_METHODS: tuple[str, ...] = ("conformal", "conformal-per-run")
 
 
 def conformal_rank(n: int, epsilon: float) -> int:
@@ -157,3 +159,56 @@ class ConformalFit:
     def describe(self) -> str:
         return (f"conformal: empirical quantile with the (n+1) correction on {self.n} calibration scores; "
                 f"epsilon below {1 / (self.n + 1):.2g} is capped at the largest score")
+
+
+@dataclass(frozen=True)
+class PerRunConformalFit:
+    """theta(epsilon) is the highest of the calibration runs' own conformal thresholds, so that no nominal
+    calibration run alarms on more than epsilon of its frames.
+
+    Pooling assumes the calibration runs exchangeable with the runs to come. Runs of different roads are not:
+    a new road's nominal scores are like one run's, not like the mixture. Taking the worst run bounds the rate on
+    every calibration run, at the price of a higher theta. A run too short for epsilon caps at its largest score.
+    """
+
+    runs: tuple[ConformalFit, ...]
+
+    @classmethod
+    def fit(cls, scores: Iterable[float], groups: Iterable[int]) -> PerRunConformalFit:
+        s = np.asarray(list(scores) if not isinstance(scores, np.ndarray) else scores, dtype=np.float64).ravel()
+        g = np.asarray(list(groups) if not isinstance(groups, np.ndarray) else groups).ravel()
+        if len(g) != len(s):
+            raise DataError(f"{len(s)} calibration scores but {len(g)} run labels")
+        ok = np.isfinite(s)
+        runs = [s[ok & (g == run)] for run in np.unique(g[ok])]
+        runs = [r for r in runs if r.size >= 2]
+        if not runs:
+            raise DataError("need a calibration run with at least 2 finite scores for a per-run conformal threshold")
+        return cls(tuple(ConformalFit.fit(r) for r in runs))
+
+    @property
+    def n(self) -> int:
+        return sum(r.n for r in self.runs)
+
+    def capped(self, epsilon: float) -> bool:
+        return any(r.capped(epsilon) for r in self.runs)
+
+    def threshold(self, epsilon: float) -> float:
+        return max(r.threshold(epsilon) for r in self.runs)
+
+    def thresholds(self, epsilons: Iterable[float] = DEFAULT_EPSILONS) -> dict[float, float]:
+        return {float(e): self.threshold(e) for e in epsilons}
+
+    def describe(self) -> str:
+        sizes = [r.n for r in self.runs]
+        return (f"conformal per run: the highest of {len(sizes)} calibration runs' own conformal thresholds "
+                f"({min(sizes)}-{max(sizes)} scores each), so no calibration run alarms on more than epsilon of its "
+                f"frames; epsilon below {1 / (min(sizes) + 1):.2g} is capped at a run's largest score")
+
+
+def conformal_fit(method: str, scores: np.ndarray, groups: np.ndarray) -> ConformalFit | PerRunConformalFit:
+    """The conformal fit a threshold method asks for: per calibration run for 'conformal-per-run', pooled
+    otherwise (`groups` labels each score's run)."""
+    if method == "conformal-per-run":
+        return PerRunConformalFit.fit(scores, groups)
+    return ConformalFit.fit(scores)

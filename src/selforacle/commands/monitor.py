@@ -13,6 +13,7 @@ from selforacle.commands import exits_cleanly, json_destination, json_or_file_op
 from selforacle.errors import DataError
 from selforacle.logs import show_progress
 from selforacle.outputs import check_outputs, existing_folders
+from selforacle.threshold import THRESHOLD_METHODS
 
 log = logging.getLogger(__name__)
 EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
@@ -63,8 +64,9 @@ def monitor() -> None:
               help="DeepRoad and white-box kinds: score every N-th frame (the others are left unscored).")
 @click.option("--pca-frames", type=click.IntRange(min=10), default=None,
               help="DeepRoad only: training frames sampled for the PCA and the k-NN reference (default 3000).")
-@click.option("--threshold-method", type=click.Choice(["gamma", "conformal"]), default=None,
-              help="Thresholds from the gamma fit or the conformal quantile (default: gamma; conformal for trends).")
+@click.option("--threshold-method", type=click.Choice(list(THRESHOLD_METHODS)), default=None,
+              help="Thresholds from the gamma fit, the conformal quantile, or the highest of each calibration run's "
+                   "conformal quantile (default: gamma; conformal for trends; conformal-per-run for the forecaster).")
 @click.option("--filter", "filter_", type=click.Choice(["mean", "trend"]), default="mean", show_default=True,
               help="Score the error itself (then its causal mean) or its trend (its rise over --trend-horizon).")
 @click.option("--trend-horizon", type=click.IntRange(min=1), default=60, show_default=True,

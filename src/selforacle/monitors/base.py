@@ -31,11 +31,12 @@ from selforacle.fileio import load_tagged, replacing
 from selforacle.filters import TREND_HORIZON, TREND_WINDOW, Trend, trend
 from selforacle.provenance import of_payload, stamp
 from selforacle.threshold import (
+    CONFORMAL_METHODS,
     DEFAULT_EPSILONS,
     THRESHOLD_METHODS,
-    ConformalFit,
     GammaFit,
     check_epsilon,
+    conformal_fit,
     fit_gamma,
 )
 
@@ -314,19 +315,25 @@ class Monitor(ABC):
 
     def _calibration_scores(self) -> np.ndarray:
         """Finite calibration scores under this monitor's filter; also (re)builds the conformal fit."""
+        return self.calibration_runs()[0]
+
+    def calibration_runs(self) -> tuple[np.ndarray, np.ndarray]:
+        """Finite calibration scores under this monitor's filter and the calibration run of each; also (re)builds
+        the conformal fit (pooled, or per run with threshold_method 'conformal-per-run')."""
         e = self.calibration_errors_
         if self.filter == "trend":
             e = trend_by_group(e, self.calibration_groups_, self.smooth_k_, int(self.trend_horizon),
                                int(self.trend_window))
-        finite = e[np.isfinite(e)]
+        ok = np.isfinite(e)
+        finite, groups = e[ok], np.asarray(self.calibration_groups_)[ok]
         if finite.size < 2:
             raise DataError(f"only {finite.size} finite calibration scores (filter {self.filter!r}): give longer "
                             "calibration runs or a shorter --trend-horizon")
-        self.conformal_ = ConformalFit.fit(finite)
-        return finite
+        self.conformal_ = conformal_fit(self.threshold_method_, finite, groups)
+        return finite, groups
 
     def _theta(self, epsilon: float) -> float:
-        if self.threshold_method_ == "conformal" and getattr(self, "conformal_", None) is not None:
+        if self.threshold_method_ in CONFORMAL_METHODS and getattr(self, "conformal_", None) is not None:
             return self.conformal_.threshold(epsilon)
         return self.gamma_.threshold(epsilon) - getattr(self, "gamma_shift_", 0.0)
 

@@ -225,7 +225,8 @@ STUDY_SOURCES: tuple[str, ...] = ("image", "telemetry", "route")
 #: Where a study keeps each run's frame statistics and telemetry (read once; a retraining reuses them).
 FEATURES_DIR = "forecaster-features"
 #: Parameters that, when a trained file differs in one, make the study train that forecaster again.
-DEFINING = ("sources", "learner", "inputs", "window", "reaction", "healing", "fps", "cross_track_calibration")
+DEFINING = ("sources", "learner", "inputs", "window", "reaction", "healing", "fps", "cross_track_calibration",
+            "threshold_method")
 
 
 def study_params(cfg: Any, model: str) -> dict[str, Any]:

@@ -24,7 +24,7 @@ import numpy as np
 from selforacle.errors import DataError
 from selforacle.logs import show_progress
 from selforacle.monitors.registry import spec, study_kinds, white_box_kinds
-from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, fit_gamma
+from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, conformal_fit, fit_gamma
 
 #: The registry's white-box kinds (one monitor per driving model in the study).
 WHITEBOX_KINDS = white_box_kinds()
@@ -98,17 +98,21 @@ class ByDrivingModel:
         self.display_name = kind.upper()
         self.members = members
         self.scale_: dict[str, tuple[float, float]] = {}
-        pooled = []
-        for model, member in members.items():
-            cal = member._calibration_scores()
+        pooled, runs = [], []
+        for i, (model, member) in enumerate(members.items()):
+            cal, groups = member.calibration_runs()
             a = float(np.median(cal))
             b = float(member.threshold(REFERENCE_EPSILON)) - a
             if not b > 0:
                 b = float(cal.std()) or 1.0
             self.scale_[model] = (a, b)
             pooled.append((cal - a) / b)
+            runs.append(np.unique(groups, return_inverse=True)[1] + i * (int(groups.size) + 1))  # runs of all members
         scores = np.concatenate(pooled)
-        self.conformal_ = ConformalFit.fit(scores)
+        # per run when every member is thresholded so; the pooled conformal quantile otherwise
+        methods = {m.threshold_method_ for m in members.values()}
+        self.threshold_method_ = "conformal-per-run" if methods == {"conformal-per-run"} else "conformal"
+        self.conformal_ = conformal_fit(self.threshold_method_, scores, np.concatenate(runs))
         self.gamma_shift_ = -float(scores.min()) + max(0.01 * float(scores.std()), 1e-12)
         self.gamma_ = fit_gamma(scores + self.gamma_shift_)  # shown in the report only; thresholds are conformal
         self.filter_k_ = max(int(m.filter_k_) for m in members.values())
@@ -126,7 +130,7 @@ class ByDrivingModel:
 
     def get_params(self) -> dict[str, Any]:
         return {"members": {m: mon.get_params() for m, mon in self.members.items()},
-                "scale": {m: list(v) for m, v in self.scale_.items()}, "threshold_method": "conformal (pooled z)"}
+                "scale": {m: list(v) for m, v in self.scale_.items()}, "threshold_method": f"{self.threshold_method_} (pooled z)"}
 
     def member(self, model: str) -> Any:
         if model not in self.members:
