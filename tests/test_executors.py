@@ -1,6 +1,10 @@
 """Executors: local processes and Ray run the same jobs with the same results (Ray through a stand-in module)."""
 
 import operator
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
@@ -50,3 +54,49 @@ def test_ray_executor_without_ray_says_how_to_install_it(monkeypatch):
     monkeypatch.setattr(builtins, "__import__", no_ray)
     with pytest.raises(SelfOracleError, match=r"selforacle\[ray\]"):
         RayExecutor("auto").run(operator.mul, JOBS, "jobs")
+
+
+WORKER_SCRIPT = """
+import os, sys, time
+from pathlib import Path
+
+from selforacle.study.executors import LocalExecutor
+
+
+def job(folder, i):
+    Path(folder, f"{i}.pid").write_text(str(os.getpid()))
+    time.sleep(120)
+    return i
+
+
+if __name__ == "__main__":
+    LocalExecutor(2).run(job, [(sys.argv[1], 0), (sys.argv[1], 1)], "jobs")
+"""
+
+
+def alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+    return "\nState:\tZ" not in state  # a zombie has died (an orphan's reaper may be slow)
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the workers' parent-death signal is Linux's")
+def test_workers_die_with_a_killed_study(tmp_path):
+    script = tmp_path / "study.py"
+    script.write_text(WORKER_SCRIPT)
+    parent = subprocess.Popen([sys.executable, str(script), str(tmp_path)])
+    try:
+        deadline = time.time() + 60
+        while len(list(tmp_path.glob("*.pid"))) < 2 and time.time() < deadline:
+            time.sleep(0.2)
+        pids = [int(p.read_text()) for p in tmp_path.glob("*.pid")]
+        assert len(pids) == 2 and all(alive(p) for p in pids)
+    finally:
+        parent.kill()
+        parent.wait()
+    deadline = time.time() + 10
+    while any(alive(p) for p in pids) and time.time() < deadline:
+        time.sleep(0.2)
+    assert not any(alive(p) for p in pids)

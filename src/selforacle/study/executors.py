@@ -8,6 +8,9 @@ job writes its recording there and the study reads them back.
 
 from __future__ import annotations
 
+import os
+import signal
+import sys
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from multiprocessing import get_context
@@ -19,6 +22,20 @@ from selforacle.errors import SelfOracleError
 from selforacle.logs import show_progress
 
 EXECUTORS = ("local", "ray")
+
+
+def _die_with_parent(parent: int) -> None:
+    """Worker initializer: the worker is killed when the study process dies (Linux: PR_SET_PDEATHSIG), so a killed
+    study leaves no worker finishing a job into the folder that the next invocation writes too."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the study died before the worker could ask to die with it
+        os._exit(1)
 
 
 class Executor(Protocol):
@@ -46,7 +63,8 @@ class LocalExecutor:
                     bar.update(1)
                 return results
             # spawn, not fork: forking after PyTorch has run OpenMP threads can hang the children
-            with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn")) as pool:
+            with ProcessPoolExecutor(max_workers=self.workers, mp_context=get_context("spawn"),
+                                     initializer=_die_with_parent, initargs=(os.getpid(),)) as pool:
                 for future in as_completed([pool.submit(func, *job) for job in jobs]):
                     results.append(future.result())
                     bar.update(1)
