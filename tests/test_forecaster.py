@@ -288,3 +288,26 @@ def test_the_controller_gives_the_oracle_the_last_command(forecaster, runs):
         controller.step(f, {"speed": 12.0})
     assert seen[0] == {"speed": 12.0, "steering": 0.0, "throttle": 0.0, "brake": 0.0}
     assert seen[2]["steering"] == 0.25 and seen[2]["speed"] == 12.0
+
+
+def test_a_healed_or_handed_over_run_gives_the_oracle_the_driving_models_own_command(forecaster, runs):
+    from selforacle.control import Controller
+    from selforacle.oracle import OnlineOracle
+
+    seen = []
+
+    class AlwaysAlarm(OnlineOracle):
+        def step(self, frame, telemetry=None):
+            seen.append(dict(telemetry))
+            import dataclasses
+
+            return dataclasses.replace(super().step(frame, telemetry), state="alarm", healing=True,
+                                       episode_start=len(seen) == 1)
+
+    frames, _, _ = load_frames(read_recording(runs["test-a"]))
+    controller = Controller(lambda f, t: (0.25, 0.5), AlwaysAlarm(forecaster, 0.05), healing="handover",
+                            fallback=lambda f, t: (-0.5, 0.1), takeover_frames=2)
+    applied = [controller.step(f, {"speed": 12.0}) for f in frames[:6]]
+    assert applied[-1].fallback and applied[-1].steering == -0.5  # the fallback drives ...
+    assert all(t["steering"] == 0.25 and t["throttle"] == 0.5 for t in seen[1:])  # ... the oracle sees the model
+

@@ -130,7 +130,8 @@ class Controller:
         self.speed_limit = speed_limit
         self.fallback = fallback
         self.takeover = Takeover(takeover_frames)
-        #: The command of the frame before (what a telemetry-reading oracle is given); zeros at a stream's start.
+        #: The driving model's own command of the frame before (what a telemetry-reading oracle is given); zeros at
+        #: a stream's start.
         self._last_command = dict(NO_COMMAND)
 
     def step(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> Control:
@@ -138,6 +139,11 @@ class Controller:
         if an agent's command is not finite (steering and throttle are clipped to [-1, 1])."""
         step = self._score(frame, telemetry)
         steering, throttle = _command(self.agent, frame, telemetry)
+        speed = float(telemetry["speed"])
+        # a telemetry-reading oracle forecasts the driving model's failures from what the model does: it is given
+        # the model's own command, not the healed one or the fallback's (its training runs knew no healing)
+        self._last_command = dict(zip(("steering", "throttle", "brake"), self._unhealed(steering, throttle, speed),
+                                      strict=True))
         healing = self.policy.active(step)
         takes_over = (self.policy.action == "handover"
                       and self.takeover.push(healing, bool(step is not None and step.episode_start)))
@@ -145,24 +151,24 @@ class Controller:
             backup = _command(self.fallback, frame, telemetry)
             if takes_over:
                 steering, throttle = backup
-                throttle, brake = limit_speed(throttle, float(telemetry["speed"]), self.speed_limit)
-                self._last_command = {"steering": steering, "throttle": throttle, "brake": brake}
+                throttle, brake = limit_speed(throttle, speed, self.speed_limit)
                 return Control(steering, throttle, brake, step, True, True)
-        throttle, brake = self.policy.control(throttle, float(telemetry["speed"]), step,
-                                              speed_limit=self.speed_limit)
-        self._last_command = {"steering": steering, "throttle": throttle, "brake": brake}
+        throttle, brake = self.policy.control(throttle, speed, step, speed_limit=self.speed_limit)
         return Control(steering, throttle, brake, step, healing)
 
     def model_command(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> tuple[float, float, float]:
         """(steering, throttle, brake) the driving model gives with no healing: what it does once in control (a
         look-ahead reference rolls it out, `selforacle.study.healing_bound.LookaheadForesight`)."""
         steering, throttle = _command(self.agent, frame, telemetry)
-        throttle, brake = self.policy.control(throttle, float(telemetry["speed"]), None, speed_limit=self.speed_limit)
+        return self._unhealed(steering, throttle, float(telemetry["speed"]))
+
+    def _unhealed(self, steering: float, throttle: float, speed: float) -> tuple[float, float, float]:
+        throttle, brake = self.policy.control(throttle, speed, None, speed_limit=self.speed_limit)
         return steering, throttle, brake
 
     def _score(self, frame: np.ndarray | None, telemetry: Mapping[str, Any]) -> OracleStep | None:
         """The oracle's step for `frame`; one that reads telemetry (the forecaster) gets the speed now and the
-        command of the frame before."""
+        driving model's command of the frame before."""
         if self.oracle is None:
             return None
         if getattr(self.oracle, "needs_telemetry", False):
