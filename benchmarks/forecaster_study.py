@@ -147,6 +147,30 @@ def nominal_alarm_rate(cf, data: StudyData) -> float | None:
     return alarmed / defined if defined else None
 
 
+def rate(values: np.ndarray, k: int, theta: float) -> float:
+    f = causal_mean(values, k)
+    ok = np.isfinite(f)
+    return float((f[ok] >= theta).mean())
+
+
+def alarm_rates_by_fold(cf, data: StudyData) -> str:
+    """Per fold: the nominal per-frame alarm rate at epsilon 0.05 on the held-out track's nominal run and on the
+    fold's own calibration runs, under the fold's threshold method and under the pooled conformal threshold."""
+    lines = ["| fold | method | theta@0.05 | calibration runs' rates | held-out nominal rate |", "|---|---|---|---|---|"]
+    for fold in {f.name: f for f in cf.fold_of.values()}.values():
+        forecaster = cf.forecasters[fold.name]
+        k = fold.info["filter_k"]
+        held = [n for n in fold.test if data.runs[n].condition == NOMINAL]
+        cal = [forecaster.score_run(data[n]) for n in fold.nominal]
+        methods = dict.fromkeys((forecaster.threshold_method_, "conformal"))
+        for method in methods:
+            theta = float(forecaster.with_filter("mean", threshold_method=method).threshold(0.05))
+            own = ", ".join(f"{rate(v, k, theta):.3f}" for v in cal)
+            out = ", ".join(f"{rate(cf.scores[n], k, theta):.3f}" for n in held)
+            lines.append(f"| {fold.name} | {method} | {theta:.4f} | {own} | {out or 'n/a'} |")
+    return "\n".join(lines)
+
+
 def evaluate(label: str, cf, data: StudyData, *, unexpected_only: bool = True) -> dict[str, Any]:
     k_of = {n: f.info["filter_k"] for n, f in cf.fold_of.items()}
     scores = {n: s for n, s in cf.scores.items() if data.runs[n].condition != NOMINAL or not unexpected_only}
@@ -294,6 +318,10 @@ def main(argv: list[str] | None = None) -> int:
                            else with_inputs)
     body = report(results, default_label, ablation, ceiling, loco_res, baselines, inputs, read_s, timings, loco_s,
                   runs, study, args)
+    body += ("\n\n## Nominal alarm rate per fold (" + default_label + ")\n\nEach fold's threshold at epsilon 0.05 under "
+             "its threshold method and under the pooled conformal quantile, the per-frame alarm rate (filtered "
+             "values) on its own calibration runs and on the held-out track's nominal run.\n\n"
+             + alarm_rates_by_fold(results[default_label]["crossfit"], d_data))
     body += "\n\n" + online
     command = ("PYTHONPATH=src .venv/bin/python -m benchmarks.forecaster_study --study " + str(args.study)
                + (f" --cache {args.cache}" if args.cache else "") + f" --inputs '{args.inputs}'"
