@@ -98,8 +98,8 @@ class ByDrivingModel:
         self.display_name = kind.upper()
         self.members = members
         self.scale_: dict[str, tuple[float, float]] = {}
-        pooled, runs = [], []
-        for i, (model, member) in enumerate(members.items()):
+        pooled, runs, first_run = [], [], 0
+        for model, member in members.items():
             cal, groups = member.calibration_runs()
             a = float(np.median(cal))
             b = float(member.threshold(REFERENCE_EPSILON)) - a
@@ -107,7 +107,9 @@ class ByDrivingModel:
                 b = float(cal.std()) or 1.0
             self.scale_[model] = (a, b)
             pooled.append((cal - a) / b)
-            runs.append(np.unique(groups, return_inverse=True)[1] + i * (int(groups.size) + 1))  # runs of all members
+            own = np.unique(groups, return_inverse=True)[1]  # this member's runs, numbered after the members' before
+            runs.append(first_run + own)
+            first_run += int(own.max()) + 1
         scores = np.concatenate(pooled)
         # per run when every member is thresholded so; the pooled conformal quantile otherwise
         methods = {m.threshold_method_ for m in members.values()}
