@@ -133,6 +133,13 @@ def fmt(v: float | None, ci: tuple[float, float] | None = None) -> str:
     return f"{v:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else "")
 
 
+def alarm_counts(values: np.ndarray, k: int, theta: float) -> tuple[int, int]:
+    """(frames alarmed, frames defined) of one run's values under the causal mean of k and threshold theta."""
+    f = causal_mean(values, k)
+    ok = np.isfinite(f)
+    return int((f[ok] >= theta).sum()), int(ok.sum())
+
+
 def nominal_alarm_rate(cf, data: StudyData) -> float | None:
     """Per-frame alarm rate at epsilon 0.05 on the scored nominal runs (each with its fold's theta and k)."""
     alarmed = defined = 0
@@ -140,17 +147,14 @@ def nominal_alarm_rate(cf, data: StudyData) -> float | None:
         if data.runs[name].condition != NOMINAL:
             continue
         fold = cf.fold_of[name]
-        f = causal_mean(s, fold.info["filter_k"])
-        ok = np.isfinite(f)
-        alarmed += int((f[ok] >= fold.info["theta@0.05"]).sum())
-        defined += int(ok.sum())
+        a, d = alarm_counts(s, fold.info["filter_k"], fold.info["theta@0.05"])
+        alarmed, defined = alarmed + a, defined + d
     return alarmed / defined if defined else None
 
 
 def rate(values: np.ndarray, k: int, theta: float) -> float:
-    f = causal_mean(values, k)
-    ok = np.isfinite(f)
-    return float((f[ok] >= theta).mean())
+    alarmed, defined = alarm_counts(values, k, theta)
+    return alarmed / defined
 
 
 def alarm_rates_by_fold(cf, data: StudyData) -> str:
@@ -161,7 +165,9 @@ def alarm_rates_by_fold(cf, data: StudyData) -> str:
         forecaster = cf.forecasters[fold.name]
         k = fold.info["filter_k"]
         held = [n for n in fold.test if data.runs[n].condition == NOMINAL]
-        cal = [forecaster.score_run(data[n]) for n in fold.nominal]
+        # the values its threshold was fitted on, one array per calibration run
+        groups = forecaster.calibration_groups_
+        cal = [forecaster.calibration_errors_[groups == g] for g in np.unique(groups)]
         methods = dict.fromkeys((forecaster.threshold_method_, "conformal"))
         for method in methods:
             theta = float(forecaster.with_filter("mean", threshold_method=method).threshold(0.05))
