@@ -2,11 +2,12 @@
 
     .venv/bin/python benchmarks/train_default_models.py [--data DIR] [--laps 1] [--models dave2 epoch chauffeur]
 
-1. Nominal training data: every track in both directions, `--laps` laps each, three cameras, recorded by the
-   simulator's expert driver into DIR/<track>-<direction>/ (default runs/sdc-training, git-ignored; a recording
-   already there is reused). It is what `selforacle sim collect --track T --laps N --direction D` does
-   (`selforacle.sim.runner.collect`), one recording per track and direction, seed 10 * track + direction index.
-2. The six recordings are loaded once (centre + side cameras), each model is trained on them with `SETTINGS`
+1. Nominal training data: the three named tracks and the training roads `TRAINING_ROADS` (road:1-9, three of
+   each theme), both directions, `--laps` laps each, three cameras, recorded by the simulator's expert driver into
+   DIR/<track>-<direction>/ (default runs/sdc-training, git-ignored; a recording already there is reused). It is
+   what `selforacle sim collect --track T --laps N --direction D` does (`selforacle.sim.runner.collect`), one
+   recording per track and direction, seed 10 * (position in the track list) + direction index.
+2. The 24 recordings are loaded once (centre + side cameras), each model is trained on them with `SETTINGS`
    and written to the package's weights folder; the training time is printed and stored in each file's
    metadata (`selforacle sdc info NAME`). Models can be trained in separate processes (`--models epoch`):
    training is seeded, so the result does not depend on how the work is split.
@@ -32,17 +33,27 @@ SETTINGS: dict[str, dict] = {
 #: its expert (pure pursuit, ~12 m look-ahead) answers a 1 m offset with about 0.08 steering; the original
 #: 0.2 over-corrects here (with 0.2, DAVE-2 and Epoch hit the rail of the mountain hairpin; with 0.1 they did not).
 CORRECTION = 0.1
+#: The procedural roads the default models learn from, beside the named tracks (fresh roads are drawn outside
+#: them: benchmarks/bench_fresh_roads.py).
+TRAINING_ROADS = "road:1-9"
+
+
+def training_tracks() -> tuple[str, ...]:
+    """The named tracks, then the training roads."""
+    from selforacle.sim.tracks import TRACKS, parse_tracks
+
+    return (*TRACKS, *parse_tracks(TRAINING_ROADS))
 
 
 def collect(data: Path, laps: int) -> list[Path]:
-    """Record nominal driving on every track in both directions; returns the recording folders."""
+    """Record nominal driving on every training track in both directions; returns the recording folders."""
     from selforacle.sim.runner import collect as run_collect
-    from selforacle.sim.tracks import DIRECTIONS, TRACKS
+    from selforacle.sim.tracks import DIRECTIONS
 
     dirs = []
-    for t, track in enumerate(TRACKS):
+    for t, track in enumerate(training_tracks()):
         for d, direction in enumerate(DIRECTIONS):
-            out = data / f"{track}-{direction}"
+            out = data / f"{track.replace(':', '')}-{direction}"
             dirs.append(out)
             if (out / "driving_log.csv").is_file():
                 continue

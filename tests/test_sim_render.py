@@ -134,7 +134,8 @@ def test_live_oracle_columns_are_recorded(tmp_path, healing):
         assert top > 15.0
 
 
-def test_gymnasium_env_passes_the_checker():
+@pytest.mark.parametrize("track", ["lake", "road:4"])
+def test_gymnasium_env_passes_the_checker(track):
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
@@ -143,13 +144,14 @@ def test_gymnasium_env_passes_the_checker():
 
     register_env()
     register_env()  # safe twice
-    env = gym.make(ENV_ID, track="lake", max_episode_steps=50)
+    env = gym.make(ENV_ID, track=track, max_episode_steps=50)
     try:
         check_env(env.unwrapped, skip_render_check=True)
         obs, info = env.reset(seed=3)
         assert obs.shape == (160, 320, 3) and {"cte", "misbehaviour", "speed", "intensity"} <= set(info)
         obs, reward, terminated, truncated, info = env.step(np.array([0.0, 1.0], np.float32))
         assert not terminated and isinstance(reward, float)
+        assert env.unwrapped.sim.track_name == track
     finally:
         env.close()
 
@@ -169,3 +171,23 @@ def test_identical_frames_across_processes():
     mine = hashlib.sha256(sim.observe()["center"].tobytes()).hexdigest()
     sim.close()
     assert out.stdout.strip().splitlines()[-1] == mine
+
+
+def _road_frame_digest(track: str) -> str:
+    import hashlib
+
+    (frames,) = frames_at(track, "rain", [3.0], cameras=("center", "left"), seed=3)
+    return hashlib.sha256(b"".join(frames[c].tobytes() for c in ("center", "left"))).hexdigest()
+
+
+def test_a_road_renders_the_same_frames_in_every_process():
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.path.insert(0, 'tests'); from test_sim_render import _road_frame_digest; "
+            "print(_road_frame_digest('road:5'))")
+    other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    here = _road_frame_digest("road:5")
+    assert other.stdout.strip().splitlines()[-1] == here
+    assert _road_frame_digest("road:6") != here

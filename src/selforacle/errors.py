@@ -34,3 +34,13 @@ class UnknownIdError(SelfOracleError, KeyError):
 
     def __str__(self) -> str:
         return self.message
+
+
+class TrackNameError(UnknownIdError):
+    """A track name that is neither a named track nor `road:SEED`; the message names the valid forms."""
+
+    def __init__(self, value: str, named: tuple[str, ...], forms: str, reason: str = "") -> None:
+        super().__init__("track", value, named)
+        hint = self.message.partition(" (did you mean")[2]
+        self.message = (f"unknown track {value!r}" + (f" ({reason})" if reason else "")
+                        + f"; valid: {forms}" + (f" (did you mean{hint}" if hint else ""))

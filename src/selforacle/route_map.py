@@ -34,9 +34,11 @@ class Route:
 
     @classmethod
     def parse(cls, spec: str) -> Route:
-        """'track' or 'track:direction' (e.g. 'lake', 'mountain:reverse')."""
-        track, _, direction = str(spec).partition(":")
-        return cls(track.strip(), direction.strip() or "normal")
+        """'track' or 'track:direction' (e.g. 'lake', 'mountain:reverse', 'road:7:reverse')."""
+        track, _, direction = str(spec).strip().rpartition(":")
+        if direction not in ("normal", "reverse"):
+            track, direction = str(spec).strip(), "normal"
+        return cls(track.strip(), direction)
 
     def curvature_ahead(self, s: np.ndarray) -> np.ndarray:
         """(n, len(ROUTE_AHEAD_M)) route rows at arc positions `s` [m]."""

@@ -63,15 +63,26 @@ def monitor_kinds() -> Names:
     return Names(names, "monitor kind")
 
 
-def tracks() -> Names:
-    """Track names of the simulator."""
+class TrackName(click.ParamType):
+    """A track: a named one or a procedural road `road:SEED`, given back in its canonical spelling."""
 
-    def names() -> tuple[str, ...]:
-        from selforacle.sim.tracks import TRACKS
+    name = "track"
 
-        return tuple(TRACKS)
+    def get_metavar(self, param: click.Parameter, ctx: click.Context | None = None) -> str:
+        return "[lake|jungle|mountain|road:SEED]"
 
-    return Names(names, "track")
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> Any:
+        from selforacle.sim.tracks import check_track
+
+        try:
+            return check_track(str(value))
+        except UnknownIdError as exc:
+            self.fail(str(exc), param, ctx)
+
+
+def tracks() -> TrackName:
+    """Track names of the simulator: lake, jungle, mountain or road:SEED."""
+    return TrackName()
 
 
 def conditions() -> Names:

@@ -179,7 +179,7 @@ def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, dee
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
     from selforacle.sdc.plugins import parse_agent_list
     from selforacle.sim.conditions import ALL_CONDITIONS, STRESSORS
-    from selforacle.sim.tracks import TRACKS
+    from selforacle.sim.tracks import parse_tracks
     from selforacle.study import StudyConfig, parse_list, run_study, study_choices
 
     options = {"models": parse_agent_list(models),
@@ -187,7 +187,7 @@ def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, dee
                "workers": workers, "executor": executor, "address": address, "vgg_weights": vgg_weights, "deeproad_standin": deeproad_standin, "seed": seed,
                "runtime": runtime}
     if tracks:
-        options["tracks"] = parse_list(tracks, TRACKS, "track")
+        options["tracks"] = parse_tracks(tracks)
     if conditions:
         options["conditions"] = parse_list(conditions, ALL_CONDITIONS, "condition")
     if stressors:

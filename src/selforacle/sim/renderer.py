@@ -20,7 +20,7 @@ from selforacle.sim.effects import apply_weather
 from selforacle.sim.meshes import Mesh, road_meshes, terrain_tiles, water_mesh
 from selforacle.sim.props import barrier_mesh, props_mesh, sky_dome
 from selforacle.sim.scenery import get_scenery
-from selforacle.sim.tracks import get_track
+from selforacle.sim.tracks import get_track, track_spec
 
 PRC = """
 load-display p3headlessgl
@@ -160,8 +160,9 @@ def _scene(track_name: str) -> tuple[Any, Any, tuple[Any, Any]]:
     fmt = _vertex_format(p3d)
     track = get_track(track_name)
     scenery = get_scenery(track_name)
-    rng = np.random.default_rng(1000 + len(track_name))
-    palette = PALETTES[track_name]
+    spec = track_spec(track_name)
+    rng = np.random.default_rng(spec.look_seed)
+    palette = PALETTES[spec.theme]
     root = p3d.NodePath(f"scene-{track_name}")
     pieces = terrain_tiles(scenery, palette, rng)
     pieces += _split_tiles(Mesh.concat([water_mesh(scenery)]), 1e6)

@@ -1,7 +1,8 @@
 """What stands around each road: props a car can hit, barriers and the terrain height field (NumPy only).
 
 The layout is drawn from a generator seeded by the track's `scenery_seed`, so it is identical in every run and
-both directions. ACODS uses the 2-D footprints (circles); the renderer draws the same props in 3-D.
+both directions; what stands there and how the terrain rises follow the track's theme (a named track's own, or
+the one a procedural road's seed chooses). ACODS uses the 2-D footprints (circles); the renderer draws the same props in 3-D.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from selforacle.sim.tracks import CURB_WIDTH, HALF_WIDTH, SPECS, Track, get_track
+from selforacle.sim.tracks import CURB_WIDTH, HALF_WIDTH, Track, check_track, get_track, track_spec
 
 #: Prop kinds, in the order of their integer codes.
 PROP_KINDS: tuple[str, ...] = ("tree", "pine", "bush", "rock", "pole", "sign", "barrier")
@@ -77,20 +78,20 @@ def _noise(x: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
     return out / 2.5
 
 
-def terrain_profile(name: str, distance: np.ndarray, side: np.ndarray, noise: np.ndarray) -> np.ndarray:
+def terrain_profile(theme: str, distance: np.ndarray, side: np.ndarray, noise: np.ndarray) -> np.ndarray:
     """Terrain height relative to the nearest road point [m], by distance [m] and side (+1 inside the loop)."""
     d = np.maximum(distance - FLAT_DISTANCE, 0.0)
     inside = side > 0
-    if name == "lake":
+    if theme == "lake":
         rise = np.where(inside, -np.minimum(0.12 * d, 3.0), np.minimum(0.04 * d, 5.0) * (1 + 0.6 * noise))
-    elif name == "jungle":
+    elif theme == "jungle":
         rise = np.minimum(0.25 * d, 25.0) * (0.6 + 0.5 * noise) + 2.0 * noise * np.minimum(d / 20, 1)
     else:
         rise = np.where(inside, -np.minimum(0.8 * d, 45.0), np.minimum(1.3 * d, 70.0) * (1 + 0.25 * noise))
     return np.where(distance < FLAT_DISTANCE, -0.35, rise - 0.35)
 
 
-def _build_terrain(track: Track, seed: int) -> tuple[np.ndarray, ...]:
+def _build_terrain(track: Track, seed: int, theme: str) -> tuple[np.ndarray, ...]:
     lo = track.xy.min(axis=0) - TERRAIN_MARGIN
     hi = track.xy.max(axis=0) + TERRAIN_MARGIN
     gx = np.arange(lo[0], hi[0] + TERRAIN_STEP, TERRAIN_STEP)
@@ -101,7 +102,7 @@ def _build_terrain(track: Track, seed: int) -> tuple[np.ndarray, ...]:
     rel = pts - track.xy[idx]
     side = np.sign((rel * track.normal[idx]).sum(axis=1))
     noise = _noise(pts[:, 0], pts[:, 1], seed)
-    h = track.z[idx] + terrain_profile(track.name, dist, side, noise)
+    h = track.z[idx] + terrain_profile(theme, dist, side, noise)
     shape = X.shape
     return X, Y, h.reshape(shape), dist.reshape(shape), side.reshape(shape)
 
@@ -115,7 +116,7 @@ class _Placer:
 
     def add(self, kind: str, x: float, y: float, radius: float, height: float, min_road: float) -> bool:
         dist, idx = self.track.distance_to_road(np.array([[x, y]]))
-        if dist[0] < min_road:
+        if dist[0] < min_road or dist[0] - radius < HALF_WIDTH:  # no footprint on the asphalt, of any part of it
             return False
         for row in self.rows[-400:]:
             if (row[1] - x) ** 2 + (row[2] - y) ** 2 < (row[4] + radius + 0.3) ** 2:
@@ -162,24 +163,29 @@ def _barrier_rails(track: Track, offset: float) -> list[np.ndarray]:
     return [np.vstack([rail, rail[:1]])]
 
 
-@lru_cache(maxsize=4)
 def get_scenery(name: str) -> Scenery:
-    """The (cached) scenery of track `name`, built from its fixed seed."""
-    spec = SPECS[name]
+    """The (cached) scenery of track `name`, built from its fixed seed and theme."""
+    return _scenery(check_track(name))
+
+
+@lru_cache(maxsize=4)
+def _scenery(name: str) -> Scenery:
+    spec = track_spec(name)
+    theme = spec.theme
     track = get_track(name)
     rng = np.random.default_rng(spec.scenery_seed)
     placer = _Placer(track, rng)
     sharp = np.abs(track.curvature) > 1 / 45.0
     barriers: list[np.ndarray] = []
     near = HALF_WIDTH + CURB_WIDTH + 0.5
-    if name == "lake":
+    if theme == "lake":
         placer.along("sign", 0.0, 0.0, 0.15, 2.2, where=sharp | (np.arange(len(track)) % 400 == 0))
         placer.along("pole", 60.0, -(near + 0.3), 0.15, 6.0)
         placer.scatter("tree", 90, 9.0, 50.0, -1.0, (0.5, 0.8), (6.0, 10.0))
         placer.scatter("tree", 12, 6.5, 14.0, 1.0, (0.4, 0.7), (5.0, 8.0))
         placer.scatter("rock", 40, near + 0.4, 16.0, 1.0, (0.4, 1.2), (0.5, 1.4))
         placer.scatter("bush", 60, 6.0, 20.0, -1.0, (0.5, 1.0), (0.6, 1.2))
-    elif name == "jungle":
+    elif theme == "jungle":
         placer.along("sign", 0.0, 0.0, 0.15, 2.2, where=np.abs(track.curvature) > 1 / 30.0)
         placer.scatter("tree", 750, 6.5, 50.0, None, (0.4, 0.9), (7.0, 14.0))
         placer.scatter("bush", 320, near + 0.3, 12.0, None, (0.5, 1.2), (0.8, 1.8))
@@ -193,6 +199,6 @@ def get_scenery(name: str) -> Scenery:
         placer.scatter("pine", 220, 10.0, 45.0, -1.0, (0.4, 0.7), (6.0, 11.0))
         placer.scatter("pine", 40, 12.0, 30.0, 1.0, (0.4, 0.7), (6.0, 11.0))
     props = placer.props()
-    X, Y, H, D, S = _build_terrain(track, spec.scenery_seed)
-    water = -1.2 if name == "lake" else None
+    X, Y, H, D, S = _build_terrain(track, spec.scenery_seed, theme)
+    water = -1.2 if theme == "lake" else None
     return Scenery(name, props, barriers, X, Y, H, D, S, water)

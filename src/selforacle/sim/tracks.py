@@ -1,7 +1,8 @@
-"""The three closed-loop tracks: centre lines, elevation and projection of a position onto the road.
+"""The closed-loop tracks: centre lines, elevation and projection of a position onto the road.
 
 Each track is a star-shaped loop r(theta) = R0 (1 + sum a_k cos(k theta + phi_k)) resampled every `SPACING`
-metres of arc length, with an elevation profile z(s). The geometry depends only on the track's name, so a
+metres of arc length, with an elevation profile z(s). The three named tracks are fixed; `road:SEED` names a road
+of the procedural family (`selforacle.sim.roads`). The geometry depends only on the track's name, so a
 model trained on one run's frames sees the same road in every later run. `Track.directed("reverse")` gives the
 same road driven the other way (arrays reversed), so everything downstream treats both directions alike.
 """
@@ -15,29 +16,31 @@ from functools import lru_cache
 import numpy as np
 from scipy.spatial import cKDTree
 
-from selforacle.errors import UnknownIdError
+from selforacle.errors import TrackNameError, UnknownIdError
+from selforacle.sim.roads import (
+    ROAD_PREFIX,
+    SEED_MAX,
+    SPACING,
+    TRACK_FORMS,
+    TrackSpec,
+    build_centre_line,
+    expand_track_list,
+    road_seed,
+    road_spec,
+    signed_curvature,
+    unit_tangents,
+)
 
-#: Names of the tracks, in the paper's order.
+#: Names of the fixed tracks, in the paper's order (procedural roads are named `road:SEED`).
 TRACKS: tuple[str, ...] = ("lake", "jungle", "mountain")
 #: Driving directions.
 DIRECTIONS: tuple[str, ...] = ("normal", "reverse")
-#: Distance between centre-line samples [m].
-SPACING = 0.5
+#: The most roads one range may name.
+MAX_RANGE = 10_000
 #: Half of the asphalt width [m] (the road is 8 m wide, two 4 m lanes).
 HALF_WIDTH = 4.0
 #: Width of the red/white curb outside each edge line [m].
 CURB_WIDTH = 0.6
-
-
-@dataclass(frozen=True)
-class TrackSpec:
-    """Shape parameters of one track: radius [m], harmonics (k, amplitude, phase), elevation waves (k, m, phase)."""
-
-    name: str
-    radius: float
-    harmonics: tuple[tuple[int, float, float], ...]
-    elevation: tuple[tuple[int, float, float], ...] = ()
-    scenery_seed: int = 0
 
 
 SPECS: dict[str, TrackSpec] = {
@@ -54,10 +57,37 @@ SPECS: dict[str, TrackSpec] = {
 
 
 def check_track(name: str) -> str:
-    """Return `name` if it is a known track, else raise UnknownIdError listing the valid ones."""
-    if name not in TRACKS:
-        raise UnknownIdError("track", name, TRACKS)
-    return name
+    """The canonical name of track `name` (a named track, or 'road:SEED' with SEED 0 to 2^31 - 1, leading zeros
+    dropped); TrackNameError naming the valid forms otherwise."""
+    name = str(name).strip()
+    if name in TRACKS:
+        return name
+    seed = road_seed(name)
+    if seed is None or seed > SEED_MAX:
+        first, dash, last = name.removeprefix(ROAD_PREFIX).partition("-")
+        reason = ("seed above 2147483647" if seed is not None else
+                  "a range needs FIRST <= LAST" if dash and first.isdigit() and last.isdigit() else "")
+        raise TrackNameError(name, TRACKS, TRACK_FORMS, reason)
+    return f"{ROAD_PREFIX}{seed}"
+
+
+def parse_tracks(items: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
+    """Track names from 'a,b' or a sequence, ranges ('road:1-12') spelled out, each checked and canonical, in
+    order and without repeats."""
+    parts = [p.strip() for p in items.split(",")] if isinstance(items, str) else [str(p).strip() for p in items]
+    parts = [p for p in parts if p]
+    for part in parts:
+        first, _, last = part.removeprefix(ROAD_PREFIX).partition("-")
+        if part.startswith(ROAD_PREFIX) and last.isdigit() and first.isdigit() \
+                and int(last) - int(first) >= MAX_RANGE:
+            raise TrackNameError(part, TRACKS, TRACK_FORMS, f"a range names at most {MAX_RANGE} roads")
+    return tuple(dict.fromkeys(check_track(p) for p in expand_track_list(parts)))
+
+
+def track_spec(name: str) -> TrackSpec:
+    """The shape parameters of track `name` (checked)."""
+    name = check_track(name)
+    return SPECS[name] if name in SPECS else road_spec(road_seed(name) or 0)
 
 
 def check_direction(direction: str) -> str:
@@ -106,13 +136,9 @@ class Track:
         seg = np.linalg.norm(nxt - self.xy, axis=1)
         self.length = float(seg.sum())
         self.s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
-        d = (nxt - np.roll(self.xy, 1, axis=0)) / 2.0
-        self.tangent = d / np.linalg.norm(d, axis=1, keepdims=True)
+        self.tangent = unit_tangents(self.xy)
         self.normal = np.stack([-self.tangent[:, 1], self.tangent[:, 0]], axis=1)
-        t_prev, t_next = np.roll(self.tangent, 1, axis=0), np.roll(self.tangent, -1, axis=0)
-        cross = t_prev[:, 0] * t_next[:, 1] - t_prev[:, 1] * t_next[:, 0]
-        dot = (t_prev * t_next).sum(axis=1)
-        self.curvature = np.arctan2(cross, dot) / (2 * SPACING)
+        self.curvature = signed_curvature(self.tangent)
         dz = np.roll(self.z, -1) - np.roll(self.z, 1)
         self.grade = dz / (2 * SPACING)
         self._tree = cKDTree(self.xy)
@@ -158,35 +184,16 @@ class Track:
         return dist, idx
 
 
-def _build_centre_line(spec: TrackSpec) -> tuple[np.ndarray, np.ndarray]:
-    theta = np.linspace(0.0, 2 * np.pi, 40000, endpoint=False)
-    r = np.ones_like(theta)
-    for k, a, phase in spec.harmonics:
-        r += a * np.cos(k * theta + phase)
-    r *= spec.radius
-    dense = np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
-    closed = np.vstack([dense, dense[:1]])
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(closed, axis=0), axis=1))])
-    length = cum[-1]
-    n = int(round(length / SPACING))
-    targets = np.arange(n) * (length / n)
-    xy = np.stack([np.interp(targets, cum, closed[:, 0]), np.interp(targets, cum, closed[:, 1])], axis=1)
-    z = np.zeros(n)
-    for k, amp, phase in spec.elevation:
-        z += amp * np.sin(2 * np.pi * k * targets / length + phase)
-    z -= z[0]
-    return xy, z
-
-
-@lru_cache(maxsize=8)
+@lru_cache(maxsize=16)
 def _base_track(name: str) -> Track:
-    xy, z = _build_centre_line(SPECS[name])
+    xy, z = build_centre_line(track_spec(name))
     return Track(name, "normal", xy, z)
 
 
 def get_track(name: str, direction: str = "normal") -> Track:
-    """The (cached) track `name` in `direction`; raises UnknownIdError for an unknown name or direction."""
-    check_track(name)
+    """The (cached) track `name` in `direction`; raises TrackNameError or UnknownIdError for a bad name or
+    direction."""
+    name = check_track(name)
     check_direction(direction)
     return _base_track(name).directed(direction)
 

@@ -49,7 +49,8 @@ class GridRun:
     def name(self) -> str:
         suffix = "" if self.direction == "normal" else f"-{self.direction}"
         model = re.sub(r"[^\w.+-]", "_", self.model)  # a file path or module:factory spec: one folder name
-        return f"{model}-{self.track}-{self.condition}{suffix}"
+        track = self.track.replace(":", "")  # road:7 -> road7: a folder name on every file system
+        return f"{model}-{track}-{self.condition}{suffix}"
 
 
 def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
@@ -92,8 +93,7 @@ def plan(models: Sequence[str] = tuple(MODELS), tracks: Sequence[str] = TRACKS,
     for m in models:
         if m not in MODELS and not Path(m).is_file():
             load_agent(m)  # raises the right error
-    for t in tracks:
-        check_track(t)
+    tracks = [check_track(t) for t in tracks]
     for c in conditions:
         check_condition(c)
     for d in directions:
