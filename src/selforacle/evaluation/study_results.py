@@ -31,7 +31,7 @@ from selforacle.evaluation.metrics import (
     grid_windows,
     metrics_at,
 )
-from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol_cells, rq2_rows
+from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol_cells, rq2_rows, run_tracks
 from selforacle.evaluation.scores_io import check_scores
 from selforacle.evaluation.store import ResultsStore
 from selforacle.fileio import atomic_write_csv
@@ -155,9 +155,9 @@ class Evaluation:
         return any(df["condition"].isin(STRESSORS).any() for df in self.scores.values())
 
     def table_rows(self) -> list[dict[str, Any]]:
-        """One row per (scope, monitor): AUCs and, per epsilon, the counts and the nominal FPR; stored too. The
-        scopes are each driving model, the total (weather and light), and `STRESSOR_SCOPE` (every model's stressor
-        runs) when there are any."""
+        """One row per (scope, monitor): AUCs with run- and road-level intervals and, per epsilon, the counts and
+        the nominal FPR; stored too. The scopes are each driving model, the total (weather and light), and
+        `STRESSOR_SCOPE` (every model's stressor runs) when there are any."""
         rows = []
         scopes: list[tuple[str | None, bool]] = [(m, False) for m in self.models] + [(None, False)]
         if self.has_stressor_runs():
@@ -196,7 +196,8 @@ class Evaluation:
                         else:
                             self.windows[name] = windows
                             self.left_out[name] = paper_left_out_share(unexpected_windows)
-                row.update(protocol_cells(unexpected_windows, nominal_windows, monitor.thetas, seed=self.seed))
+                row.update(protocol_cells(unexpected_windows, nominal_windows, monitor.thetas, seed=self.seed,
+                                          tracks=run_tracks(unexpected, nominal)))
                 rows.append(row)
         return rows
 

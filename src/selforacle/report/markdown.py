@@ -120,7 +120,9 @@ def table1_lines(rows: list[dict[str, Any]]) -> list[str]:
     lines = ["## Table 1", "",
              "The same windows under the three protocols (docs/evaluation.md): AUCs with 95% bootstrap intervals "
              "(resampling runs), TPR, FPR and F3 at epsilon 0.05 over the unexpected-condition runs; strict also gives "
-             "the nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives.", ""]
+             "the nominal FPR over the nominal runs; nominal counts the nominal runs' windows as its negatives. The "
+             "road-level 95% intervals resample tracks instead, each drawn track with all its runs (every driving "
+             "model and condition): the uncertainty on a road the study did not drive; none with one track.", ""]
     for protocol in PROTOCOLS:
         lines += [f"### Table 1, {TITLES[protocol]}", "", protocol_table_markdown(rows, protocol), ""]
     lines += ["<details>", "<summary>Table 1 in full: counts and rates at each epsilon (also in "

@@ -1,9 +1,9 @@
 """The summary that opens the study report: the answer in at most ten lines, from the stored results.
 
-Scope (runs, misbehaviours, frames); per protocol the best monitor's AUC-PRC with its 95% interval beside the
-chance level; the best monitor per condition, one line per group of conditions; the closed-loop headline when
-the study drove with healing; where the study's time went. Nothing is recomputed: chance is the anomalous share
-of the windows the stored counts hold.
+Scope (runs, misbehaviours, frames); per protocol the best monitor's AUC-PRC with its 95% intervals, resampling runs
+and resampling roads (tracks), beside the chance level; the best monitor per condition, one line per group of
+conditions; the closed-loop headline when the study drove with healing; where the study's time went. Nothing is
+recomputed: chance is the anomalous share of the windows the stored counts hold.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Any
 import pandas as pd
 
 from selforacle.report.closed_loop import headline
-from selforacle.report.tables import TITLES, missing, step_seconds, with_ci
+from selforacle.report.tables import ONE_ROAD, TITLES, missing, road_ci, step_seconds, with_ci
 from selforacle.sim.conditions import CONDITIONS
 
 #: The most lines the summary has.
@@ -63,7 +63,8 @@ def best(rows: Sequence[Mapping[str, Any]], key: str) -> Mapping[str, Any] | Non
 
 
 def protocol_lines(rows: Sequence[Mapping[str, Any]], protocols: Sequence[str]) -> list[str]:
-    """Per protocol: the best monitor over all driving models by AUC-PRC, its interval and chance."""
+    """Per protocol: the best monitor over all driving models by AUC-PRC, its run- and road-level intervals and
+    chance."""
     total = [r for r in rows if r.get("scope") == "total"]
     lines = []
     for p in protocols:
@@ -71,10 +72,20 @@ def protocol_lines(rows: Sequence[Mapping[str, Any]], protocols: Sequence[str]) 
         if top is None:
             continue
         level = chance(top, p)
-        lines.append(f"**Best, {TITLES[p]}:** {top['monitor']}, AUC-PRC {with_ci(top, p, 'auc_prc')}, AUC-ROC "
-                     f"{with_ci(top, p, 'auc_roc')}; chance AUC-PRC "
+        lines.append(f"**Best, {TITLES[p]}:** {top['monitor']}, AUC-PRC {intervals(top, p, 'auc_prc')}; AUC-ROC "
+                     f"{intervals(top, p, 'auc_roc')}; chance AUC-PRC "
                      + ("n.a." if level is None else f"{level:.3f}") + ".")
     return lines
+
+
+def intervals(row: Mapping[str, Any], protocol: str, key: str) -> str:
+    """An AUC with its 95% interval resampling runs, then its road-level one (resampling tracks with all their
+    runs), the one that speaks for a road the study did not drive."""
+    value, road = with_ci(row, protocol, key), road_ci(row, protocol, key)
+    runs = f"{value} resampling runs" if "[" in value else value
+    if road == ONE_ROAD:
+        return f"{runs}, no road-level interval (one road)"
+    return f"{runs}, " + ("road-level n.a." if road == "n.a." else f"{road} resampling roads")
 
 
 def condition_lines(per_condition: Sequence[Mapping[str, Any]]) -> list[str]:

@@ -36,11 +36,25 @@ def fmt(value: Any) -> str:
 
 
 def with_ci(row: Mapping[str, Any], protocol: str, key: str) -> str:
-    """'0.312 [0.25, 0.37]' (the AUC and its 95% bootstrap interval) or n.a."""
+    """'0.312 [0.25, 0.37]' (the AUC and its run-level 95% bootstrap interval) or n.a."""
     value, lo, hi = (row.get(f"{protocol}/{key}{s}") for s in ("", "_lo", "_hi"))
     if missing(value):
         return "n.a."
     return f"{value:.3f}" + (f" [{lo:.2f}, {hi:.2f}]" if not missing(lo) and not missing(hi) else "")
+
+
+#: The road-level interval where the study drove one track: resampling roads needs two.
+ONE_ROAD = "n.a. (one road)"
+
+
+def road_ci(row: Mapping[str, Any], protocol: str, key: str) -> str:
+    """'[0.21, 0.44]' (the road-level 95% interval: tracks resampled with all their runs), `ONE_ROAD` with a
+    single track, or n.a."""
+    lo, hi = (row.get(f"{protocol}/{key}_road{s}") for s in ("_lo", "_hi"))
+    if not missing(lo) and not missing(hi):
+        return f"[{lo:.2f}, {hi:.2f}]"
+    roads = row.get(f"{protocol}/roads")
+    return ONE_ROAD if not missing(roads) and int(roads) < 2 else "n.a."
 
 
 def markdown_rows(head: Sequence[str], rows: Sequence[Sequence[str]]) -> list[str]:
@@ -69,15 +83,25 @@ def _scoped(rows: list[dict[str, Any]], head: list[str], cells: Any) -> str:
     return "\n".join(lines)
 
 
+#: The compact Table 1's column of road-level intervals, beside the run-level ones.
+ROAD_HEAD = "road-level 95% CI (AUC-PRC; AUC-ROC)"
+
+
+def road_cell(row: Mapping[str, Any], protocol: str) -> str:
+    """The road-level intervals of both AUCs in one cell: '[0.21, 0.44]; [0.70, 0.91]', or one n.a. for both."""
+    prc, roc = road_ci(row, protocol, "auc_prc"), road_ci(row, protocol, "auc_roc")
+    return prc if prc == roc and prc.startswith("n.a.") else f"{prc}; {roc}"
+
+
 def protocol_table_markdown(rows: list[dict[str, Any]], protocol: str, epsilon: float = COMPACT_EPSILON) -> str:
-    """Table 1 under one protocol, compact: per scope and monitor, the AUCs with intervals and TPR, FPR and F3 at
-    one epsilon (strict also the FPR over the nominal runs)."""
-    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]", *(_head(k, epsilon) for k in COMPACT_RATES)]
+    """Table 1 under one protocol, compact: per scope and monitor, the AUCs with run-level intervals, their
+    road-level intervals, and TPR, FPR and F3 at one epsilon (strict also the FPR over the nominal runs)."""
+    head = ["monitor", "AUC-PRC [95% CI]", "AUC-ROC [95% CI]", ROAD_HEAD, *(_head(k, epsilon) for k in COMPACT_RATES)]
     if protocol == "strict":
         head.append(f"nominal FPR ({epsilon})")
 
     def cells(row: dict[str, Any]) -> list[str]:
-        out = [with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc")]
+        out = [with_ci(row, protocol, "auc_prc"), with_ci(row, protocol, "auc_roc"), road_cell(row, protocol)]
         out += [fmt(row.get(f"{protocol}/{k}@{epsilon}")) for k in COMPACT_RATES]
         return out + ([fmt(row.get(f"nominal_fpr@{epsilon}"))] if protocol == "strict" else [])
 
