@@ -215,7 +215,8 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
             store.put_frames(sid, np.arange(len(mis)), mis)
             ids[name] = sid
         study = SimpleNamespace(
-            cfg=SimpleNamespace(models=("dave2",), seed=0, **LABELS), out=out, store=store, log=lambda *_: None,
+            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=(), **LABELS),
+            out=out, store=store, log=lambda *_: None,
             monitor_file=lambda n: monitor_file(tmp_path, n), is_trained=lambda n: is_trained(store, tmp_path, n))
         kind = study_forecaster(study, ids)
         assert set(kind.members) == {"forecaster-dave2-without-jungle", "forecaster-dave2-without-lake"}
@@ -246,6 +247,51 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
                    **{c: float(prev[c]) if prev is not None else 0.0 for c in ("steering", "throttle", "brake")}}
             online.append(oracle.step(frame, tel).loss)
         np.testing.assert_allclose(np.asarray(online, dtype=float), lake, rtol=0, atol=1e-9)
+
+
+def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, tmp_path):
+    import shutil
+    from types import SimpleNamespace
+
+    from selforacle.evaluation.store import ResultsStore
+    from selforacle.study.forecasting import load_study_forecaster, study_forecaster
+    from selforacle.study.orchestrator import is_trained, monitor_file
+
+    out = tmp_path / "runs"
+    for name, path in runs.items():
+        shutil.copytree(path, out / name)
+    shutil.copytree(runs["test-a"], out / "fresh-a")  # the same driving, on a road no fold learns from
+    cells = {"train-a": ("lake", "rain"), "train-c": ("lake", "snow"), "nominal-a": ("lake", "nominal"),
+             "train-b": ("jungle", "rain"), "test-a": ("jungle", "snow"), "nominal-b": ("jungle", "nominal"),
+             "fresh-a": ("road:9", "snow")}
+    with ResultsStore(tmp_path / "results.sqlite") as store:
+        ids = {}
+        for name, (track, condition) in cells.items():
+            ids[name] = store.put_setting("dave2", track, condition, "normal", recording=name)
+            mis = read_recording(out / name).log["misbehaviour"].to_numpy()
+            store.put_frames(ids[name], np.arange(len(mis)), mis)
+        study = SimpleNamespace(
+            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=("road:9",),
+                                **LABELS),
+            out=out, store=store, log=lambda *_: None,
+            monitor_file=lambda n: monitor_file(tmp_path, n), is_trained=lambda n: is_trained(store, tmp_path, n))
+        kind = study_forecaster(study, ids)
+        assert set(kind.members) == {"forecaster-dave2-without-jungle", "forecaster-dave2-without-lake",
+                                     "forecaster-dave2-all-tracks"}
+        prov = json.loads((tmp_path / "monitors" / "forecaster-provenance.json").read_text())
+        assert prov["fresh_tracks"] == ["road:9"]
+        fresh = next(f for f in prov["folds"] if f["forecaster"] == "forecaster-dave2-all-tracks")
+        assert fresh["test"] == ["fresh-a"]
+        assert sorted(fresh["train"]) == ["test-a", "train-a", "train-b", "train-c"]
+        assert sorted(fresh["nominal"]) == ["nominal-a", "nominal-b"]  # the threshold: training tracks only
+        assert all("fresh-a" not in f["train"] + f["nominal"] for f in prov["folds"])
+        member = kind.members["forecaster-dave2-all-tracks"]
+        np.testing.assert_allclose(store.scores("FORECASTER", [ids["fresh-a"]])["loss"].to_numpy(),
+                                   kind.normalise("forecaster-dave2-all-tracks", member.score_recording(out / "fresh-a")))
+        loaded = load_study_forecaster(study)
+        assert set(loaded.members) == set(kind.members)
+        assert loaded.for_run("dave2", "road:9").model == "forecaster-dave2-all-tracks"
+        assert loaded.for_run("dave2", "lake").model == "forecaster-dave2-without-lake"
 
 
 def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):

@@ -8,7 +8,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from selforacle.errors import DataError
-from selforacle.study.forecasting import Fold, StudyRun, check_fold, folds, provenance
+from selforacle.study.forecasting import (
+    FRESH,
+    MAX_FOLDS,
+    Fold,
+    StudyRun,
+    check_fold,
+    folds,
+    provenance,
+    track_groups,
+)
 
 CONDITIONS = ("nominal", "rain", "snow", "fog", "daynight", "speed", "delay")
 
@@ -41,6 +50,29 @@ def test_folds_never_overlap(models, tracks, conditions):
             if scheme == "track":
                 assert {by_name[n].track for n in seen}.isdisjoint({by_name[n].track for n in f.test})
         assert len(provenance(made)) == len(made)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(2, 14), st.integers(0, 4), st.lists(st.sampled_from(CONDITIONS[1:]), min_size=1, max_size=3,
+                                                     unique=True))
+def test_fresh_roads_are_never_fitted_on_and_many_tracks_give_k_folds(n_train, n_fresh, conditions):
+    train = [f"road:{i}" for i in range(n_train)]
+    fresh = [f"road:{100 + i}" for i in range(n_fresh)]
+    runs = grid(["dave2", "epoch"], [*train, *fresh], ("nominal", *conditions))
+    by_name = {r.name: r for r in runs}
+    made = folds(runs, "track", fresh=fresh)
+    seen_tracks = {by_name[n].track for f in made for n in (*f.train, *f.nominal)}
+    assert seen_tracks.isdisjoint(fresh)  # no fold learns from or calibrates on a fresh road
+    scored = [n for f in made for n in f.test]
+    assert sorted(scored) == sorted(by_name)  # every run, fresh ones included, scored exactly once
+    for f in made:
+        check_fold(f, runs)
+        assert {by_name[n].track for n in (*f.train, *f.nominal)}.isdisjoint({by_name[n].track for n in f.test})
+    per_model = [f for f in made if f.model == "dave2" and f.held_out != FRESH]
+    assert len(per_model) == min(n_train, MAX_FOLDS)
+    assert [f.held_out == FRESH for f in made if f.model == "dave2"].count(True) == (1 if fresh else 0)
+    groups = track_groups(train)
+    assert sorted(t for g in groups for t in g) == sorted(train)  # the groups partition the training tracks
 
 
 def test_an_overlapping_fold_is_refused():

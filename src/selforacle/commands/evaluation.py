@@ -138,7 +138,12 @@ def _fmt(value: float | None) -> str:
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
 @click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
               help="Driving models: names, plugin agents, module:factory or model/TorchScript files (comma-separated).")
-@click.option("--tracks", default=None, help="Tracks (default lake,jungle,mountain; --quick: lake).")
+@click.option("--tracks", default=None,
+              help="Training tracks: lake, jungle, mountain, road:SEED or road:FIRST-LAST, comma-separated "
+                   "(default lake,jungle,mountain; --quick: lake).")
+@click.option("--test-tracks", default=None,
+              help="Fresh roads (same forms as --tracks), driven and scored like the training tracks but never "
+                   "fitted on; reported apart. A folder keeps the set it was started with.")
 @click.option("--conditions", default=None,
               help="Conditions (default: the paper's eight); the stressors speed and delay are taken too.")
 @click.option("--stressors", default=None,
@@ -173,7 +178,7 @@ def _fmt(value: float | None) -> str:
 @click.option("--healing-models", default=None,
               help="Driving models whose runs the closed loop drives again (default: every model of the study).")
 @exits_cleanly
-def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers,
+def study(out, models, tracks, test_tracks, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers,
           executor, address, quick, seed, runtime, healing_action, fallback, takeover_s, healing_monitors,
           healing_epsilons, healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
@@ -188,6 +193,8 @@ def study(out, models, tracks, conditions, stressors, monitors, vgg_weights, dee
                "runtime": runtime}
     if tracks:
         options["tracks"] = parse_tracks(tracks)
+    if test_tracks:
+        options["test_tracks"] = parse_tracks(test_tracks)
     if conditions:
         options["conditions"] = parse_list(conditions, ALL_CONDITIONS, "condition")
     if stressors:

@@ -11,7 +11,7 @@ renders without recomputing a metric and without the monitors.
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -108,13 +108,18 @@ class Evaluation:
     """Metrics of every monitor over a study's stored runs, per driving model and in total."""
 
     def __init__(self, store: ResultsStore, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
-                 models: Sequence[str] = (), seed: int = 0) -> None:
+                 models: Sequence[str] = (), seed: int = 0, tracks: Collection[str] | None = None,
+                 store_prefix: str = "") -> None:
+        """`tracks`: evaluate only the runs of these tracks (None: every run); `store_prefix`: before the scope of
+        the metrics this evaluation stores (the fresh roads' apart from the training tracks')."""
         self.store, self.monitors, self.labelling = store, dict(monitors), labelling
-        self.models, self.seed = tuple(models), seed
+        self.models, self.seed, self.store_prefix = tuple(models), seed, store_prefix
         self.names = {kind: m.name for kind, m in self.monitors.items()}
         settings = store.settings()
+        if tracks is not None:
+            settings = settings[settings["track"].isin(list(tracks))]
         meta = settings.rename(columns={"id": "setting_id"})[["setting_id", "model", "track", "condition"]]
-        self.scores = {kind: store.scores(m.name).merge(meta, on="setting_id", how="left")
+        self.scores = {kind: store.scores(m.name).merge(meta, on="setting_id", how="inner")
                        for kind, m in self.monitors.items()}
         self.windows: dict[str, pd.DataFrame] = {}  # total unexpected windows at epsilon 0.05, per monitor name
         self.stressor_windows: dict[str, pd.DataFrame] = {}  # the same over the stressor runs
@@ -174,10 +179,11 @@ class Evaluation:
                     theta = monitor.threshold(eps)
                     m = metrics_at(unexpected_windows, theta) if unexpected_windows is not None else {}
                     n = metrics_at(nominal_windows, theta) if nominal_windows is not None else {}
+                    scope_key = f"{self.store_prefix}{label}"
                     if m:
-                        self.store.put_metrics(name, f"{label}/unexpected", m, theta=theta, epsilon=eps, **params)
+                        self.store.put_metrics(name, f"{scope_key}/unexpected", m, theta=theta, epsilon=eps, **params)
                     if n:
-                        self.store.put_metrics(name, f"{label}/nominal", n, theta=theta, epsilon=eps, **params)
+                        self.store.put_metrics(name, f"{scope_key}/nominal", n, theta=theta, epsilon=eps, **params)
                     row["auc_prc"], row["auc_roc"] = m.get("auc_prc"), m.get("auc_roc")
                     for key in TABLE_COUNTS:
                         row[f"{key}@{eps}"] = m.get(key)
@@ -327,17 +333,21 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
                     models: Sequence[str], seed: int, grid: pd.DataFrame,
                     config: Mapping[str, Any] | None = None,
                     curve_thetas: Mapping[str, Mapping[float, float]] | None = None,
-                    takeover_s: float = TAKEOVER_S) -> dict[str, Any]:
+                    takeover_s: float = TAKEOVER_S, fresh_tracks: Sequence[str] = ()) -> dict[str, Any]:
     """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
 
     `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of
-    handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv).
+    handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv). The runs of
+    `fresh_tracks` are evaluated apart (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
 
     Returns the stored results (what `ResultsStore.results` gives back).
     """
     out = Path(out)
     report_dir = out / "report"
-    ev = Evaluation(store, monitors, labelling, models=models, seed=seed)
+    trained = None
+    if fresh_tracks:
+        trained = sorted(set(store.settings()["track"].astype(str)) - set(fresh_tracks))
+    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=trained)
     for kind, df in ev.scores.items():
         atomic_write_csv(out / "scores" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
     rows = ev.table_rows()
@@ -377,5 +387,39 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
         "closed_loop": closed_loop_tables(driven),
         "safety_cost": _records(safety), "safety_cost_driven_runs": _records(same_runs), "takeover_s": takeover_s,
     }
+    if fresh_tracks:
+        results["fresh"] = fresh_results(store, out, monitors, labelling, models=models, seed=seed,
+                                         tracks=fresh_tracks)
     store.put_results(results)
     return store.results()
+
+
+def fresh_results(store: ResultsStore, out: Path, monitors: Mapping[str, MonitorInfo], labelling: Labelling,
+                  *, models: Sequence[str], seed: int, tracks: Sequence[str]) -> dict[str, Any]:
+    """The fresh roads' results with the thresholds and filter k fitted on the training tracks: Table 1's rows,
+    per condition, and each nominal run's per-frame alarm rate at each epsilon (report/fresh_*.csv; the values
+    in scores/fresh/<kind>.csv)."""
+    report_dir = Path(out) / "report"
+    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=tracks, store_prefix="fresh/")
+    for kind, df in ev.scores.items():
+        atomic_write_csv(Path(out) / "scores" / "fresh" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
+    rows = ev.table_rows()
+    per_condition, nominal_runs = ev.per_condition(), nominal_run_alarm_rates(ev)
+    for name, table in (("table1", pd.DataFrame(rows)), ("per_condition", per_condition),
+                        ("nominal_runs", nominal_runs)):
+        atomic_write_csv(report_dir / f"fresh_{name}.csv", table)
+    return {"tracks": list(tracks), "rows": rows, "per_condition": _records(per_condition),
+            "nominal_runs": _records(nominal_runs)}
+
+
+def nominal_run_alarm_rates(ev: Evaluation) -> pd.DataFrame:
+    """One row per monitor and nominal run: the share of its frames that alarm at each epsilon's threshold."""
+    rows = []
+    for kind, monitor in ev.monitors.items():
+        nominal = ev.subset(kind, model=None, nominal=True)
+        k = int(monitor.filter_k)
+        for run, part in nominal.groupby("run", sort=True):
+            rows.append({"monitor": ev.names[kind], "run": run, "track": str(part["track"].iloc[0]),
+                         **{f"frame_alarm_rate@{eps}": frame_alarm_rate(part, monitor.threshold(eps), filter_k=k)
+                            for eps in EPSILONS}})
+    return pd.DataFrame(rows, columns=["monitor", "run", "track", *(f"frame_alarm_rate@{e}" for e in EPSILONS)])

@@ -15,6 +15,7 @@ import pandas as pd
 from selforacle.evaluation.store import ResultsStore
 from selforacle.report import plots
 from selforacle.report.closed_loop import closed_loop_markdown, safety_cost_markdown
+from selforacle.report.fresh import fresh_lines
 from selforacle.report.paper import EPSILONS, comparison_markdown, why_they_differ
 from selforacle.report.summary import summary_lines
 from selforacle.report.tables import (
@@ -107,7 +108,9 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
         lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
                      f"{', '.join(cfg['conditions'])}; {cfg['laps']} lap(s) per run"
                      + (f" (at most {cfg['max_seconds']:.0f} s)" if cfg.get("max_seconds") else "")
-                     + f"; quick: {cfg['quick']}.")
+                     + f"; quick: {cfg['quick']}."
+                     + (f" Fresh roads (never fitted on): {', '.join(cfg['test_tracks'])}."
+                        if cfg.get("test_tracks") else ""))
     lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
               f"{results['fps']:.1f} fps; each monitor's own filter k.", "",
               "Wall time per step (summed over the study's invocations): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
@@ -144,6 +147,7 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     lines += monitors_lines(results["monitors"])
     lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), ""]
     lines += table1_lines(rows)
+    lines += fresh_lines(results.get("fresh"))
     lines += per_condition_lines(results["per_condition"], None)
     if "per_condition" in fig:
         lines += [""] + figure_lines("per-condition AUC-PRC", fig["per_condition"], CAPTIONS["per_condition"])

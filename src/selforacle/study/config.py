@@ -26,6 +26,9 @@ class StudyConfig:
     out: Path
     models: tuple[str, ...] = ("dave2", "epoch", "chauffeur")
     tracks: tuple[str, ...] = ("lake", "jungle", "mountain")
+    #: Fresh roads: driven by the same models under the same conditions and scored by every kind, but nothing is
+    #: fitted on them (no learner, filter k or threshold); their results stand apart in the report.
+    test_tracks: tuple[str, ...] = ()
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
     #: Stressor conditions (`selforacle.sim.conditions.STRESSORS`) whose runs are added to `conditions`.
     stressors: tuple[str, ...] = ()
@@ -87,6 +90,10 @@ class StudyConfig:
         if self.quick:
             return tuple(k for k in study_kinds() if k not in WHITEBOX_KINDS)
         return (*study_kinds(), *DEFAULT_DERIVED)
+
+    def all_tracks(self) -> tuple[str, ...]:
+        """The training tracks, then the fresh ones."""
+        return (*self.tracks, *self.test_tracks)
 
     def conditions_or_all(self) -> tuple[str, ...]:
         """`conditions` (default: the paper's eight), then the `stressors` not among them."""

@@ -57,9 +57,34 @@ class Fold:
         return fold_name(self.model, self.held_out)
 
 
+#: The held-out label of the fold that learns from every training track and scores the fresh roads.
+FRESH = "fresh"
+#: Leave one track out up to this many training tracks; with more, this many folds over tracks.
+MAX_FOLDS = 6
+
+
+def _token(track: str) -> str:
+    return track.replace(":", "")  # road:7 -> road7: part of a file name
+
+
+def track_groups(tracks: Sequence[str]) -> list[tuple[str, ...]]:
+    """The held-out tracks of each fold: one track a fold (leave one out) up to MAX_FOLDS tracks, else MAX_FOLDS
+    groups, the sorted tracks dealt out in turn."""
+    ordered = sorted(set(tracks))
+    if len(ordered) <= MAX_FOLDS:
+        return [(t,) for t in ordered]
+    return [tuple(ordered[i::MAX_FOLDS]) for i in range(MAX_FOLDS)]
+
+
+def held_out_label(group: Sequence[str]) -> str:
+    """The label of a fold that holds out `group` (its tracks joined by '+')."""
+    return "+".join(_token(t) for t in group)
+
+
 def fold_name(model: str, held_out: str) -> str:
-    """The monitor file name of the forecaster of `model` that left `held_out` out."""
-    return f"{KIND}-{model}-without-{held_out}"
+    """The monitor file name of the forecaster of `model` that left `held_out` out (a `held_out_label`), or, for
+    FRESH, the one that learnt from every training track."""
+    return f"{KIND}-{model}-all-tracks" if held_out == FRESH else f"{KIND}-{model}-without-{held_out}"
 
 
 def study_runs(store: Any, out: Path) -> list[StudyRun]:
@@ -77,19 +102,28 @@ def study_runs(store: Any, out: Path) -> list[StudyRun]:
     return runs
 
 
-def folds(runs: Sequence[StudyRun], scheme: str, models: Sequence[str] | None = None) -> list[Fold]:
-    """Every fold of `scheme` ('track' or 'condition') for each driving model of `runs` (or of `models`)."""
+def folds(runs: Sequence[StudyRun], scheme: str, models: Sequence[str] | None = None,
+          fresh: Sequence[str] = ()) -> list[Fold]:
+    """Every fold of `scheme` ('track' or 'condition') for each driving model of `runs` (or of `models`).
+
+    Runs of the `fresh` tracks are never learnt from nor calibrated on: with 'track', one more fold per model
+    (FRESH) learns from every other track and scores them; with 'condition' they are left out."""
     if scheme not in SCHEMES:
         raise DataError(f"unknown cross-fit scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
     out = []
     for model in models or sorted({r.model for r in runs}):
-        mine = [r for r in runs if r.model == model]
+        mine = [r for r in runs if r.model == model and r.track not in fresh]
+        new = [r.name for r in runs if r.model == model and r.track in fresh]
         if scheme == "track":
-            for track in sorted({r.track for r in mine}):
-                rest = [r for r in mine if r.track != track]
-                out.append(Fold(model, scheme, track, [r.name for r in rest if r.condition != NOMINAL],
+            for group in track_groups([r.track for r in mine]):
+                rest = [r for r in mine if r.track not in group]
+                out.append(Fold(model, scheme, held_out_label(group),
+                                [r.name for r in rest if r.condition != NOMINAL],
                                 [r.name for r in rest if r.condition == NOMINAL],
-                                [r.name for r in mine if r.track == track]))
+                                [r.name for r in mine if r.track in group]))
+            if new:
+                out.append(Fold(model, scheme, FRESH, [r.name for r in mine if r.condition != NOMINAL],
+                                [r.name for r in mine if r.condition == NOMINAL], new))
         else:
             for condition in sorted({r.condition for r in mine} - {NOMINAL}):
                 out.append(Fold(model, scheme, condition,
@@ -263,9 +297,14 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
 
     cfg = study.cfg
     runs = [r for r in study_runs(study.store, study.out) if r.name in ids]
-    folds_ = folds(runs, "track", cfg.models)
+    folds_ = folds(runs, "track", cfg.models, fresh=cfg.test_tracks)
+    scheme = ("leave one track out" if len(track_groups(cfg.tracks)) == len(set(cfg.tracks))
+              else f"{MAX_FOLDS} folds over tracks")
     atomic_write_json(study.monitor_file(KIND).with_name(f"{KIND}-provenance.json"),
-                      {"scheme": "leave one track out, per driving model", "folds": provenance(folds_)})
+                      {"scheme": f"{scheme}, per driving model"
+                                 + ("; the fresh roads scored by a forecaster of every training track"
+                                    if cfg.test_tracks else ""),
+                       "fresh_tracks": list(cfg.test_tracks), "folds": provenance(folds_)})
     data = StudyData(study.store, runs, cache=Path(study.out) / FEATURES_DIR, route="route" in STUDY_SOURCES)
     members = {}
     for fold in folds_:
@@ -310,11 +349,13 @@ class ByHeldOutTrack(ByDrivingModel):
     track (`for_run`)."""
 
     def for_run(self, model: str, track: str | None, direction: str = "normal") -> Any:
-        """The member that left `track` out, on the common scale; one that reads the route drives the run's route
-        from its start."""
+        """The member that left `track` out (for a fresh road, the one of every training track), on the common
+        scale; one that reads the route drives the run's route from its start."""
         if track is None:
             raise DataError(f"{self.kind} watches a run with the member that left its track out: give the track")
-        name = fold_name(model, track)
+        prefix = fold_name(model, "")
+        held_out = [n for n in self.members if n.startswith(prefix) and _token(track) in n[len(prefix):].split("+")]
+        name = held_out[0] if held_out else fold_name(model, FRESH)
         member = self.member(name)
         if getattr(member, "uses_route", False):
             member.set_route(f"{track}:{direction}")
@@ -326,6 +367,7 @@ def load_study_forecaster(study: Any) -> ByHeldOutTrack | None:
     watches with), or None when the study has none."""
     from selforacle.monitors import load_monitor
 
-    names = [fold_name(m, t) for m in study.cfg.models for t in study.cfg.tracks]
+    labels = [held_out_label(g) for g in track_groups(study.cfg.tracks)] + ([FRESH] if study.cfg.test_tracks else [])
+    names = [fold_name(m, label) for m in study.cfg.models for label in labels]
     members = {n: load_monitor(study.monitor_file(n)) for n in names if study.is_trained(n)}
     return ByHeldOutTrack(KIND, members) if members else None

@@ -27,11 +27,15 @@ import numpy as np
 import pandas as pd
 
 from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
+from selforacle.errors import DataError
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study_results import Labelling
 from selforacle.logs import show_progress
 from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
+
+#: The store's step that keeps the fresh roads (`--test-tracks`) of the folder's first invocation.
+FRESH_TRACKS_KEY = "config/test-tracks"
 
 
 def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, max_seconds: float | None,
@@ -225,6 +229,7 @@ class Study:
         self.store = ResultsStore(self.out / "results.sqlite")
         self.log = log or logging.getLogger(__name__).info  # the CLI shows info lines on stderr (-q: none)
         self.timings: dict[str, float] = {}
+        self.check_fresh_tracks()
 
     # -- helpers ----------------------------------------------------------------------------------------
     def _timed(self, name: str, func, *args) -> Any:
@@ -249,14 +254,29 @@ class Study:
             self.executor.run(func, jobs, desc)
 
 
+    def check_fresh_tracks(self) -> None:
+        """Keep the fresh roads a folder was started with: DataError (exit 2) when they overlap the training tracks
+        or differ from those of the folder's first invocation."""
+        fresh, tracks = tuple(self.cfg.test_tracks), tuple(self.cfg.tracks)
+        if set(fresh) & set(tracks):
+            raise DataError(f"--test-tracks {','.join(sorted(set(fresh) & set(tracks)))} also in --tracks: a "
+                            "fresh road is never trained on")
+        info = self.store.step_info(FRESH_TRACKS_KEY)
+        if info is None:
+            self.store.mark_done(FRESH_TRACKS_KEY, tracks=list(fresh))
+        elif tuple(info.get("tracks", ())) != fresh:
+            raise DataError(f"{self.out} was started with --test-tracks {','.join(info.get('tracks', ())) or '(none)'}"
+                            f", not {','.join(fresh) or '(none)'}: resume it with those, or start a new folder")
+
     @property
     def collect_dirs(self) -> list[Path]:
-        return [self.out / "data" / f"collect-{t}" for t in self.cfg.tracks]
+        """The nominal training data: the training tracks' only (fresh roads are never trained on)."""
+        return [self.out / "data" / f"collect-{t.replace(':', '')}" for t in self.cfg.tracks]
 
     def grid_runs(self) -> list:
         from selforacle.study.grid import plan
 
-        return plan(self.cfg.models, self.cfg.tracks, self.cfg.conditions_or_all())
+        return plan(self.cfg.models, self.cfg.all_tracks(), self.cfg.conditions_or_all())
 
     # -- steps --------------------------------------------------------------------------------------------
     def collect(self) -> None:
@@ -480,7 +500,7 @@ class Study:
         curve = {kind: monitor_info(kind, m, CURVE_EPSILONS).thetas for kind, m in monitors.items()}
         compute_results(self.store, self.out, infos, self.labelling, models=self.cfg.models, seed=self.cfg.seed,
                         grid=grid, config=self.config_summary(), curve_thetas=curve,
-                        takeover_s=self.cfg.closed_loop_takeover_s)
+                        takeover_s=self.cfg.closed_loop_takeover_s, fresh_tracks=self.cfg.test_tracks)
         return render_report(self.out)["md"]
 
     def run(self) -> Path:
