@@ -2,11 +2,13 @@
 
     .venv/bin/python -m benchmarks.run_all [--quick] [--only sim,sdc] [--results DIR]
 
-Full runs rewrite benchmarks/results-*.md. `--quick` runs each benchmark with small arguments (a smoke test of
-every script, a few minutes on 2 cores) and writes its results under a scratch folder (or --results DIR) so the
-recorded figures stay as they are. Benchmarks whose optional dependency is missing (ray, the [udacity] extra) are
-skipped with a line saying so; those that need a study folder or the real Udacity data are not run here (see
-their docstrings).
+Full runs rewrite benchmarks/results-*.md (some scripts only print their table). `--quick` runs each
+benchmark with small arguments (a smoke test of every script, a few minutes on 2 cores) and writes its results
+under a scratch folder (or --results DIR) so the recorded figures stay as they are. Benchmarks whose optional
+dependency is missing (ray, the [udacity] extra) are skipped with a line saying so. The scripts that need a
+study folder or a real Udacity recording are not run here: `ANALYSES` lists them (their docstrings say how to
+run them). Every script in benchmarks/ is in one of the two lists (tests/test_tree_hygiene.py checks it);
+settled experiments leave benchmarks/ for docs/experiments.md.
 """
 
 from __future__ import annotations
@@ -37,6 +39,39 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
     "bridge": ("benchmarks.bench_bridge", [], ["--frames", "30", "--warmup", "5", "--malformed", "50",
                                                "--repeats", "1"], "socketio"),
     "ray": ("benchmarks.bench_ray", [], ["--conditions", "nominal", "--seconds", "3"], "ray"),
+    "agent-runtime": ("benchmarks.bench_agent_runtime", [],
+                      ["--frames", "8", "--warmup", "2", "--rounds", "2"], "onnxruntime"),
+    "protocols": ("benchmarks.bench_protocols", [],
+                  ["--windows", "1000", "--runs", "12", "--resamples", "20"], None),
+    "bridge-flood": ("benchmarks.bridge_flood", [], [], None),
+    "whitebox": ("benchmarks.bench_whitebox", [],
+                 ["--frames", "8", "--online", "1", "--models", "dave2", "--kinds", "mcdropout"], None),
+}
+
+#: Scripts run by hand, not by this runner: name -> what it is for. Each needs a study folder, a real
+#: recording or hours of training; its docstring gives the command.
+ANALYSES: dict[str, str] = {
+    "stressor_study": "a finished study's stressor runs: misbehaviours, the monitors' AUCs "
+                      "(results-stressors.md)",
+    "forecaster_study": "the forecaster cross-fitted on a finished study, strict protocol "
+                        "(results-forecaster*.md)",
+    "bench_safety_cost": "a finished study's estimated safety-cost curve of handing over "
+                         "(results-safety-cost-*.md)",
+    "bench_scoring_runtime": "a study's monitors scored on torch and on onnxruntime "
+                             "(results-scoring-runtime.md)",
+    "lake_validation": "the monitors on a real Udacity recording, held-out frames "
+                       "(results-lake-validation.md)",
+    "corruption_validation": "the monitors against the ImageNet-C corruptions on a real recording "
+                             "(results-corruptions.md; the [bench] extra)",
+    "train_default_models": "the one command that makes the shipped driving-model weights "
+                            "(src/selforacle/weights)",
+}
+
+#: Modules of benchmarks/ that are not scripts: name -> what it is.
+HELPERS: dict[str, str] = {
+    "__init__": "the package",
+    "common": "the helpers the scripts share (machine line, results files)",
+    "run_all": "this runner",
 }
 
 
