@@ -65,6 +65,8 @@ ANALYSES: dict[str, str] = {
                              "(results-corruptions.md; the [bench] extra)",
     "train_default_models": "the one command that makes the shipped driving-model weights "
                             "(src/selforacle/weights)",
+    "bench_fresh_roads": "the driving models' nominal laps on fresh roads and the named tracks, and the "
+                         "expert's laps on the road family (results-fresh-roads.md; tens of minutes)",
 }
 
 #: Modules of benchmarks/ that are not scripts: name -> what it is.
