@@ -6,6 +6,8 @@ offline scoring and the metrics call). An alarm episode starts at the first alar
 calm frame followed by a new alarm) and ends once `healing_frames` consecutive calm frames have passed: the
 episode covers the alarm frames and those calm frames, the frame after them is free. A restart of the stream
 (`Episodes.reset`) ends the episode. Self-healing (`selforacle.healing`) lasts exactly as long as an episode.
+`OracleStep` is the oracle's verdict on one frame; it lives here so that the control step and the simulator's
+recorder read it without importing the oracle (which reaches the monitors).
 
 A low-level module like `selforacle.filters`: the monitors, the evaluation and the oracle all use it.
 """
@@ -13,6 +15,8 @@ A low-level module like `selforacle.filters`: the monitors, the evaluation and t
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -106,3 +110,30 @@ def episode_spans(alarm: np.ndarray, healing_frames: int = HEALING_FRAMES) -> tu
 def episode_count(alarm: np.ndarray, healing_frames: int = HEALING_FRAMES) -> int:
     """Number of episodes in one run's per-frame alarm flags."""
     return len(episode_spans(alarm, healing_frames)[0])
+
+
+State = Literal["normal", "warning", "alarm"]
+
+
+@dataclass(frozen=True)
+class OracleStep:
+    """What the oracle says about one frame: raw error, filtered score (None while undefined), state, and
+    whether the frame belongs to an alarm episode (`healing`: the alarm frames and the calm frames after them)
+    and whether it started one (`episode_start`)."""
+
+    loss: float | None
+    score: float | None
+    state: State
+    threshold: float
+    healing: bool = False
+    episode_start: bool = False
+
+    @property
+    def alarm(self) -> bool:
+        return self.state == "alarm"
+
+    @property
+    def confidence(self) -> int:
+        """The modified Udacity simulator's confidence of this frame's state: 1 normal, 0 warning, -1 alarm
+        (the bridge sends -1 for every frame its healing policy acts on, see `Bridge`)."""
+        return {"normal": 1, "warning": 0, "alarm": -1}[self.state]

@@ -22,8 +22,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from selforacle.alarms import OracleStep
 from selforacle.healing import HealingPolicy, Takeover, limit_speed
-from selforacle.oracle import OracleStep
 
 __all__ = ["Agent", "Control", "Controller", "Oracle", "Resettable", "reset"]
 

@@ -1,51 +1,25 @@
 """The online oracle that the simulator and the Udacity bridge call on every frame.
 
 The filter it applies (`CausalMean`; batch: `causal_mean`) lives in `selforacle.filters`, the alarm rule and the
-alarm episodes (`is_alarm`, `Episodes`) in `selforacle.alarms`; the oracle puts them together per frame and
-reports the episode state that the healing policy (`selforacle.healing`) acts on.
+alarm episodes (`is_alarm`, `Episodes`) and the per-frame verdict (`OracleStep`) in `selforacle.alarms`; the
+oracle puts them together per frame and reports the episode state that the healing policy (`selforacle.healing`)
+acts on.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from selforacle.alarms import HEALING_FRAMES, Episodes, is_alarm
+from selforacle.alarms import HEALING_FRAMES, Episodes, OracleStep, State, is_alarm
 from selforacle.filters import CausalMean
 from selforacle.healing import HEALING, SLOW_MPH  # noqa: F401  (re-exported: their old home)
 
 if TYPE_CHECKING:
     from selforacle.monitors.base import Monitor
-
-State = Literal["normal", "warning", "alarm"]
-
-
-@dataclass(frozen=True)
-class OracleStep:
-    """What the oracle says about one frame: raw error, filtered score (None while undefined), state, and
-    whether the frame belongs to an alarm episode (`healing`: the alarm frames and the calm frames after them)
-    and whether it started one (`episode_start`)."""
-
-    loss: float | None
-    score: float | None
-    state: State
-    threshold: float
-    healing: bool = False
-    episode_start: bool = False
-
-    @property
-    def alarm(self) -> bool:
-        return self.state == "alarm"
-
-    @property
-    def confidence(self) -> int:
-        """The modified Udacity simulator's confidence of this frame's state: 1 normal, 0 warning, -1 alarm
-        (the bridge sends -1 for every frame its healing policy acts on, see `Bridge`)."""
-        return {"normal": 1, "warning": 0, "alarm": -1}[self.state]
 
 
 class OnlineOracle:

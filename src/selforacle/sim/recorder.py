@@ -7,8 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from selforacle.alarms import OracleStep
 from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
-from selforacle.oracle import OracleStep
 
 #: Recording column of the frames the fallback driver drove (healing 'handover').
 FALLBACK_COLUMN = "fallback"
