@@ -19,6 +19,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from selforacle.errors import DataError, SelfOracleError
+from selforacle.jpeg import QUALITY, jpeg_bytes
 
 #: Frame shape the simulator's centre camera sends (height, width, channels).
 FRAME_SHAPE: tuple[int, int, int] = (160, 320, 3)
@@ -177,11 +178,10 @@ def encode_steer(command: Command, max_laps: int | None = None) -> dict[str, str
     return payload
 
 
-def encode_image(frame: np.ndarray, quality: int = 90) -> str:
-    """Base64 JPEG of an RGB uint8 frame, as the simulator sends it."""
-    buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(frame)).save(buffer, format="JPEG", quality=quality)
-    return base64.b64encode(buffer.getvalue()).decode("ascii")
+def encode_image(frame: np.ndarray, quality: int = QUALITY) -> str:
+    """Base64 JPEG of an RGB uint8 frame, as the simulator sends it (a camera frame's own bytes, not encoded
+    twice)."""
+    return base64.b64encode(jpeg_bytes(frame, quality)).decode("ascii")
 
 
 def encode_telemetry(frame: np.ndarray, steering: float, throttle: float, speed: float,

@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
-from PIL import Image
 
 from selforacle.errors import DataError
 from selforacle.fileio import atomic_write_bytes
+from selforacle.jpeg import decode_jpeg, encode_jpeg, jpeg_bytes  # noqa: F401  (encode_jpeg: its old home)
 
 #: The seven columns every Udacity recording starts with.
 UDACITY_COLUMNS: tuple[str, ...] = ("center", "left", "right", "steering", "throttle", "brake", "speed")
@@ -181,10 +181,8 @@ def read_recording(root: str | os.PathLike) -> Recording:
 
 
 def decode_image(path: Path) -> np.ndarray:
-    """Decode one image file to an RGB uint8 array of shape (H, W, 3)."""
-    with Image.open(path) as img:
-        img.draft("RGB", img.size)
-        return np.asarray(img.convert("RGB"))
+    """Decode one image file to an RGB uint8 array of shape (H, W, 3) (the camera's decoder, `decode_jpeg`)."""
+    return decode_jpeg(str(path))
 
 
 def load_frames(
@@ -291,13 +289,6 @@ def load_frames_shared(
             for name, frames in out.items()}
 
 
-def encode_jpeg(image: np.ndarray, quality: int = 90) -> bytes:
-    """Encode an RGB uint8 array as JPEG bytes."""
-    buffer = io.BytesIO()
-    Image.fromarray(np.ascontiguousarray(image)).save(buffer, format="JPEG", quality=quality)
-    return buffer.getvalue()
-
-
 class RecordingWriter:
     """Write a recording frame by frame in the Udacity format, flushing each row as it is written.
 
@@ -333,7 +324,7 @@ class RecordingWriter:
             if image is None:
                 continue
             rel = f"{IMAGE_DIR}/{cam}_{stem}.jpg"
-            atomic_write_bytes(self.root / rel, encode_jpeg(image), durable=False)
+            atomic_write_bytes(self.root / rel, jpeg_bytes(image), durable=False)  # a camera frame's own bytes
             row[cam] = rel
         for key, value in fields.items():
             if key not in row:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import UnknownIdError
+from selforacle.jpeg import QUALITY, CameraFrame
 from selforacle.sim.acods import Acods
 from selforacle.sim.conditions import appearance, check_condition, environment_at
 from selforacle.sim.scenery import get_scenery
@@ -61,13 +62,16 @@ class Simulator:
     obe_margin : extra distance beyond the curb before an OBE is declared [m].
     start_s : arc length of the start point along the driving direction [m].
     min_intensity, max_intensity : range of the weather's or stressor's intensity loop (1, 1: always full).
+    jpeg_quality : the camera delivers each rendered image as the Udacity simulator does, encoded as JPEG at this
+        quality and decoded again (`selforacle.jpeg.CameraFrame`, which keeps the bytes a recording writes);
+        None delivers the rendered pixels.
     """
 
     def __init__(self, track: str = "lake", condition: str = "nominal", direction: str = "normal", seed: int = 0,
                  fps: float = 12.0, cameras: tuple[str, ...] | list[str] = ("center",), render: bool = True, *,
                  period_s: float = 60.0, daynight_period_s: float = 60.0, restart_pause_s: float = 1.0,
                  substeps: int = 4, obe_margin: float = 0.0, start_s: float = 0.0, min_intensity: float = 0.0,
-                 max_intensity: float = 1.0) -> None:
+                 max_intensity: float = 1.0, jpeg_quality: int | None = QUALITY) -> None:
         self.condition = check_condition(condition)
         self.direction = check_direction(direction)
         self.track = get_track(track, direction)
@@ -92,6 +96,7 @@ class Simulator:
         self.scenery = get_scenery(self.track_name)
         self.acods = Acods(self.track, self.scenery, obe_margin)
         self.render = render
+        self.jpeg_quality = jpeg_quality
         self._renderer: Any = None
         self.reset()
 
@@ -230,8 +235,11 @@ class Simulator:
         look = appearance(self.environment)
         st, p = self.state, self._proj
         grade = float(self.track.grade[p.index])
-        return self._renderer.render(st.x, st.y, float(self.track.z[p.index]), st.yaw, math.atan(grade), look,
-                                     self.environment, self.frame)
+        frames = self._renderer.render(st.x, st.y, float(self.track.z[p.index]), st.yaw, math.atan(grade), look,
+                                       self.environment, self.frame)
+        if self.jpeg_quality is None:
+            return frames
+        return {cam: CameraFrame.of(image, self.jpeg_quality) for cam, image in frames.items()}
 
     def step(self, steering: float, throttle: float, brake: float = 0.0, *, direct: bool = False
              ) -> tuple[Frames, Telemetry]:

@@ -1,0 +1,56 @@
+"""The JPEG frames of a camera: what the Udacity simulator sends over its socket and what a recording stores.
+
+The embedded simulator's camera delivers the same (`CameraFrame.of`): each rendered image is encoded once at
+`QUALITY` and decoded again before any model sees it, and the frame keeps its bytes, which a recording writes as
+they are. So a monitor online scores the very pixels that scoring the recording offline decodes.
+"""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image
+
+#: JPEG quality of the camera and of recordings (Unity's default, which the Udacity simulator uses, is 75; 90
+#: keeps the recordings of earlier versions' quality).
+QUALITY = 90
+
+
+def encode_jpeg(image: np.ndarray, quality: int = QUALITY) -> bytes:
+    """Encode an RGB uint8 array as JPEG bytes."""
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image)).save(buffer, format="JPEG", quality=quality)
+    return buffer.getvalue()
+
+
+def decode_jpeg(data: bytes | io.BufferedIOBase | str) -> np.ndarray:
+    """Decode an image (bytes, a file object or a path) to an RGB uint8 array (H, W, 3): the one decoder of
+    recordings and of the camera."""
+    source = io.BytesIO(data) if isinstance(data, bytes | bytearray) else data
+    with Image.open(source) as img:
+        img.draft("RGB", img.size)
+        return np.asarray(img.convert("RGB"))
+
+
+class CameraFrame(np.ndarray):
+    """An RGB uint8 frame decoded from JPEG bytes, which it keeps (`jpeg`); a view or copy of it does not."""
+
+    jpeg: bytes | None
+
+    @classmethod
+    def of(cls, image: np.ndarray, quality: int = QUALITY) -> CameraFrame:
+        """The frame a JPEG camera delivers of a rendered `image`: encoded once, decoded, the bytes kept."""
+        data = encode_jpeg(image, quality)
+        frame = decode_jpeg(data).view(cls)
+        frame.jpeg = data
+        return frame
+
+    def __array_finalize__(self, obj: object) -> None:
+        self.jpeg = None  # a view or a result of arithmetic is not the encoded image any more
+
+
+def jpeg_bytes(image: np.ndarray, quality: int = QUALITY) -> bytes:
+    """The JPEG bytes of a frame: a camera frame's own, else a fresh encoding."""
+    data = getattr(image, "jpeg", None)
+    return data if data is not None else encode_jpeg(image, quality)
