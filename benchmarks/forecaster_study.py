@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import results_path, write_results  # noqa: E402
 from selforacle.errors import DataError  # noqa: E402
 from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
-from selforacle.evaluation.labelling import label_run, score_windows  # noqa: E402
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
 from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
 from selforacle.forecaster import NOMINAL, Forecaster  # noqa: E402
+from selforacle.labels import label_run, score_windows  # noqa: E402
 from selforacle.monitors.forecaster_features import base_names, feature_names  # noqa: E402
 from selforacle.study.forecasting import StudyData, StudyRun, cross_fit, folds, provenance, study_runs  # noqa: E402
 

@@ -107,7 +107,7 @@ def test_one_track_gives_no_road_level_interval():
 
 
 def _windows(tracks: list[str], condition: str, runs: int, p_anom: float, rng) -> pd.DataFrame:
-    from selforacle.evaluation.labelling import WINDOW_COLUMNS
+    from selforacle.labels import WINDOW_COLUMNS
 
     rows = []
     for track in tracks:

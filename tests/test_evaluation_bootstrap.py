@@ -83,9 +83,9 @@ def test_false_alarms_per_minute_counts_streak_starts():
 
 
 def test_protocol_cells_and_tables_of_the_report():
-    from selforacle.evaluation.labelling import WINDOW_COLUMNS
     from selforacle.evaluation.metrics import metrics_at
     from selforacle.evaluation.protocol_tables import protocol_cells
+    from selforacle.labels import WINDOW_COLUMNS
     from selforacle.report.paper import comparison_markdown, why_they_differ
     from selforacle.report.tables import protocol_table_markdown
 

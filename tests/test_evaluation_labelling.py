@@ -5,13 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selforacle.evaluation.labelling import (
-    episodes,
-    healing_mask,
-    label_run,
-    label_windows,
-    score_windows,
-)
+from selforacle.evaluation.labelling import label_windows
+from selforacle.labels import episodes, healing_mask, label_run, score_windows
 
 
 def mis(n: int, *frames: int | tuple[int, int]) -> np.ndarray:

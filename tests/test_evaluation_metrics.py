@@ -6,7 +6,6 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from selforacle.evaluation.labelling import WINDOW_COLUMNS
 from selforacle.evaluation.metrics import (
     METRIC_KEYS,
     annotate,
@@ -19,6 +18,7 @@ from selforacle.evaluation.metrics import (
     metrics_sweep,
     rates,
 )
+from selforacle.labels import WINDOW_COLUMNS
 
 
 def table(rows):

@@ -11,7 +11,6 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from naive_auc import ref_auc
-from selforacle.evaluation.labelling import WINDOW_COLUMNS
 from selforacle.evaluation.metrics import METRIC_KEYS
 from selforacle.evaluation.protocols import (
     paper_aucs,
@@ -21,6 +20,7 @@ from selforacle.evaluation.protocols import (
     protocol_metrics,
     protocol_table,
 )
+from selforacle.labels import WINDOW_COLUMNS
 
 A = 3  # frames per window in the generated tables
 

@@ -14,9 +14,9 @@ from hypothesis import strategies as st
 from selforacle.cli import main
 from selforacle.data.recordings import RecordingWriter, load_frames, read_recording
 from selforacle.errors import DataError
-from selforacle.evaluation.labelling import label_run, score_windows
 from selforacle.evaluation.metrics import auc_arrays
 from selforacle.forecaster import Forecaster, frame_targets, load_run
+from selforacle.labels import label_run, score_windows
 from selforacle.monitors import load_monitor, make
 from selforacle.monitors.forecaster_features import PRIVILEGED, History, check_inputs
 from selforacle.monitors.gbtrees import TreeArrays

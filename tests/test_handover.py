@@ -12,7 +12,6 @@ from selforacle.bridge.protocol import FRAME_SHAPE, encode_telemetry
 from selforacle.bridge.server import Bridge
 from selforacle.control import Controller
 from selforacle.data.recordings import read_log
-from selforacle.evaluation.labelling import episodes
 from selforacle.evaluation.safety_cost import (
     RunTruth,
     beats_condition,
@@ -25,6 +24,7 @@ from selforacle.evaluation.safety_cost import (
     run_handover,
 )
 from selforacle.healing import TAKEOVER_S, Takeover, takeover_frames
+from selforacle.labels import episodes
 from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.runner import run_simulation
 from selforacle.sim.tracks import get_track

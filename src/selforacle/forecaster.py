@@ -13,7 +13,7 @@ telemetry, optionally the road's curvature ahead on its route map (source `route
   state (telemetry, route and input monitors), their probabilities averaged.
 
 Both are stored as plain tree arrays (`gbtrees.TreeArrays`), so the file loads without code. Positive frames are
-those of anomalous windows, negatives those of normal windows (`evaluation.labelling.label_run`); the other
+those of anomalous windows, negatives those of normal windows (`selforacle.labels.label_run`); the other
 frames (misbehaviour, healing, the reaction period) are not trained on. The nominal runs are not trained on: the
 threshold is fitted on the forecaster's values on them, as every kind's is on nominal driving.
 """
@@ -32,7 +32,7 @@ import pandas as pd
 
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
-from selforacle.evaluation.labelling import label_run
+from selforacle.labels import label_run
 from selforacle.monitors.base import Monitor
 from selforacle.monitors.forecaster_features import (
     SOURCES,

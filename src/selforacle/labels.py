@@ -1,8 +1,12 @@
 """Split one recorded run into labelled anomalous and normal windows (paper section 5.5.1; docs/evaluation.md, rules 1-6).
 
+Pure: it imports numpy and pandas only, so that the monitors (the forecaster learns from these labels) and the
+evaluation read it without importing each other. Scoring a run's windows with a monitor's filtered errors and
+labelling a scores table (`label_windows`, `label_scores`) are in `selforacle.evaluation.labelling`.
+
 Positions t = 0 .. n-1 are the frames of one run in order of frame number; m[t] = 1 marks a misbehaviour frame.
 The labels depend on m only (`label_run`), so they are computed once per run and reaction period and then scored
-with any monitor's errors (`score_windows`); `label_windows` does both for one run and returns a table.
+with any monitor's errors (`score_windows`).
 
 Rules, with window a, reaction r, healing h:
 
@@ -22,8 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-
-from selforacle.filters import causal_mean
 
 #: Window kinds as they appear in window tables.
 ANOMALOUS = "anomalous"
@@ -160,47 +162,6 @@ def windows_frame(
         },
         columns=list(WINDOW_COLUMNS),
     )
-
-
-def label_windows(
-    misbehaviour: np.ndarray,
-    errors: np.ndarray,
-    *,
-    frames: np.ndarray | None = None,
-    run: str = "0",
-    window: int = 30,
-    reaction: int = 50,
-    healing: int = 60,
-    filter_k: int = 1,
-) -> pd.DataFrame:
-    """Label and score one run: the window table with score = max of s = causal_mean(errors, k) per window.
-
-    `errors` holds NaN for unscored frames; `frames` (default 0..n-1) are the frame numbers in the table.
-    """
-    check_params(window, reaction, healing, filter_k)
-    m = np.asarray(misbehaviour)
-    e = np.asarray(errors, dtype=np.float64)
-    if len(m) != len(e):
-        raise ValueError(f"{len(m)} misbehaviour flags but {len(e)} errors")
-    labels = label_run(m, window=window, reaction=reaction, healing=healing)
-    return windows_frame(run, labels, score_windows(causal_mean(e, filter_k), labels), frames)
-
-
-def label_scores(
-    df: pd.DataFrame, *, window: int = 30, reaction: int = 50, healing: int = 60, filter_k: int = 1
-) -> pd.DataFrame:
-    """Window table of every run of a checked scores table (see `selforacle.evaluation.scores_io.check_scores`)."""
-    from selforacle.evaluation.scores_io import split_runs
-
-    check_params(window, reaction, healing, filter_k)
-    parts = [
-        label_windows(
-            rows["misbehaviour"].to_numpy(), rows["loss"].to_numpy(), frames=rows["frame"].to_numpy(), run=run,
-            window=window, reaction=reaction, healing=healing, filter_k=filter_k,
-        )
-        for run, rows in split_runs(df)
-    ]
-    return pd.concat(parts, ignore_index=True) if parts else empty_windows()
 
 
 def empty_windows() -> pd.DataFrame:

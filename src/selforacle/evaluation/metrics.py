@@ -5,7 +5,7 @@ order within a run, are TN (no alarm) or FP (alarm), except that an alarming nor
 normal window ending on the frame just before it that also alarmed is not counted ("suppressed": the
 self-healing is already running). AUC-ROC and AUC-PRC use all windows (no suppression), anomalous = 1.
 
-Everything here works on window tables (see `selforacle.evaluation.labelling.WINDOW_COLUMNS`). Sweeps over many
+Everything here works on window tables (see `selforacle.labels.WINDOW_COLUMNS`). Sweeps over many
 thresholds are vectorised with sorted scores (`counts_at`, `metrics_sweep`); `evaluate_grid` also sweeps the
 reaction period and the filter k, labelling each run once per reaction and filtering once per k.
 """
@@ -18,18 +18,18 @@ import numpy as np
 import pandas as pd
 
 from selforacle.alarms import alarms, count_alarms
-from selforacle.evaluation.labelling import (
+from selforacle.evaluation.labelling import label_scores
+from selforacle.evaluation.scores_io import check_scores, split_runs
+from selforacle.filters import causal_mean
+from selforacle.labels import (
     ANOMALOUS,
     NORMAL,
     check_params,
     empty_windows,
     label_run,
-    label_scores,
     score_windows,
     windows_frame,
 )
-from selforacle.evaluation.scores_io import check_scores, split_runs
-from selforacle.filters import causal_mean
 
 #: The keys of a metrics dict / the JSON of `selforacle evaluate`, in order.
 METRIC_KEYS: tuple[str, ...] = (

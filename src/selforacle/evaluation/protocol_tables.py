@@ -13,7 +13,6 @@ import pandas as pd
 
 from selforacle.alarms import alarms
 from selforacle.evaluation.bootstrap import Statistic, bootstrap_ci, cluster_bootstrap_ci
-from selforacle.evaluation.labelling import ANOMALOUS, NORMAL
 from selforacle.evaluation.protocols import (
     NOMINAL_PREFIX,
     PROTOCOLS,
@@ -23,6 +22,7 @@ from selforacle.evaluation.protocols import (
     protocol_previous,
     protocol_table,
 )
+from selforacle.labels import ANOMALOUS, NORMAL
 
 #: Counts and rates of each protocol's Table 1, per epsilon.
 PROTOCOL_COUNTS = ("tp", "fp", "tn", "fn", "tpr", "fpr", "precision", "f1", "f3")

@@ -9,7 +9,7 @@
 * `nominal`: positives are the anomalous windows of the unexpected-condition runs, negatives the normal windows
   of the nominal runs (no suppression); scikit-learn AUCs, and per theta TPR, FPR, precision, F1 and F3.
 
-All of them work on window tables (`selforacle.evaluation.labelling.WINDOW_COLUMNS`) and on plain arrays (for the
+All of them work on window tables (`selforacle.labels.WINDOW_COLUMNS`) and on plain arrays (for the
 bootstrap, which resamples runs many times).
 """
 
@@ -18,7 +18,6 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from selforacle.evaluation.labelling import ANOMALOUS, NORMAL
 from selforacle.evaluation.metrics import (
     assemble,
     auc_arrays,
@@ -29,6 +28,7 @@ from selforacle.evaluation.metrics import (
     metrics_at,
     predecessor_scores,
 )
+from selforacle.labels import ANOMALOUS, NORMAL
 
 #: Protocol names, strict (the default) first.
 PROTOCOLS: tuple[str, ...] = ("strict", "paper", "nominal")

@@ -33,8 +33,8 @@ import pandas as pd
 
 from selforacle.alarms import alarms, episode_spans
 from selforacle.errors import DataError
-from selforacle.evaluation.labelling import episodes
 from selforacle.filters import causal_mean
+from selforacle.labels import episodes
 
 #: Epsilons of the curve.
 CURVE_EPSILONS = (0.2, 0.1, 0.05, 0.01, 0.001)

@@ -21,7 +21,7 @@ import pandas as pd
 
 from selforacle.evaluation.closed_loop_results import closed_loop_tables
 from selforacle.evaluation.closed_loop_results import results as closed_loop_rows
-from selforacle.evaluation.labelling import ANOMALOUS, episodes, label_scores
+from selforacle.evaluation.labelling import label_scores
 from selforacle.evaluation.metrics import (
     annotate,
     curves,
@@ -36,6 +36,7 @@ from selforacle.evaluation.scores_io import check_scores
 from selforacle.evaluation.store import ResultsStore
 from selforacle.fileio import atomic_write_csv
 from selforacle.healing import TAKEOVER_S
+from selforacle.labels import ANOMALOUS, episodes
 from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP, STRESSORS
 
 EPSILONS = (0.05, 0.01)

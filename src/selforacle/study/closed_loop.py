@@ -231,7 +231,7 @@ def reference_name(kind: str) -> str:
 def lead_times(log: pd.DataFrame, open_log: pd.DataFrame, fps: float) -> list[float]:
     """For each open-loop misbehaviour whose frame the fallback drove in the closed-loop run: seconds from the start
     of the handover episode to that frame (frame numbers; exact up to the run's first handover)."""
-    from selforacle.evaluation.labelling import episodes
+    from selforacle.labels import episodes
 
     if "fallback" not in log or "healing" not in log:
         return []

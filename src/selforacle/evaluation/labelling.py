@@ -1,0 +1,56 @@
+"""Label and score recorded runs: each run's anomalous and normal windows (`selforacle.labels`) scored with a
+monitor's errors filtered by the causal mean of k frames, as a window table (docs/evaluation.md, rules 1-6).
+
+The labels themselves (`label_run`, `score_windows`, ...) live in `selforacle.labels`, which imports numpy and
+pandas only; `label_run` and `score_windows` are importable from here too.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from selforacle.evaluation.scores_io import split_runs
+from selforacle.filters import causal_mean
+from selforacle.labels import check_params, empty_windows, label_run, score_windows, windows_frame
+
+__all__ = ["label_run", "label_scores", "label_windows", "score_windows"]
+
+
+def label_windows(
+    misbehaviour: np.ndarray,
+    errors: np.ndarray,
+    *,
+    frames: np.ndarray | None = None,
+    run: str = "0",
+    window: int = 30,
+    reaction: int = 50,
+    healing: int = 60,
+    filter_k: int = 1,
+) -> pd.DataFrame:
+    """Label and score one run: the window table with score = max of s = causal_mean(errors, k) per window.
+
+    `errors` holds NaN for unscored frames; `frames` (default 0..n-1) are the frame numbers in the table.
+    """
+    check_params(window, reaction, healing, filter_k)
+    m = np.asarray(misbehaviour)
+    e = np.asarray(errors, dtype=np.float64)
+    if len(m) != len(e):
+        raise ValueError(f"{len(m)} misbehaviour flags but {len(e)} errors")
+    labels = label_run(m, window=window, reaction=reaction, healing=healing)
+    return windows_frame(run, labels, score_windows(causal_mean(e, filter_k), labels), frames)
+
+
+def label_scores(
+    df: pd.DataFrame, *, window: int = 30, reaction: int = 50, healing: int = 60, filter_k: int = 1
+) -> pd.DataFrame:
+    """Window table of every run of a checked scores table (see `selforacle.evaluation.scores_io.check_scores`)."""
+    check_params(window, reaction, healing, filter_k)
+    parts = [
+        label_windows(
+            rows["misbehaviour"].to_numpy(), rows["loss"].to_numpy(), frames=rows["frame"].to_numpy(), run=run,
+            window=window, reaction=reaction, healing=healing, filter_k=filter_k,
+        )
+        for run, rows in split_runs(df)
+    ]
+    return pd.concat(parts, ignore_index=True) if parts else empty_windows()
