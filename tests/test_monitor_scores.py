@@ -224,7 +224,7 @@ def test_cli_score_options(nominal_recording, tmp_path):
                              "--score", "psnr"])
     assert r.exit_code == 2 and "unknown score 'psnr'" in r.output and len(r.output.strip().splitlines()) == 1
     r = runner.invoke(main, ["monitor", "train", "--kind", "deeproad", "--data", str(nominal_recording),
-                             "--out", str(bad), "--score", "ssim", "--deeproad-standin", "x"])
+                             "--out", str(bad), "--score", "ssim", "--deeproad-standin", "random-vgg19"])
     assert r.exit_code == 2 and "reconstructor kinds only" in r.output
     assert not bad.exists()
 

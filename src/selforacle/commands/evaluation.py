@@ -20,7 +20,7 @@ from selforacle.commands import (
     json_or_file_option,
     runtime_option,
 )
-from selforacle.monitors.registry import study_kinds
+from selforacle.monitors.registry import kinds, study_kinds
 from selforacle.outputs import check_outputs
 
 log = logging.getLogger(__name__)
@@ -137,7 +137,8 @@ def _fmt(value: float | None) -> str:
 @click.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
 @click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
-              help="Driving models: names, plugin agents, module:factory or model/TorchScript files (comma-separated).")
+              help="Driving models, comma-separated: dave2, epoch, chauffeur, model/TorchScript files, plugin "
+                   "agents or module:factory.")
 @click.option("--tracks", default=None,
               help="Training tracks: lake, jungle, mountain, road:SEED or road:FIRST-LAST, comma-separated "
                    "(default lake,jungle,mountain; --quick: lake).")
@@ -145,16 +146,22 @@ def _fmt(value: float | None) -> str:
               help="Fresh roads (same forms as --tracks), driven and scored like the training tracks but never "
                    "fitted on; reported apart. A folder keeps the set it was started with.")
 @click.option("--conditions", default=None,
-              help="Conditions (default: the paper's eight); the stressors speed and delay are taken too.")
+              help="Conditions, comma-separated: nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, "
+                   "daynight+fog (the paper's eight, the default) and the stressors speed, delay.")
 @click.option("--stressors", default=None,
-              help="Stressors whose runs are added to the grid (speed,delay: the image stays nominal).")
+              help="Stressors whose runs are added to the grid, comma-separated: speed, delay (the image stays "
+                   "nominal).")
 @click.option("--monitors", default=None,
-              help=f"Monitor kinds, comma-separated: the registry's (`selforacle monitor kinds`), <kind>-trend and "
-                   f"combo (default: {','.join(study_kinds())}, the study's default trends and their combo; --quick "
-                   f"leaves out the white-box kinds).")
+              help=f"Monitor kinds, comma-separated: the registry's {', '.join(kinds())} (plugins included: "
+                   "`selforacle monitor kinds`); the trends sae-trend, dae-trend, cae-trend, vae-trend, lstm-trend, "
+                   "mcdropout-trend, ensemble-trend, attention-trend, attention-derivative-trend; combo (default: "
+                   f"{','.join(study_kinds())}, the study's default trends and their combo; --quick leaves out the "
+                   "white-box kinds).")
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="torchvision VGG19 ImageNet state dict for DeepRoad.")
-@click.option("--deeproad-standin", default=None, help="Run DeepRoad with a documented stand-in (labelled as such).")
+@click.option("--deeproad-standin", type=click.Choice(["random-vgg19"]), default=None,
+              help="Run DeepRoad with a documented stand-in in place of --vgg-weights, labelled as such (random-vgg19: "
+                   "a seeded random VGG19).")
 @click.option("--laps", type=click.IntRange(min=1), default=None, help="Laps per simulation (default 2; --quick: 1).")
 @click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
               help="Local worker processes for the simulations.")
@@ -171,12 +178,14 @@ def _fmt(value: float | None) -> str:
 @handover_options("expert", "--healing handover: the agent that takes over (any --agent spec of sim run; "
                   "expert, the simulator's driver, stands in for a human safety driver)")
 @click.option("--healing-monitors", default=None,
-              help="Monitor kinds for the closed loop (default: the best two by AUC-PRC, plus DeepRoad if present); "
-                   "'foresight' and 'condition' drive the two reference oracles.")
+              help="Monitor kinds for the closed loop, comma-separated: any that --monitors takes, or the two "
+                   "reference oracles foresight and condition (default: the best two by AUC-PRC, plus DeepRoad if "
+                   "present).")
 @click.option("--healing-epsilons", default="0.05", show_default=True,
               help="Comma-separated epsilons of the closed-loop oracle (each one drives every run again).")
 @click.option("--healing-models", default=None,
-              help="Driving models whose runs the closed loop drives again (default: every model of the study).")
+              help="Driving models whose runs the closed loop drives again, comma-separated, among the study's "
+                   "--models (default: every model of the study).")
 @exits_cleanly
 def study(out, models, tracks, test_tracks, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers,
           executor, address, quick, seed, runtime, healing_action, fallback, takeover_s, healing_monitors,

@@ -57,7 +57,9 @@ def monitor() -> None:
 @click.option("--skip-bad", is_flag=True, help="Skip missing or corrupt images (counted and reported).")
 @click.option("--vgg-weights", type=click.Path(exists=True, dir_okay=False), default=None,
               help="DeepRoad only: torchvision VGG19 ImageNet state dict.")
-@click.option("--deeproad-standin", default=None, help="DeepRoad only: a documented stand-in feature extractor.")
+@click.option("--deeproad-standin", type=click.Choice(["random-vgg19"]), default=None,
+              help="DeepRoad only: a documented stand-in feature extractor in place of --vgg-weights, labelled as "
+                   "such (random-vgg19: a seeded random VGG19).")
 @click.option("--deeproad-input", default=None,
               help="DeepRoad only: VGG19 input, '224' (the paper's re-implementation, default) or '120x90'.")
 @click.option("--score-stride", type=click.IntRange(min=1), default=None,

@@ -65,11 +65,14 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (resumable).")
 @click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True, help="Laps per run.")
 @click.option("--models", "--agent", "models", default=",".join(MODEL_NAMES), show_default=True,
-              help="Comma-separated models, model or TorchScript files, plugin agents or module:factory specs.")
+              help="Comma-separated models: dave2, epoch, chauffeur, model or TorchScript files, plugin agents or "
+                   "module:factory specs.")
 @click.option("--tracks", default="lake,jungle,mountain", show_default=True,
-              help="Comma-separated tracks (an unknown one is refused with the valid ones).")
+              help="Comma-separated tracks: lake, jungle, mountain or road:SEED (an unknown one is refused with "
+                   "the valid ones).")
 @click.option("--conditions", default="all", show_default=True,
-              help="Comma-separated conditions (as `sim run --condition`), or 'all' for the paper's eight.")
+              help="Comma-separated conditions: nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, "
+                   "daynight+fog, speed, delay (as `sim run --condition`); or all for the paper's eight.")
 @click.option("--directions", default="normal", show_default=True, help="Comma-separated: normal, reverse.")
 @click.option("--max-seconds", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Cap on simulated seconds per run (smoke tests).")
