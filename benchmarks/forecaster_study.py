@@ -31,10 +31,19 @@ from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
 from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
-from selforacle.forecaster import NOMINAL, Forecaster  # noqa: E402
 from selforacle.labels import label_run, score_windows  # noqa: E402
-from selforacle.monitors.forecaster_features import base_names, feature_names  # noqa: E402
-from selforacle.study.forecasting import StudyData, StudyRun, cross_fit, folds, provenance, study_runs  # noqa: E402
+from selforacle.monitors.forecaster import (  # noqa: E402
+    NOMINAL,
+    Forecaster,
+    StudyData,
+    StudyRun,
+    base_names,
+    cross_fit,
+    feature_names,
+    folds,
+    provenance,
+    study_runs,
+)
 
 LABELLING = {"window": 30, "reaction": 50, "healing": 60}
 CEILING = "PRIVILEGED CEILING (given intensity and cte; upper reference, not a result)"
@@ -95,7 +104,7 @@ def with_privileged(data: StudyData) -> StudyData:
     class View(StudyData):
         def __getitem__(self, name: str):
             d = data[name]
-            from selforacle.forecaster import RunData
+            from selforacle.monitors.forecaster import RunData
 
             extra = [np.nan_to_num(d.extra.get(k, np.zeros(len(d))))[:, None] for k in ("intensity", "cte")]
             return RunData(d.name, np.column_stack([d.base, *extra]), d.misbehaviour, d.condition, d.track, d.model,
@@ -199,7 +208,7 @@ def online_timing(cf, data: StudyData, frames: int = 600) -> str:
     if forecaster.inputs:
         return "## Online\n\nThe default reads other monitors' values: timed with them in the study only."
     if forecaster.uses_route:
-        from selforacle.forecaster import run_meta
+        from selforacle.monitors.forecaster import run_meta
 
         direction = run_meta(Path(data.runs[name].recording)).get("direction") or "normal"
         forecaster.set_route(f"{data.runs[name].track}:{direction}")

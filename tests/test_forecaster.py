@@ -15,11 +15,17 @@ from selforacle.cli import main
 from selforacle.data.recordings import RecordingWriter, load_frames, read_recording
 from selforacle.errors import DataError
 from selforacle.evaluation.metrics import auc_arrays
-from selforacle.forecaster import Forecaster, frame_targets, load_run
 from selforacle.labels import label_run, score_windows
 from selforacle.monitors import load_monitor, make
-from selforacle.monitors.forecaster_features import PRIVILEGED, History, check_inputs
-from selforacle.monitors.gbtrees import TreeArrays
+from selforacle.monitors.forecaster import (
+    PRIVILEGED,
+    Forecaster,
+    History,
+    TreeArrays,
+    check_inputs,
+    frame_targets,
+    load_run,
+)
 from selforacle.sim.synthetic import noise, road_frames
 
 LABELS = {"window": 10, "reaction": 6, "healing": 10}

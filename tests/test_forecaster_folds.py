@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from selforacle.errors import DataError
-from selforacle.study.forecasting import (
+from selforacle.monitors.forecaster import (
     FRESH,
     MAX_FOLDS,
     Fold,
@@ -90,7 +90,8 @@ def test_an_overlapping_fold_is_refused():
 
 
 def test_every_study_kind_closes_the_loop_and_the_forecaster_needs_the_run_s_track():
-    from selforacle.study.forecasting import ByHeldOutTrack, fold_name
+    from selforacle.monitors.forecaster import fold_name
+    from selforacle.study.forecasting import ByHeldOutTrack
     from selforacle.study.kinds import closes_the_loop
     from selforacle.study.online import monitor_for_run
 

@@ -12,9 +12,16 @@ from hypothesis import strategies as st
 
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
-from selforacle.forecaster import Forecaster, load_run, run_route
-from selforacle.monitors.forecaster_features import ROUTE_AHEAD_M, base_names
-from selforacle.route_map import Odometer, Route, route_rows
+from selforacle.monitors.forecaster import (
+    ROUTE_AHEAD_M,
+    Forecaster,
+    Odometer,
+    Route,
+    base_names,
+    load_run,
+    route_rows,
+    run_route,
+)
 from selforacle.sim.tracks import get_track
 from selforacle.sim.vehicle import MPH
 from test_forecaster import LABELS, scripted, write_run

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from selforacle.cli import main
 from selforacle.errors import TrackNameError
-from selforacle.route_map import Route
+from selforacle.monitors.forecaster import Route
 from selforacle.sim import scenery as scenery_module
 from selforacle.sim import tracks as tracks_module
 from selforacle.sim.expert import ExpertDriver

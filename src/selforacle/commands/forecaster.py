@@ -14,9 +14,8 @@ def train_forecaster(dirs: tuple[str, ...] | list[str], out: str, *, driving_mod
                      labelling: str | None = None,
                      sources: tuple[str, ...] = ("image", "telemetry", "scores")) -> None:
     """Fit a forecaster of `driving_model` on the recordings `dirs` (the nominal ones give its threshold)."""
-    from selforacle.forecaster import NOMINAL, Forecaster, load_run, run_route
     from selforacle.monitors import load_monitor
-    from selforacle.monitors.forecaster_features import check_inputs
+    from selforacle.monitors.forecaster import NOMINAL, Forecaster, check_inputs, load_run, run_route
     from selforacle.monitors.pipeline import score_recording
 
     if driving_model is None:

@@ -109,7 +109,7 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
     if kind == "forecaster":
         from selforacle.commands.forecaster import train_forecaster
-        from selforacle.forecaster import default_learner
+        from selforacle.monitors.forecaster import default_learner
 
         sources = ("image", "telemetry", "route", "scores") if route_map else ("image", "telemetry", "scores")
         train_forecaster(dirs, out, driving_model=driving_model, seed=seed, threshold_method=threshold_method,

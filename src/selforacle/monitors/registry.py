@@ -131,6 +131,6 @@ register("attention", "selforacle.monitors.attention:Attention", in_study=True, 
 register("attention-derivative", "selforacle.monitors.attention:Attention", map_score="derivative", in_study=True,
          white_box=True,
          description="white-box: ThirdEye's attention map, scored by its change from the previous frame")
-register("forecaster", "selforacle.forecaster:Forecaster",
+register("forecaster", "selforacle.monitors.forecaster:Forecaster",
          description="supervised: probability that a misbehaviour starts within the labelling's horizon, learnt "
                      "per driving model from labelled runs (frame statistics, telemetry, optional monitor values)")

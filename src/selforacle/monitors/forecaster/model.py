@@ -1,10 +1,9 @@
-"""The `forecaster` monitor kind (outside `selforacle.monitors`, since it reads the labelling of
-`selforacle.evaluation`): a supervised monitor that predicts, per frame, the probability that a misbehaviour
-starts within the labelling's horizon (the frame lies in an anomalous window: `reaction` to `reaction + window`
-frames before a misbehaviour), learnt from recorded runs of one driving model that carry the simulator's
-misbehaviour column.
+"""The `forecaster` monitor kind: a supervised monitor that predicts, per frame, the probability that a
+misbehaviour starts within the labelling's horizon (the frame lies in an anomalous window: `reaction` to
+`reaction + window` frames before a misbehaviour), learnt from recorded runs of one driving model that carry the
+simulator's misbehaviour column.
 
-Inputs are what the car knows up to the frame (`forecaster_features`): the camera frame's statistics, the
+Inputs are what the car knows up to the frame (`features`): the camera frame's statistics, the
 telemetry, optionally the road's curvature ahead on its route map (source `route`) and other monitors' values
 (`inputs`), each with its recent history. Two learners:
 
@@ -12,7 +11,7 @@ telemetry, optionally the road's curvature ahead on its route map (source `route
 * `fusion`: late fusion (Kuhn et al., IEEE T-ITS 2022): one boosted model over the image features, one over the
   state (telemetry, route and input monitors), their probabilities averaged.
 
-Both are stored as plain tree arrays (`gbtrees.TreeArrays`), so the file loads without code. Positive frames are
+Both are stored as plain tree arrays (`trees.TreeArrays`), so the file loads without code. Positive frames are
 those of anomalous windows, negatives those of normal windows (`selforacle.labels.label_run`); the other
 frames (misbehaviour, healing, the reaction period) are not trained on. The nominal runs are not trained on: the
 threshold is fitted on the forecaster's values on them, as every kind's is on nominal driving.
@@ -34,7 +33,7 @@ from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
 from selforacle.labels import label_run
 from selforacle.monitors.base import Monitor
-from selforacle.monitors.forecaster_features import (
+from selforacle.monitors.forecaster.features import (
     SOURCES,
     History,
     TelemetryState,
@@ -45,9 +44,9 @@ from selforacle.monitors.forecaster_features import (
     source_columns,
     telemetry_rows,
 )
-from selforacle.monitors.gbtrees import TreeArrays
+from selforacle.monitors.forecaster.route import Odometer, Route, route_rows
+from selforacle.monitors.forecaster.trees import TreeArrays
 from selforacle.provenance import stamp
-from selforacle.route_map import Odometer, Route, route_rows
 
 LEARNERS: tuple[str, ...] = ("hgb", "fusion")
 #: The default learner from the camera and the telemetry: on the 2026-12-18-b study (90 runs, leave one track out,

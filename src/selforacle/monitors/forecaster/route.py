@@ -2,8 +2,8 @@
 
 `Odometer` places the car on the route by integrating its own speed from the route's start (a restart puts the car
 back at the nearest centre point, so the integral stays on the road); `Route` reads the simulator track's mean
-|curvature| at the points `forecaster_features.ROUTE_AHEAD_M` ahead. Outside `selforacle.monitors`, since it reads
-the simulator's tracks (the simulator's control loop imports the monitors).
+|curvature| at the points `features.ROUTE_AHEAD_M` ahead. It reads the simulator's tracks (`selforacle.sim.tracks`;
+importing the simulator loads nothing above it, so the monitors may).
 """
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from selforacle.errors import DataError
-from selforacle.monitors.forecaster_features import ROUTE_AHEAD_M, ROUTE_SMOOTH_M
+from selforacle.monitors.forecaster.features import ROUTE_AHEAD_M, ROUTE_SMOOTH_M
+from selforacle.sim.tracks import check_direction, check_track, get_track
 from selforacle.sim.vehicle import MPH
 
 
@@ -20,8 +21,6 @@ class Route:
     `ROUTE_SMOOTH_M` m around each point `ROUTE_AHEAD_M` ahead of an arc position."""
 
     def __init__(self, track: str, direction: str = "normal") -> None:
-        from selforacle.sim.tracks import check_direction, check_track, get_track
-
         try:
             road = get_track(check_track(track), check_direction(direction))
         except (LookupError, ValueError) as exc:

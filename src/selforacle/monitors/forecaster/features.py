@@ -10,7 +10,7 @@ run's first `BASELINE` values: what changed since this drive began, whatever the
 scores equal offline ones exactly.
 
 Optionally (source `route`) the car also knows its route: the map of the road it drives, as a navigation system
-has it (`selforacle.route_map`: `Odometer` places the car on the route by integrating its own speed from the
+has it (`route`: `Odometer` places the car on the route by integrating its own speed from the
 route's start, and `Route` reads the road's curvature at points ahead of it, `ROUTE_AHEAD_M`). The camera does
 not show the road 45-70 m ahead, where the curve lies that a misbehaviour 4-7 s later happens in; the map does.
 
