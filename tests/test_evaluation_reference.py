@@ -14,11 +14,14 @@ from selforacle.evaluation.metrics import METRIC_KEYS, evaluate_grid, evaluate_s
 
 
 def ref_run_windows(m, e, a, r, h, k):
-    """Rules 1-6 for one run, loop by loop: [(kind, first, last, score or None)] in position order."""
+    """Rules 1-6 for one run, loop by loop: [(kind, first, last, score or None)] in position order. The filter
+    begins again at each restart: the last flagged frame of an episode that more frames follow."""
     n = len(m)
+    restarts = [t for t in range(n - 1) if m[t] and not m[t + 1]]
     s = []
     for t in range(n):
-        vals = [e[j] for j in range(max(0, t - k + 1), t + 1) if not math.isnan(e[j])]
+        begin = max([0, t - k + 1, *(u for u in restarts if u <= t)])
+        vals = [e[j] for j in range(begin, t + 1) if not math.isnan(e[j])]
         s.append(sum(vals) / len(vals) if vals else None)
     eps = []
     t = 0

@@ -26,6 +26,7 @@ from selforacle.monitors.forecaster import (
     frame_targets,
     load_run,
 )
+from selforacle.restarts import restart_segments
 from selforacle.sim.synthetic import noise, road_frames
 
 LABELS = {"window": 10, "reaction": 6, "healing": 10}
@@ -152,10 +153,13 @@ def test_online_equals_offline_and_file_loads_without_code(forecaster, runs, tmp
     rec = read_recording(runs["test-a"])
     frames, _, _ = load_frames(rec)
     log = rec.log
-    stream = loaded.stream()
-    online = []
+    streams = restart_segments(log["misbehaviour"].to_numpy())
+    assert streams[-1] >= 2  # the run restarts at least twice
+    online, stream = [], None
     for t in range(len(rec)):
-        prev = log.iloc[t - 1] if t else None
+        new = t == 0 or streams[t] != streams[t - 1]  # a restart begins a new stream, the last command zeros
+        stream = loaded.stream() if new else stream
+        prev = None if new else log.iloc[t - 1]
         tel = {"speed": float(log["speed"].iloc[t]),
                **{c: float(prev[c]) if prev is not None else 0.0 for c in ("steering", "throttle", "brake")}}
         online.append(stream.push(frames[t], tel))
@@ -246,9 +250,12 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
         assert oracle.needs_telemetry
         rec = read_recording(runs["train-a"])
         frames, _, _ = load_frames(rec)
-        online = []
+        online, streams = [], restart_segments(rec.log["misbehaviour"].to_numpy())
         for t, frame in enumerate(frames):  # speed now, the command of the frame before
-            prev = rec.log.iloc[t - 1] if t else None
+            new = t > 0 and streams[t] != streams[t - 1]
+            if new:
+                oracle.reset()  # what the controller does when the car restarts
+            prev = rec.log.iloc[t - 1] if t and not new else None
             tel = {"speed": float(rec.log["speed"].iloc[t]),
                    **{c: float(prev[c]) if prev is not None else 0.0 for c in ("steering", "throttle", "brake")}}
             online.append(oracle.step(frame, tel).loss)

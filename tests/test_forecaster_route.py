@@ -22,6 +22,7 @@ from selforacle.monitors.forecaster import (
     route_rows,
     run_route,
 )
+from selforacle.restarts import restart_segments
 from selforacle.sim.tracks import get_track
 from selforacle.sim.vehicle import MPH
 from test_forecaster import LABELS, scripted, write_run
@@ -104,16 +105,19 @@ def test_online_equals_offline_with_the_route_and_a_restart_keeps_the_place(rout
     with pytest.raises(DataError, match="set its route"):
         route_forecaster.stream()
     route_forecaster.set_route("lake")
-    stream, online, odometer = route_forecaster.stream(), [], None
+    streams = restart_segments(log["misbehaviour"].to_numpy())
+    assert streams[-1] >= 1  # the run restarts
+    stream, online = route_forecaster.stream(), []
     for t in range(len(rec)):
-        if t == 120:  # a restart opens a new stream: the place on the route carries over, the history starts again
+        new = t > 0 and streams[t] != streams[t - 1]
+        if new:  # a restart opens a new stream: the place on the route carries over, the history starts again
             odometer = stream.odometer.s
             stream = route_forecaster.stream()
             assert stream.odometer.s == odometer
         tel = {"speed": float(log["speed"].iloc[t]),
-               **{c: float(log[c].iloc[t - 1]) if t else 0.0 for c in ("steering", "throttle", "brake")}}
+               **{c: float(log[c].iloc[t - 1]) if t and not new else 0.0 for c in ("steering", "throttle", "brake")}}
         online.append(stream.push(frames[t], tel))
-    np.testing.assert_allclose(np.asarray(online[:120], dtype=float), offline[:120], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(online, dtype=float), offline, rtol=0, atol=1e-12)  # every frame
     assert route_forecaster.set_route("lake").stream().odometer.s == 0.0  # a new run starts at the route's start
 
 

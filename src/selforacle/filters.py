@@ -18,15 +18,28 @@ from collections import deque
 import numpy as np
 
 
-def causal_mean(errors: np.ndarray, k: int) -> np.ndarray:
+def stream_bounds(streams: np.ndarray) -> list[tuple[int, int]]:
+    """(first, end) positions of each stream of a run, in order, from its frames' stream numbers
+    (`selforacle.restarts.restart_segments`)."""
+    streams = np.asarray(streams)
+    if not len(streams):
+        return []
+    starts = np.flatnonzero(np.r_[True, streams[1:] != streams[:-1]])
+    return list(zip(starts.tolist(), [*starts[1:].tolist(), len(streams)], strict=True))
+
+
+def causal_mean(errors: np.ndarray, k: int, segments: np.ndarray | None = None) -> np.ndarray:
     """s[t] = mean of the finite values among errors[max(0, t-k+1)] .. errors[t]; NaN where there are none.
 
     Each window is summed on its own (no running sums), so a tiny error after a large one is not lost to
-    cancellation; NaN marks a frame that was not scored.
+    cancellation; NaN marks a frame that was not scored. With `segments` (a non-decreasing stream number per
+    frame, `selforacle.restarts.restart_segments`) no window reaches back into an earlier stream.
     """
     if k < 1:
         raise ValueError(f"filter k must be >= 1, got {k}")
     e = np.asarray(errors, dtype=np.float64)
+    if segments is not None and e.size:
+        return np.concatenate([causal_mean(e[a:b], k) for a, b in stream_bounds(segments)])
     if e.size == 0:
         return e.copy()
     padded = np.concatenate([np.full(k - 1, np.nan), np.where(np.isfinite(e), e, np.nan)])

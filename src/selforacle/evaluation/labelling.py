@@ -11,8 +11,8 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.scores_io import split_runs
-from selforacle.filters import causal_mean
 from selforacle.labels import check_params, empty_windows, label_run, score_windows, windows_frame
+from selforacle.restarts import filtered
 
 __all__ = ["label_run", "label_scores", "label_windows", "score_windows"]
 
@@ -28,7 +28,7 @@ def label_windows(
     healing: int = 60,
     filter_k: int = 1,
 ) -> pd.DataFrame:
-    """Label and score one run: the window table with score = max of s = causal_mean(errors, k) per window.
+    """Label and score one run: the window table with score = max of s = causal_mean(errors, k) per window, begun again at each restart.
 
     `errors` holds NaN for unscored frames; `frames` (default 0..n-1) are the frame numbers in the table.
     """
@@ -38,7 +38,7 @@ def label_windows(
     if len(m) != len(e):
         raise ValueError(f"{len(m)} misbehaviour flags but {len(e)} errors")
     labels = label_run(m, window=window, reaction=reaction, healing=healing)
-    return windows_frame(run, labels, score_windows(causal_mean(e, filter_k), labels), frames)
+    return windows_frame(run, labels, score_windows(filtered(e, filter_k, m), labels), frames)
 
 
 def label_scores(

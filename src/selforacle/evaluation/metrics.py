@@ -20,7 +20,6 @@ import pandas as pd
 from selforacle.alarms import alarms, count_alarms
 from selforacle.evaluation.labelling import label_scores
 from selforacle.evaluation.scores_io import check_scores, split_runs
-from selforacle.filters import causal_mean
 from selforacle.labels import (
     ANOMALOUS,
     NORMAL,
@@ -30,6 +29,7 @@ from selforacle.labels import (
     score_windows,
     windows_frame,
 )
+from selforacle.restarts import filtered
 
 #: The keys of a metrics dict / the JSON of `selforacle evaluate`, in order.
 METRIC_KEYS: tuple[str, ...] = (
@@ -274,10 +274,10 @@ def grid_windows(
         for r in reactions
     }
     for k in filter_ks:
-        filtered = {run: causal_mean(rows["loss"].to_numpy(), k) for run, rows in runs}
+        scored = {run: filtered(rows["loss"].to_numpy(), k, rows["misbehaviour"].to_numpy()) for run, rows in runs}
         for r in reactions:
             parts = [
-                windows_frame(run, labels[run, r], score_windows(filtered[run], labels[run, r]),
+                windows_frame(run, labels[run, r], score_windows(scored[run], labels[run, r]),
                               rows["frame"].to_numpy())
                 for run, rows in runs
             ]
@@ -289,7 +289,7 @@ def _nominal_alarms(df: pd.DataFrame, theta: float, filter_k: int) -> Iterator[t
     theta = _check_theta(theta)
     check_params(1, 0, 0, filter_k)
     for run, rows in split_runs(check_scores(df)):
-        s = causal_mean(rows["loss"].to_numpy(), filter_k)
+        s = filtered(rows["loss"].to_numpy(), filter_k, rows["misbehaviour"].to_numpy())
         yield run, len(s), alarms(s, theta), ~np.isnan(s)
 
 

@@ -33,8 +33,8 @@ import pandas as pd
 
 from selforacle.alarms import alarms, episode_spans
 from selforacle.errors import DataError
-from selforacle.filters import causal_mean
 from selforacle.labels import episodes
+from selforacle.restarts import filtered
 
 #: Epsilons of the curve.
 CURVE_EPSILONS = (0.2, 0.1, 0.05, 0.01, 0.001)
@@ -160,7 +160,7 @@ def estimate_curve(scores: Mapping[str, pd.DataFrame], monitors: Mapping[str, tu
 
     for kind, (name, filter_k, thetas) in monitors.items():
         df = scores[kind]
-        runs = [(int(sid), causal_mean(part["loss"].to_numpy(), int(filter_k)))
+        runs = [(int(sid), filtered(part["loss"].to_numpy(), int(filter_k), part["misbehaviour"].to_numpy()))
                 for sid, part in df.sort_values(["setting_id", "frame"]).groupby("setting_id", sort=False)
                 if int(sid) in truth]
         for eps, theta in thetas.items():

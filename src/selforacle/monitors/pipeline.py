@@ -16,8 +16,8 @@ import pandas as pd
 from selforacle.alarms import alarms
 from selforacle.data.recordings import LoadReport, Recording, load_frames, read_recording
 from selforacle.errors import DataError
-from selforacle.filters import causal_mean
 from selforacle.monitors.base import Monitor
+from selforacle.restarts import filtered, restart_segments
 
 #: Columns of a SCORES.csv, in order (plus `misbehaviour` when the recording has it).
 SCORE_COLUMNS = ("run", "frame", "image", "loss", "score", "alarm")
@@ -88,14 +88,16 @@ def score_recording(
     the monitor's), `alarm` 1 where the score raises an alarm at theta(epsilon) (`selforacle.alarms`).
     """
     rec = read_recording(directory)
+    misbehaviour = rec.log.get("misbehaviour")
+    streams = restart_segments(misbehaviour, len(rec))  # each restart begins a new stream, as online
     if hasattr(monitor, "score_recording"):  # the forecaster reads the telemetry beside the frames
         loss, report = monitor.score_recording(directory), LoadReport(loaded=len(rec))
     else:
         frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)
         loss = np.full(len(rec), np.nan)
-        loss[kept] = monitor.score(frames)
+        loss[kept] = monitor.score(frames, streams[kept])
     k = int(filter_k or monitor.filter_k_)
-    score = causal_mean(loss, k)
+    score = filtered(loss, k, misbehaviour)
     theta = monitor.threshold(epsilon)
     log = rec.log
     frame_numbers = log["frame"].to_numpy() if "frame" in log else np.arange(len(rec))

@@ -100,6 +100,12 @@ def figure_lines(alt: str, name: str, caption: str) -> list[str]:
     return [f"![{alt}]({name})", f"*{caption}*"]
 
 
+#: The restart rule (`selforacle.restarts`), as the report states it.
+RESTART_RULE = ("A restart of the car begins a new stream for every monitor, online and offline alike: its history "
+                "(an LSTM's frames, a trend's baseline, the forecaster's run-start statistics), the filter and the "
+                "alarm episode start again at the restart frame; the route's odometer carries on.")
+
+
 def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
     cfg, lab = results.get("config", {}), results["labelling"]
     times = step_seconds(steps, "time/")
@@ -112,7 +118,7 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
                      + (f" Fresh roads (never fitted on): {', '.join(cfg['test_tracks'])}."
                         if cfg.get("test_tracks") else ""))
     lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
-              f"{results['fps']:.1f} fps; each monitor's own filter k.", "",
+              f"{results['fps']:.1f} fps; each monitor's own filter k. {RESTART_RULE}", "",
               "Wall time per step (summed over the study's invocations): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
               + f"; total {sum(times.values()):.0f} s.", ""]
     return lines + cost_lines(steps, sum(times.values()))

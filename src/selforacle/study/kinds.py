@@ -244,12 +244,14 @@ def trend_variant(kind: str, base: Any, horizon: int) -> Any:
     return variant
 
 
-def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray) -> np.ndarray:
-    """A trend variant's per-frame values of one run from its base kind's stored values of that run."""
+def derived_losses(variant: Any, base: Any, model: str, base_losses: np.ndarray,
+                   streams: np.ndarray | None = None) -> np.ndarray:
+    """A trend variant's per-frame values of one run from its base kind's stored values of that run, each stream
+    (`selforacle.restarts.restart_segments`) on its own."""
     if isinstance(variant, ByDrivingModel):
         raw = base.raw(model, base_losses)
-        return variant.normalise(model, variant.member(model).apply_filter(raw))
-    return variant.apply_filter(base_losses)
+        return variant.normalise(model, variant.member(model).apply_filter(raw, streams))
+    return variant.apply_filter(base_losses, streams)
 
 
 #: The combination kind: the standardised sum of these two trend kinds' values (both must be in --monitors).

@@ -23,7 +23,6 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
@@ -31,6 +30,7 @@ from selforacle.errors import DataError
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study_results import Labelling
 from selforacle.logs import show_progress
+from selforacle.restarts import restart_segments
 from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
 
@@ -187,7 +187,7 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
     if not pending:
         return
     rec = read_recording(recording)
-    groups = np.zeros(len(rec), dtype=np.int64)
+    groups = restart_segments(rec.log.get("misbehaviour"), len(rec))  # a restart begins a new stream
     masks = {name: m.score_mask(groups) for name, m in pending.items()}
     shared: dict[tuple, list[str]] = {}
     for name, m in pending.items():
@@ -478,7 +478,8 @@ class Study:
                 if kind == COMBO:
                     loss = variant.losses(*values)
                 else:
-                    loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0])
+                    streams = restart_segments(stored[0]["misbehaviour"].to_numpy())
+                    loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0], streams)
                 stored = stored[0]
                 with self.store.transaction():
                     self.store.add_seconds(f"cost/score/{name}", time.perf_counter() - started)

@@ -158,6 +158,10 @@ def check_fold(fold: Fold, runs: Sequence[StudyRun]) -> None:
         raise DataError(f"{fold.name}: a training run shares a condition with a scored run")
 
 
+#: The cached base rows' version (v2: the telemetry rows begin again at each restart); an older file is not read.
+CACHE_VERSION = "v2"
+
+
 class StudyData:
     """Each run's `RunData` (frame statistics, telemetry, with `route` the road's curvature ahead, the input
     monitors' stored values), read once; `cache` keeps the frame statistics and telemetry between invocations as
@@ -190,7 +194,7 @@ class StudyData:
         return self._data[name]
 
     def _read(self, run: StudyRun) -> RunData:
-        path = self.cache / f"{run.name}.npz" if self.cache else None
+        path = self.cache / f"{run.name}.{CACHE_VERSION}.npz" if self.cache else None
         if path is not None and path.is_file():
             z = np.load(path, allow_pickle=False)
             data = RunData(run.name, z["base"], z["misbehaviour"], run.condition, run.track, run.model,

@@ -27,6 +27,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import DataError
+from selforacle.filters import stream_bounds
 
 #: Columns of a recording that encode the injected condition or the truth: labels and references, never inputs.
 PRIVILEGED: frozenset[str] = frozenset({
@@ -91,13 +92,17 @@ def image_stats(frame: np.ndarray) -> np.ndarray:
     return np.asarray(values, dtype=np.float64)
 
 
-def telemetry_rows(log: pd.DataFrame) -> np.ndarray:
+def telemetry_rows(log: pd.DataFrame, streams: np.ndarray | None = None) -> np.ndarray:
     """(n, 7) telemetry base rows of one run's log: the commands of the frame before (0 at the first frame), the
-    speed at the frame, |steering|, the change of steering and of speed from the frame before."""
+    speed at the frame, |steering|, the change of steering and of speed from the frame before. With `streams`
+    (`selforacle.restarts.restart_segments`), each stream begins as a run does (what `TelemetryState` gives
+    online after a restart)."""
     for col in (*COMMANDS, "speed"):
         if col not in log.columns:
             raise DataError(f"the recording has no {col!r} column (the forecaster reads steering, throttle, brake, "
                             "speed)")
+    if streams is not None and len(log):
+        return np.concatenate([telemetry_rows(log.iloc[a:b]) for a, b in stream_bounds(streams)])
     n = len(log)
     cmd = np.zeros((n, len(COMMANDS)))
     if n > 1:
@@ -163,13 +168,15 @@ class History:
                                self.fast - self.base])
 
     @classmethod
-    def run(cls, base: np.ndarray) -> np.ndarray:
-        """Features of every frame of one run from its (n, d) base rows."""
+    def run(cls, base: np.ndarray, streams: np.ndarray | None = None) -> np.ndarray:
+        """Features of every frame of one run from its (n, d) base rows, the history begun again at each new
+        stream (`selforacle.restarts.restart_segments`; None: one stream)."""
         base = np.asarray(base, dtype=np.float64)
-        state = cls(base.shape[1])
         out = np.empty((len(base), base.shape[1] * len(STATS)))
-        for t in range(len(base)):
-            out[t] = state.push(base[t])
+        for a, b in stream_bounds(np.zeros(len(base)) if streams is None else streams):
+            state = cls(base.shape[1])
+            for t in range(a, b):
+                out[t] = state.push(base[t])
         return out
 
 

@@ -47,6 +47,7 @@ from selforacle.monitors.forecaster.features import (
 from selforacle.monitors.forecaster.route import Odometer, Route, route_rows
 from selforacle.monitors.forecaster.trees import TreeArrays
 from selforacle.provenance import stamp
+from selforacle.restarts import restart_segments
 
 LEARNERS: tuple[str, ...] = ("hgb", "fusion")
 #: The default learner from the camera and the telemetry: on the 2026-12-18-b study (90 runs, leave one track out,
@@ -115,7 +116,8 @@ def load_run(folder: str | os.PathLike, scores: dict[str, np.ndarray] | None = N
     if len(kept) != len(rec):
         raise DataError(f"{folder}: {len(rec) - len(kept)} centre frames could not be read")
     log = rec.log
-    cols = [stats, telemetry_rows(log)]
+    streams = restart_segments(log.get("misbehaviour"), len(log))  # each restart begins a new stream, as online
+    cols = [stats, telemetry_rows(log, streams)]
     if route is not None:
         cols.append(route_rows(route, log["speed"].to_numpy(dtype=np.float64), fps))
     scores = scores or {}
@@ -255,7 +257,7 @@ class Forecaster(Monitor):
                             f" (inputs {', '.join(self.inputs) or 'none'}, route "
                             f"{'yes' if self.uses_route else 'no'})")
         if run.history_ is None:
-            run.history_ = History.run(run.base)
+            run.history_ = History.run(run.base, restart_segments(run.misbehaviour, len(run.base)))
         return run.history_
 
     def preprocess(self, frame: np.ndarray) -> np.ndarray:
