@@ -14,6 +14,7 @@ benchmarks/results-fresh-roads.md, one section per `--section` (e.g. the shipped
 from __future__ import annotations
 
 import argparse
+import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -104,6 +105,8 @@ def main() -> None:
             meta.append((model, "named"))
     with ProcessPoolExecutor(args.workers) as pool:
         results = list(pool.map(drive_laps, *zip(*jobs, strict=True)))
+    for r, (model, group) in zip(results, meta, strict=True):  # every run, before anything can fail
+        print(json.dumps({"model": model, "group": group, **r}), flush=True)
     for model in args.models.split(","):
         for group in ("fresh", "named"):
             mine = [r for r, (m, g) in zip(results, meta, strict=True) if m == model and g == group]
@@ -112,8 +115,8 @@ def main() -> None:
             clean = sum(1 for r in mine if not (r["obes"] or r["crashes"]))
             worst = ", ".join(f"{r['track']}{'' if r['direction'] == 'normal' else ' reverse'} "
                               f"({r['obes']} OBE, {r['crashes']} crash)" for r in mine if r["obes"] or r["crashes"])
-            body_rows.append([model, "fresh roads" if group == "fresh" else "named tracks, both ways", len(mine),
-                              clean, f"{clean / len(mine):.0%}", worst or "none"])
+            body_rows.append([model, "fresh roads" if group == "fresh" else "named tracks, both ways",
+                              str(len(mine)), str(clean), f"{clean / len(mine):.0%}", worst or "none"])
     from selforacle.report.tables import markdown_rows
 
     intro = (f"Nominal runs of {args.laps} lap(s) each, rendered; the driving models "
