@@ -262,7 +262,7 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
         np.testing.assert_allclose(np.asarray(online, dtype=float), lake, rtol=0, atol=1e-9)
 
 
-def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, tmp_path):
+def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, tmp_path, monkeypatch):
     import shutil
     from types import SimpleNamespace
 
@@ -270,6 +270,7 @@ def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, 
     from selforacle.study.forecasting import load_study_forecaster, study_forecaster
     from selforacle.study.orchestrator import is_trained, monitor_file
 
+    monkeypatch.setattr("selforacle.study.learning_curve.SIZES", (1,))
     out = tmp_path / "runs"
     for name, path in runs.items():
         shutil.copytree(path, out / name)
@@ -305,6 +306,22 @@ def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, 
         assert set(loaded.members) == set(kind.members)
         assert loaded.for_run("dave2", "road:9").model == "forecaster-dave2-all-tracks"
         assert loaded.for_run("dave2", "lake").model == "forecaster-dave2-without-lake"
+        # the learning curve (sizes 1 and all here): a forecaster of the first track only scores the fresh road
+        assert store.step_info("report/learning-curve") == {"sizes": [1, 2], "tracks": ["lake", "jungle"]}
+        first = store.scores("FORECASTER@1")
+        assert set(first["setting_id"]) == {ids["fresh-a"]} and first["loss"].notna().all()
+        from selforacle.evaluation.study_results import (
+            Evaluation,
+            Labelling,
+            MonitorInfo,
+            learning_curve_rows,
+        )
+
+        info = MonitorInfo("forecaster", "FORECASTER", filter_k=1, thetas={0.05: 1.0, 0.01: 2.0})
+        ev = Evaluation(store, {"forecaster": info}, Labelling(**LABELS), models=("dave2",), tracks=["road:9"])
+        curve = learning_curve_rows(ev)
+        assert list(curve["training_tracks"]) == [1, 2] and curve["auc_prc"].between(0, 1).all()
+        assert curve["roads"].tolist() == [1, 1] and curve["auc_prc_road_lo"].isna().all()  # one fresh road
 
 
 def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):

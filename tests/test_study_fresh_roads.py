@@ -83,3 +83,20 @@ def test_a_fresh_road_is_never_a_training_track(tmp_path):
     result = CliRunner().invoke(main, ["study", "--out", str(tmp_path / "s"), "--tracks", "lake,road:3",
                                        "--test-tracks", "road:2-3"])
     assert result.exit_code == 2 and "never trained on" in result.output
+
+
+def test_the_learning_curve_is_a_table_and_a_plot(tmp_path):
+    from selforacle.report.fresh import fresh_lines, nominal_budget_table
+
+    curve = [{"training_tracks": n, "monitor": m, "auc_prc": p, "auc_prc_lo": p - 0.1, "auc_prc_hi": p + 0.1,
+              "auc_prc_road_lo": p - 0.2, "auc_prc_road_hi": p + 0.2, "auc_roc": 0.8, "anomalous_windows": 9,
+              "windows": 90, "roads": 6} for n, m, p in ((3, "FORECASTER@3", 0.3), (12, "FORECASTER", 0.4))]
+    runs = [{"monitor": "SAE", "run": f"r{i}", "track": "road:1", "frame_alarm_rate@0.05": rate}
+            for i, rate in enumerate((0.01, 0.04, 0.2))]
+    text = "\n".join(fresh_lines({"tracks": ["road:1"], "rows": [{"scope": "total", "monitor": "SAE"}],
+                                  "nominal_runs": runs, "learning_curve": curve}, tmp_path))
+    assert "### Learning curve of the forecaster on the fresh roads" in text
+    assert "| 12 | 0.400 | [0.30, 0.50] | [0.20, 0.60] |" in text
+    assert (tmp_path / "learning_curve.png").is_file() and "![learning curve](learning_curve.png)" in text
+    budget = nominal_budget_table(runs)
+    assert budget.iloc[0][["runs", "within"]].tolist() == [3, 2] and budget.iloc[0]["highest"] == 0.2

@@ -406,11 +406,46 @@ def fresh_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monitor
         atomic_write_csv(Path(out) / "scores" / "fresh" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
     rows = ev.table_rows()
     per_condition, nominal_runs = ev.per_condition(), nominal_run_alarm_rates(ev)
+    curve = learning_curve_rows(ev)
+    if len(curve):
+        atomic_write_csv(report_dir / "fresh_learning_curve.csv", curve)
     for name, table in (("table1", pd.DataFrame(rows)), ("per_condition", per_condition),
                         ("nominal_runs", nominal_runs)):
         atomic_write_csv(report_dir / f"fresh_{name}.csv", table)
     return {"tracks": list(tracks), "rows": rows, "per_condition": _records(per_condition),
-            "nominal_runs": _records(nominal_runs)}
+            "nominal_runs": _records(nominal_runs), "learning_curve": _records(curve)}
+
+
+#: The store's step naming the learning curve's sizes (`selforacle.study.learning_curve`).
+LEARNING_CURVE_KEY = "report/learning-curve"
+
+
+def learning_curve_rows(ev: Evaluation) -> pd.DataFrame:
+    """The forecaster's strict AUC-PRC and AUC-ROC on the fresh roads' weather and light runs against the number of
+    training tracks it learnt from, with run- and road-level 95% intervals; every point with the filter k of the
+    study's forecaster. Empty without a learning curve in the store."""
+    info, forecaster = ev.store.step_info(LEARNING_CURVE_KEY), ev.monitors.get("forecaster")
+    columns = ["training_tracks", "monitor", "auc_prc", "auc_prc_lo", "auc_prc_hi", "auc_prc_road_lo",
+               "auc_prc_road_hi", "auc_roc", "anomalous_windows", "windows", "roads"]
+    if not info or forecaster is None:
+        return pd.DataFrame(columns=columns)
+    sizes, total, rows = [int(n) for n in info["sizes"]], len(info["tracks"]), []
+    meta = ev.store.settings().rename(columns={"id": "setting_id"})[["setting_id", "model", "track", "condition"]]
+    fresh = set(ev.scores["forecaster"]["setting_id"]) if "forecaster" in ev.scores else set()
+    for n in sizes:
+        name = "FORECASTER" if n >= total else f"FORECASTER@{n}"
+        scores = ev.store.scores(name).merge(meta, on="setting_id", how="inner")
+        scores = scores[scores["setting_id"].isin(fresh)]
+        unexpected = scores[(scores["condition"] != "nominal") & ~scores["condition"].isin(STRESSORS)]
+        windows = ev.labelled(unexpected, ev.params("forecaster"))
+        if windows is None or not len(windows):
+            continue
+        cells = protocol_cells(windows, None, {EPSILONS[0]: forecaster.threshold(EPSILONS[0])}, seed=ev.seed,
+                               tracks=run_tracks(unexpected))
+        rows.append({"training_tracks": n, "monitor": name, **{k: cells.get(f"strict/{k}") for k in columns[2:8]},
+                     "anomalous_windows": int((windows["kind"] == ANOMALOUS).sum()), "windows": len(windows),
+                     "roads": cells.get("strict/roads")})
+    return pd.DataFrame(rows, columns=columns)
 
 
 def nominal_run_alarm_rates(ev: Evaluation) -> pd.DataFrame:

@@ -153,7 +153,7 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     lines += monitors_lines(results["monitors"])
     lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), ""]
     lines += table1_lines(rows)
-    lines += fresh_lines(results.get("fresh"))
+    lines += fresh_lines(results.get("fresh"), report_dir)
     lines += per_condition_lines(results["per_condition"], None)
     if "per_condition" in fig:
         lines += [""] + figure_lines("per-condition AUC-PRC", fig["per_condition"], CAPTIONS["per_condition"])

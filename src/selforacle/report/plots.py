@@ -222,3 +222,25 @@ def safety_cost_plot(estimated: pd.DataFrame, driven: pd.DataFrame, path: Path) 
     ax.grid(alpha=0.3)
     legend_right(ax)
     return save(fig, path)
+
+
+def learning_curve_plot(curve: pd.DataFrame, path: Path) -> str:
+    """The forecaster's fresh-road AUC-PRC against the number of training tracks: the point, its run-level
+    interval (bars) and its road-level interval (the shaded band)."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    x = curve["training_tracks"].astype(float).to_numpy()
+    y = curve["auc_prc"].astype(float).to_numpy()
+    lo, hi = (curve[c].astype(float).to_numpy() for c in ("auc_prc_lo", "auc_prc_hi"))
+    ax.errorbar(x, y, yerr=[np.nan_to_num(y - lo), np.nan_to_num(hi - y)], marker="o", capsize=4,
+                label="AUC-PRC, run-level 95% CI")
+    road_lo, road_hi = (curve[c].astype(float).to_numpy() for c in ("auc_prc_road_lo", "auc_prc_road_hi"))
+    if np.isfinite(road_lo).any():
+        ax.fill_between(x, road_lo, road_hi, alpha=0.2, label="road-level 95% CI")
+    ax.set_xticks(x)
+    ax.set_xlabel("training tracks")
+    ax.set_ylabel("AUC-PRC on the fresh roads")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.set_title("Forecaster: fresh-road AUC-PRC by training tracks")
+    legend_right(ax)
+    return save(fig, path)

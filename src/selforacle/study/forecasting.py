@@ -113,6 +113,10 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
                 study.store.add_seconds("cost/score/FORECASTER", time.perf_counter() - started)
                 study.store.put_distances(ids[name], "FORECASTER", frames, loss)
                 study.store.mark_done(f"score/FORECASTER/{name}")
+    if cfg.test_tracks:
+        from selforacle.study.learning_curve import learning_curve
+
+        learning_curve(study, runs, data, ids, lambda model: study_params(cfg, model))
     return kind
 
 
