@@ -65,6 +65,8 @@ ANALYSES: dict[str, str] = {
                              "(results-corruptions.md; the [bench] extra)",
     "train_default_models": "the one command that makes the shipped driving-model weights "
                             "(src/selforacle/weights)",
+    "profile_study_run": "where a grid run's and a closed-loop run's time goes per frame, by stage "
+                         "(results-profile.md)",
     "bench_fresh_roads": "the driving models' nominal laps on fresh roads and the named tracks, and the "
                          "expert's laps on the road family (results-fresh-roads.md; tens of minutes)",
 }
