@@ -35,7 +35,7 @@ def _stop_on_sigterm() -> None:
 
 
 @click.command()
-@click.option("--agent", required=True, help="dave2, epoch, chauffeur (default weights), a model file from sdc train, a TorchScript file, a plugin agent or module:factory")
+@click.option("--agent", required=True, help="dave2, epoch, chauffeur (default weights), a model file from sdc train, a TorchScript or ONNX file, a plugin agent or module:factory")
 @click.option("--monitor", "monitor_file", type=click.Path(dir_okay=False), default=None,
               help="fitted monitor file: the online oracle whose confidence and loss are sent back")
 @click.option("--epsilon", type=click.FloatRange(0.0, 1.0, min_open=True, max_open=True), default=0.05,

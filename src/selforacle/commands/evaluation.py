@@ -137,8 +137,8 @@ def _fmt(value: float | None) -> str:
 @click.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Study folder (created; reused to resume).")
 @click.option("--models", "--agent", "models", default="dave2,epoch,chauffeur", show_default=True,
-              help="Driving models, comma-separated: dave2, epoch, chauffeur, model/TorchScript files, plugin "
-                   "agents or module:factory.")
+              help="Driving models, comma-separated: dave2, epoch, chauffeur, model/TorchScript/ONNX files, "
+                   "plugin agents or module:factory.")
 @click.option("--tracks", default=None,
               help="Training tracks: lake, jungle, mountain, road:SEED or road:FIRST-LAST, comma-separated "
                    "(default lake,jungle,mountain; --quick: lake).")

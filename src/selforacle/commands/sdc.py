@@ -65,8 +65,8 @@ def train(name, data, more_data, out, epochs, seed, batch_size, samples_per_epoc
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder (resumable).")
 @click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True, help="Laps per run.")
 @click.option("--models", "--agent", "models", default=",".join(MODEL_NAMES), show_default=True,
-              help="Comma-separated models: dave2, epoch, chauffeur, model or TorchScript files, plugin agents or "
-                   "module:factory specs.")
+              help="Comma-separated models: dave2, epoch, chauffeur, model, TorchScript or ONNX files, plugin "
+                   "agents or module:factory specs.")
 @click.option("--tracks", default="lake,jungle,mountain", show_default=True,
               help="Comma-separated tracks: lake, jungle, mountain or road:SEED (an unknown one is refused with "
                    "the valid ones).")

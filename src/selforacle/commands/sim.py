@@ -54,7 +54,7 @@ def collect(track: str, laps: int, direction: str, out: str, seed: int, quiet: b
 @click.option("--laps", type=click.IntRange(min=1), default=2, show_default=True, help="Laps to drive.")
 @click.option("--agent", required=True,
               help="expert, constant:STEERING, a driving model (dave2, epoch, chauffeur or a file from sdc train), a "
-                   "TorchScript file, a plugin agent or module:factory")
+                   "TorchScript or ONNX file, a plugin agent or module:factory")
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="recording folder to write")
 @click.option("--direction", type=click.Choice(["normal", "reverse"]), default="normal", show_default=True,
               help="Driving direction.")

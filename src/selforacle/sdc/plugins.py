@@ -1,4 +1,4 @@
-"""Agents from outside SelfOracle: entry points, `module:factory` specs and TorchScript files.
+"""Agents from outside SelfOracle: entry points, `module:factory` specs, TorchScript and ONNX files.
 
 An agent spec (for `sim run --agent`, `drive --agent`, `sdc grid --models`, `study --models`) is, besides the
 built-in model names and `sdc train` files that `selforacle.sdc.agent.load_agent` reads:
@@ -6,7 +6,9 @@ built-in model names and `sdc train` files that `selforacle.sdc.agent.load_agent
 - a name in the `selforacle.agents` entry-point group (``mycar = "mypkg.agents:make_car"``);
 - ``module:factory``, an importable callable;
 - a TorchScript file (`torch.jit.save`) of a driving network with the built-in models' contract: input
-  (N, 3, 66, 200) float32 YUV in [0, 255] (DAVE-2's preprocessing), output the steering, shape (N,) or (N, 1).
+  (N, 3, 66, 200) float32 YUV in [0, 255] (DAVE-2's preprocessing), output the steering, shape (N,) or (N, 1);
+- an ONNX file (`*.onnx`) of such a network, channels first or last, run on onnxruntime
+  (`selforacle.sdc.agent.OnnxAgent`).
 
 A factory is called as ``factory(speed_limit=...)`` (or with no arguments when it takes none) and returns an agent:
 a callable ``agent(frame, telemetry) -> (steering, throttle)``, optionally with ``reset()``.
@@ -107,7 +109,7 @@ def check_agent_spec(spec: str) -> str:
     if is_factory_spec(spec):
         load_factory(spec)
         return spec
-    raise UnknownIdError("driving model", spec, (*agent_names(), "module:factory", "PATH.pt"))
+    raise UnknownIdError("driving model", spec, (*agent_names(), "module:factory", "PATH.pt", "PATH.onnx"))
 
 
 def parse_agent_list(value: str) -> tuple[str, ...]:
