@@ -47,6 +47,28 @@ class Preprocessing:
         return cls(**{k: int(v) for k, v in data.items()})
 
 
+def check_camera_frame(frame: np.ndarray) -> np.ndarray:
+    """A raw camera frame as the monitors take it, an RGB uint8 array (H, W, 3) with pixels; DataError for
+    anything else (a float frame, a grey 2-D array, an empty one), which would otherwise be scored as if valid."""
+    f = np.asarray(frame)
+    if f.dtype != np.uint8 or f.ndim != 3 or f.shape[2] != 3 or f.shape[0] == 0 or f.shape[1] == 0:
+        raise DataError(f"expected an RGB uint8 camera frame of shape (H, W, 3), got {f.dtype} {f.shape}")
+    return f
+
+
+def check_prepared_frames(frames: np.ndarray, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """A non-empty batch of prepared frames, (N, H, W, C) uint8 of the per-frame `shape` when given (the
+    output of a monitor's `preprocess` stacked); DataError for anything else. Without `shape` (a monitor with
+    its own `preprocess`) only a non-empty batch of arrays is required."""
+    f = np.asarray(frames)
+    if f.ndim < 2 or len(f) == 0:
+        raise DataError(f"expected a non-empty batch of prepared frames (N, H, W, C), got {f.dtype} {f.shape}")
+    if shape is not None and (f.dtype != np.uint8 or f.shape[1:] != tuple(shape)):
+        raise DataError(f"expected prepared frames (N, {', '.join(map(str, shape))}) uint8 (the monitor's "
+                        f"preprocess output), got {f.dtype} {f.shape}")
+    return f
+
+
 def to_unit_float(frames: np.ndarray) -> np.ndarray:
     """uint8 frames -> float32 in [0, 1]."""
     return frames.astype(np.float32) / 255.0

@@ -1,8 +1,9 @@
 """ThirdEye's attention monitor: SmoothGrad attention maps of the driving model's steering, turned into scores.
 
-Stocco et al. (ASE 2022). The map of a frame is Captum's `Saliency` (|d steering / d pixel|) under
-`NoiseTunnel` "smoothgrad": the mean over `smoothgrad_samples` copies of the input with Gaussian noise of
-standard deviation `noise` x the pixel range (255), averaged over the 3 channels (66x200 values). Two scores:
+Stocco et al. (ASE 2022). The map of a frame is SmoothGrad of Captum's `Saliency` (|d steering / d pixel|),
+as Captum's `NoiseTunnel` "smoothgrad" computes it: the mean over `smoothgrad_samples` copies of the input with
+Gaussian noise of standard deviation `noise` x the pixel range (255), averaged over the 3 channels (66x200
+values). Two scores:
 
 - `map_score="mean"` (`--score mean`): the mean of the map;
 - `map_score="derivative"` (`--score derivative`): the mean absolute difference between the maps of the frame and of the frame before it
@@ -10,7 +11,8 @@ standard deviation `noise` x the pixel range (255), averaged over the 3 channels
   is mapped too).
 
 For Chauffeur the map is taken for the newest frame of its window; the features of the frames before it are
-held fixed. The noise is seeded per batch, so a frame's score is reproducible.
+held fixed. Each frame's noise is drawn from its own generator, seeded by the monitor's seed and the frame's
+pixels (`whitebox.frame_seed`), so a frame's map is the same in any batch and online, where it is mapped alone.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError
-from selforacle.monitors.whitebox import WhiteBoxMonitor, to_tensor
+from selforacle.monitors.whitebox import WhiteBoxMonitor, frame_seed, to_tensor
 from selforacle.sdc.models import Chauffeur
 
 SCORES = ("mean", "derivative")
@@ -76,10 +78,15 @@ class Attention(WhiteBoxMonitor):
 
     def maps(self, frames: np.ndarray, idx: np.ndarray) -> torch.Tensor:
         """SmoothGrad maps (len(idx), H, W) of the frames at `idx` (each with its Chauffeur context)."""
-        from captum.attr import NoiseTunnel, Saliency
+        from captum.attr import Saliency
 
         model = self.driver.model
-        x = to_tensor(frames[idx]).requires_grad_(True)
+        samples = int(self.smoothgrad_samples)
+        x = to_tensor(frames[idx])
+        noise = torch.cat([torch.randn((samples, *x.shape[1:]),
+                                       generator=torch.Generator().manual_seed(frame_seed(self.seed, frames[i])))
+                           for i in idx]) * (float(self.noise) * 255.0)
+        noisy = (x.repeat_interleave(samples, dim=0) + noise).requires_grad_(True)  # each frame's samples side by side
         kwargs: dict[str, Any] = {}
         if isinstance(model, Chauffeur):
             length = self.driver.sequence_length
@@ -87,18 +94,12 @@ class Attention(WhiteBoxMonitor):
                 previous = idx[:, None] + np.arange(-(length - 1), 0)[None, :]
                 feats = model.frame_features(to_tensor(frames[previous.ravel()]))
             forward: nn.Module = _CurrentFrame(model)
-            kwargs["additional_forward_args"] = (feats.reshape(len(idx), length - 1, -1),)
+            kwargs["additional_forward_args"] = (
+                feats.reshape(len(idx), length - 1, -1).repeat_interleave(samples, dim=0),)
         else:
             forward = model
-        state = torch.random.get_rng_state()
-        torch.manual_seed(int(self.seed) + int(idx[0]))
-        try:
-            attr = NoiseTunnel(Saliency(forward)).attribute(
-                x, nt_type="smoothgrad", nt_samples=int(self.smoothgrad_samples), stdevs=float(self.noise) * 255.0,
-                abs=True, **kwargs)
-        finally:
-            torch.random.set_rng_state(state)
-        return attr.detach().mean(dim=1)
+        attr = Saliency(forward).attribute(noisy, abs=True, **kwargs)
+        return attr.detach().reshape(len(idx), samples, *x.shape[1:]).mean(dim=1).mean(dim=1)
 
     def _score_items(self, frames: np.ndarray, idx: np.ndarray) -> np.ndarray:
         if self.map_score == "mean":

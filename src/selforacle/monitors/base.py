@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 import numpy as np
 import torch
 
-from selforacle.data.preprocessing import Preprocessing
+from selforacle.data.preprocessing import Preprocessing, check_camera_frame, check_prepared_frames
 from selforacle.errors import DataError, NotFittedError, ThresholdNotInferredError
 from selforacle.fileio import load_tagged, replacing
 from selforacle.filters import TREND_HORIZON, TREND_WINDOW, Trend, trend
@@ -210,8 +210,9 @@ class Monitor(ABC):
         return Preprocessing(self.crop_top, self.crop_bottom, self.height, self.width)
 
     def preprocess(self, frame: np.ndarray) -> np.ndarray:
-        """Raw RGB uint8 camera frame -> prepared frame (uint8) that `fit` and `score` take."""
-        return self.preprocessing(frame)
+        """Raw RGB uint8 camera frame -> prepared frame (uint8) that `fit` and `score` take; DataError for a frame
+        that is not RGB uint8 (H, W, 3)."""
+        return self.preprocessing(check_camera_frame(frame))
 
     # -- to implement -------------------------------------------------------------------------------------
     @abstractmethod
@@ -397,9 +398,13 @@ class Monitor(ABC):
         return self
 
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
-        """Per-frame error of prepared frames (its trend per run with filter=trend); NaN where not scored. Never augments."""
+        """Per-frame error of prepared frames (its trend per run with filter=trend); NaN where not scored. Never augments.
+
+        DataError for anything but a non-empty batch of prepared frames (uint8, the shape `preprocess` gives).
+        """
         self._check_fitted()
-        frames = np.asarray(frames)
+        own = type(self).preprocess is not Monitor.preprocess  # a kind with its own preparation: its own form
+        frames = check_prepared_frames(frames, None if own else self.preprocessing.shape)
         groups = np.zeros(len(frames), dtype=np.int64) if groups is None else np.asarray(groups)
         return self.apply_filter(self._score(frames, groups), groups)
 

@@ -7,7 +7,9 @@ N passes per frame, batched as one forward pass of N copies; the layers before t
 deterministic and run once. `scope="last"` samples only the last dropout
 layer: the layers before it run once and only the rest runs N times (for DAVE-2, whose only dropout is its
 last, both scopes are the same; for Epoch and Chauffeur "last" is far cheaper). Chauffeur's LSTM head runs over
-each pass's features of the frame's window. The score is the sample variance (ddof 1) of the N steerings.
+each pass's features of the frame's window. The score is the sample variance (ddof 1) of the N steerings. A
+frame's masks are seeded by the monitor's seed and its pixels (`whitebox.frame_seed`), so it scores the same in
+any batch and online; each scored frame draws masks for its own window.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from selforacle.monitors.whitebox import (
     chunked,
     dropout_on,
     frame_layers,
+    frame_seed,
     run_layers,
     scale,
     to_tensor,
@@ -63,22 +66,27 @@ class MCDropout(WhiteBoxMonitor):
         model = self.driver.model
         needed, window = self.windows(idx)
         prefix, suffix = self.split()
-        h = run_layers(prefix, scale(to_tensor(frames[needed])))
+        h = run_layers(prefix, scale(to_tensor(frames[needed])))  # deterministic: once for all the frames needed
         n = int(self.passes)
-        per_pass = max(1, COPIES_PER_PASS // max(1, len(needed)))
-        outputs = []
-        # seeded per batch: the same frames always get the same masks (reproducible scores)
+        length = window.shape[1]
+        per_pass = max(1, COPIES_PER_PASS // length)
+        out = np.empty(len(idx))
+        # each frame's masks are seeded by its own pixels (`frame_seed`): it scores the same in any batch and online
         generator_state = torch.random.get_rng_state()
-        torch.manual_seed(int(self.seed) + int(idx[0]))
         try:
-            with dropout_on(suffix):
-                for part in chunked(n, per_pass):
-                    m = part.stop - part.start
-                    out = run_layers(suffix, h.repeat(m, *([1] * (h.ndim - 1))))
-                    out = out.reshape(m, len(needed), *out.shape[1:])
-                    outputs.append(out.squeeze(-1) if out.shape[-1] == 1 else out)
+            for j, item in enumerate(idx):
+                own = h[torch.from_numpy(window[j])]  # the item's window: (L, ...) per-frame activations
+                torch.manual_seed(frame_seed(self.seed, frames[item]))
+                outputs = []
+                with dropout_on(suffix):
+                    for part in chunked(n, per_pass):
+                        m = part.stop - part.start
+                        o = run_layers(suffix, own.repeat(m, *([1] * (own.ndim - 1))))
+                        o = o.reshape(m, length, *o.shape[1:])
+                        outputs.append(o.squeeze(-1) if o.shape[-1] == 1 else o)
+                per_frame = torch.cat(outputs)  # (N, L) steering or (N, L, 384) Chauffeur features
+                steer = self.steering_from(model, per_frame, np.arange(length)[None, :])  # (N, 1)
+                out[j] = float(steer.double().var(dim=0, unbiased=True)[0])
         finally:
             torch.random.set_rng_state(generator_state)
-        per_frame = torch.cat(outputs)  # (N, F) steering or (N, F, 384) Chauffeur features
-        steer = self.steering_from(model, per_frame, window)  # (N, B)
-        return steer.double().var(dim=0, unbiased=True).numpy()
+        return out

@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zlib
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -82,6 +83,13 @@ def load_driver(spec: str) -> Driver:
     agent = load_agent(spec)
     model = agent.model.eval()
     return Driver(agent.name, model.get_params(), agent.preprocessing, weights_hash(model.state_dict()), model)
+
+
+def frame_seed(seed: int, frame: np.ndarray) -> int:
+    """The seed of one scored frame's random draws (MC-Dropout's masks, SmoothGrad's noise): the monitor's seed
+    and the frame's prepared pixels, so a frame draws the same whatever batch it is scored in, offline or online
+    (where it is scored alone), and a run's scores do not depend on how it is batched or strided."""
+    return (int(seed) % 2**31) * 2**32 + zlib.crc32(np.ascontiguousarray(frame).tobytes())
 
 
 def frame_layers(model: nn.Module) -> list[nn.Module]:

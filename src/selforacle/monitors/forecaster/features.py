@@ -26,6 +26,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from selforacle.data.preprocessing import check_camera_frame
 from selforacle.errors import DataError
 from selforacle.filters import stream_bounds
 
@@ -69,9 +70,7 @@ def check_inputs(inputs: Sequence[str]) -> tuple[str, ...]:
 def image_stats(frame: np.ndarray) -> np.ndarray:
     """17 cheap statistics of one raw RGB uint8 camera frame (H, W, 3): colour, brightness by band and half,
     contrast, saturation and gradient energy (overall, by side), from a 4x4 block-mean thumbnail."""
-    f = np.asarray(frame)
-    if f.ndim != 3 or f.shape[2] != 3:
-        raise DataError(f"expected an RGB frame (H, W, 3), got shape {f.shape}")
+    f = check_camera_frame(frame)  # DataError for a float, grey or empty frame
     h, w = (f.shape[0] // 4) * 4, (f.shape[1] // 4) * 4
     small = f[:h, :w].astype(np.float32).reshape(h // 4, 4, w // 4, 4, 3).mean(axis=(1, 3)) / 255.0
     gray = small.mean(axis=2)
