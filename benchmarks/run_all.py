@@ -44,6 +44,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
     "protocols": ("benchmarks.bench_protocols", [],
                   ["--windows", "1000", "--runs", "12", "--resamples", "20"], None),
     "bridge-flood": ("benchmarks.bridge_flood", [], [], None),
+    # trains three monitors and drives four labelled runs first: tens of minutes, no quick mode
+    "online-offline": ("benchmarks.bench_online_offline", [], None, None),
     "whitebox": ("benchmarks.bench_whitebox", [],
                  ["--frames", "8", "--online", "1", "--models", "dave2", "--kinds", "mcdropout"], None),
 }
