@@ -25,7 +25,7 @@ import numpy as np
 from selforacle.alarms import OracleStep
 from selforacle.healing import HealingPolicy, Takeover, limit_speed
 
-__all__ = ["Agent", "Control", "Controller", "Oracle", "Resettable", "reset"]
+__all__ = ["Agent", "Control", "Controller", "Oracle", "Resettable", "Snapshotting", "reset"]
 
 
 @runtime_checkable
@@ -49,6 +49,15 @@ class Resettable(Protocol):
     """Anything with a ``reset()``: an agent with a frame history, an oracle, a misbehaviour tracker."""
 
     def reset(self) -> None: ...
+
+
+@runtime_checkable
+class Snapshotting(Protocol):
+    """An agent whose state (its frame history) can be saved and put back: what a look-ahead rollout needs."""
+
+    def snapshot(self) -> Any: ...
+
+    def restore(self, state: Any, /) -> None: ...
 
 
 def reset(*parts: object) -> None:

@@ -40,6 +40,9 @@ from selforacle.threshold import (
     fit_gamma,
 )
 
+#: Values of `Monitor.trained_on`.
+NOMINAL = "nominal"
+LABELLED_RUNS = "labelled-runs"
 FORMAT = "selforacle-monitor"
 #: 2 added threshold_method, filter/trend parameters and the calibration errors (version 1 files still load).
 FORMAT_VERSION = 2
@@ -152,6 +155,20 @@ class Monitor(ABC):
     kind: ClassVar[str] = "base"
     #: Preceding frames needed before a frame can be scored (sequence-based models).
     context_frames: ClassVar[int] = 0
+    # -- declarations: what callers (the CLI, the study, the online oracle) ask instead of the kind's name --
+    #: What it is trained on: `NOMINAL` frames (the study fits it once on the collected nominal data) or
+    #: `LABELLED_RUNS` (runs of any condition with their misbehaviour labels: fitted, and scored recording by
+    #: recording, by the study's forecaster step after the grid is scored).
+    trained_on: ClassVar[str] = NOMINAL
+    #: It watches a driving model (white-box): it takes `driving_model` and `check_driving_model` refuses another.
+    watches_driving_model: ClassVar[bool] = False
+    #: Where the study collects side-camera frames, it trains the kind on them too, as one more group (False: a
+    #: sequence model, which reads consecutive centre frames only).
+    trains_on_side_cameras: ClassVar[bool] = True
+    #: A stand-in or baseline: reported beside the other kinds but never ranked among them (DeepRoad's).
+    ranked: ClassVar[bool] = True
+    #: The study offers its trend variant `<kind>-trend` (False where the kind's display name cannot be renamed).
+    offers_trend: ClassVar[bool] = True
 
     def __init__(
         self,
@@ -264,6 +281,24 @@ class Monitor(ABC):
         if self.filter == "trend":
             return TrendStream(inner, Trend(self.smooth_k_, int(self.trend_horizon), int(self.trend_window)))
         return inner
+
+    # -- online, in a closed loop (defaults; a kind made of members or watching a driving model overrides) --
+    def for_run(self, model: str, track: str | None = None, direction: str = "normal") -> Monitor:
+        """What watches a run driven by `model` on `track` in `direction`: the monitor itself by default."""
+        return self
+
+    def online_parts(self) -> list[Any]:
+        """The monitors an online monitor is made of (none: a plain monitor is its own only part)."""
+        return []
+
+    def match_offline_stride(self) -> None:
+        """Score online the frames that offline scoring scores (nothing to do for a kind that scores every frame)."""
+        return None
+
+    def check_recording(self, folder: str | os.PathLike) -> None:
+        """DataError for a recording this monitor must not score (none by default; a white-box kind checks the
+        driving model its run.json names)."""
+        return None
 
     # -- public API ---------------------------------------------------------------------------------------
     def _check_params(self) -> None:

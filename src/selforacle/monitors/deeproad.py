@@ -172,6 +172,10 @@ class DeepRoad(Monitor):
     """
 
     kind: ClassVar[str] = "deeproad"
+    #: The baseline (real or a labelled stand-in) is reported beside the ranked kinds; its display name is a
+    #: property (the stand-in's label), so the study offers no trend variant of it.
+    ranked: ClassVar[bool] = False
+    offers_trend: ClassVar[bool] = False
 
     def __init__(self, *, vgg_weights: str | None = None, standin: str | None = None, input_size: str | None = "224",
                  pca_frames: int = 3000, k_neighbours: int | None = None, score_stride: int = 1,

@@ -75,6 +75,7 @@ class LSTM(ReconstructorMonitor):
     """Sequence-based reconstructor: k = `sequence_length` previous frames predict the current one."""
 
     kind = "lstm"
+    trains_on_side_cameras = False  # a sequence of consecutive centre frames; side-camera frames are no sequence
 
     def __init__(self, *, sequence_length: int = 4, channels: tuple[int, ...] = (16, 32, 32), code: int = 128,
                  hidden: int = 128, **kwargs) -> None:

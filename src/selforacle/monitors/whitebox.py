@@ -135,6 +135,7 @@ class WhiteBoxMonitor(Monitor):
     """Base of the monitors that look inside a driving model; subclasses define `_score_items`."""
 
     driver_: Driver
+    watches_driving_model = True
 
     def __init__(self, *, driving_model: str = "dave2", score_stride: int = 1, **kwargs: Any) -> None:
         kwargs.setdefault("epochs", 1)
@@ -260,6 +261,10 @@ class WhiteBoxMonitor(Monitor):
     #: Online, score every `online_stride`-th frame from the stream's start (1: every frame); the closed-loop
     #: study sets it to `score_stride`, so that the oracle sees what the study's offline scoring scored.
     online_stride: int = 1
+
+    def match_offline_stride(self) -> None:
+        """Online, score the frames that offline scoring scores: every `score_stride`-th from the stream's start."""
+        self.online_stride = int(self.score_stride)
 
     def _stream(self) -> FrameStream:
         return ContextStream(self, stride=int(self.online_stride))

@@ -32,7 +32,7 @@ import pandas as pd
 from selforacle.data.recordings import load_frames, read_recording
 from selforacle.errors import DataError
 from selforacle.labels import label_run
-from selforacle.monitors.base import Monitor
+from selforacle.monitors.base import LABELLED_RUNS, Monitor
 from selforacle.monitors.forecaster.features import (
     SOURCES,
     History,
@@ -195,6 +195,7 @@ class Forecaster(Monitor):
     """Supervised misbehaviour forecaster of one driving model; higher = a misbehaviour more likely soon."""
 
     kind = "forecaster"
+    trained_on = LABELLED_RUNS  # learnt from labelled runs of any condition; scores a recording with its telemetry
 
     def __init__(self, *, driving_model: str = "dave2", learner: str = DEFAULT_LEARNER, inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
