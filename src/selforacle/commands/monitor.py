@@ -103,11 +103,12 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     """Train a monitor on nominal recordings and fit its threshold (the forecaster: on labelled runs of any
     condition, its threshold on the nominal ones)."""
     from selforacle.monitors import make, spec
+    from selforacle.monitors.base import LABELLED_RUNS
     from selforacle.monitors.pipeline import load_training_frames
 
     dirs = existing_folders((*data, *more_data))
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
-    if kind == "forecaster":
+    if spec(kind).load().trained_on == LABELLED_RUNS:  # the forecaster: labelled runs of any condition
         from selforacle.commands.forecaster import train_forecaster
         from selforacle.monitors.forecaster import default_learner
 
@@ -204,12 +205,11 @@ def score(monitor_file, data, more_data, out, epsilon, filter_k, skip_bad, drivi
     check_outputs({"--out": out}, inputs={"--monitor": monitor_file}, recordings=dirs)
     model = load_monitor(monitor_file)
     if driving_model is not None:
-        if not hasattr(model, "check_driving_model"):
+        if not model.watches_driving_model:
             raise DataError(f"--driving-model applies to white-box monitors; {monitor_file} is a {model.kind}")
         model.check_driving_model(driving_model)
     for folder in dirs:
-        if hasattr(model, "check_recording"):
-            model.check_recording(folder)
+        model.check_recording(folder)  # a white-box kind or the forecaster refuses a run of another driving model
     table, reports = score_recordings(model, dirs, epsilon=epsilon, filter_k=filter_k,
                                       skip_bad=skip_bad)
     for folder, report in reports.items():

@@ -157,13 +157,16 @@ def chosen_monitors(study: StudyContext, monitors: dict[str, Any]) -> tuple[str,
 
 
 def pick_monitors(aucs: dict[str, float | None], best: int = 2) -> tuple[str, ...]:
-    """The `best` kinds by AUC-PRC (None or NaN ranks last; ties keep the given order), then 'deeproad' if given."""
+    """The `best` ranked kinds by AUC-PRC (None or NaN ranks last; ties keep the given order), then every stand-in
+    given (a kind that declares itself unranked, `Monitor.ranked`: DeepRoad's)."""
+    from selforacle.study.kinds import study_kind
+
     def key(kind: str) -> float:
         auc = aucs[kind]
         return -auc if auc is not None and math.isfinite(auc) else math.inf
 
-    ranked = sorted((k for k in aucs if k != "deeproad"), key=key)
-    return tuple(ranked[:best] + (["deeproad"] if "deeproad" in aucs else []))
+    ranked = [k for k in aucs if study_kind(k).ranked]
+    return tuple(sorted(ranked, key=key)[:best] + [k for k in aucs if k not in ranked])
 
 
 def run_closed_loop(study: StudyContext, monitors: dict[str, Any], loader: MonitorLoader) -> pd.DataFrame:

@@ -125,7 +125,7 @@ class ByHeldOutTrack(ByDrivingModel):
     the common scale of `ByDrivingModel`; a run is watched, offline and online, by the member that never saw its
     track (`for_run`)."""
 
-    def for_run(self, model: str, track: str | None, direction: str = "normal") -> Any:
+    def for_run(self, model: str, track: str | None = None, direction: str = "normal") -> Any:
         """The member that left `track` out (for a fresh road, the one of every training track), on the common
         scale; one that reads the route drives the run's route from its start."""
         if track is None:
@@ -134,7 +134,7 @@ class ByHeldOutTrack(ByDrivingModel):
         held_out = [n for n in self.members if n.startswith(prefix) and track_token(track) in n[len(prefix):].split("+")]
         name = held_out[0] if held_out else fold_name(model, FRESH)
         member = self.member(name)
-        if getattr(member, "uses_route", False):
+        if member.uses_route:
             member.set_route(f"{track}:{direction}")
         return self.for_model(name)
 

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.alarms import Episodes
+from selforacle.control import Snapshotting
 from selforacle.errors import SelfOracleError
 from selforacle.evaluation.safety_cost import foresight_alarms  # noqa: F401  (its old home)
 from selforacle.oracle import OracleStep
@@ -72,7 +73,7 @@ class LookaheadForesight(ForesightOracle):
         """The simulator the run drives and its `selforacle.control.Controller` (whose driving model is rolled
         out); called by `selforacle.sim.runner.drive`."""
         agent = controller.agent
-        if not (hasattr(agent, "snapshot") and hasattr(agent, "restore")):
+        if not isinstance(agent, Snapshotting):
             raise SelfOracleError(f"the look-ahead foresight reference needs a driving model with snapshot() and "
                                   f"restore() (its frame history); {agent!r} has none")
         self._sim, self._controller = sim, controller

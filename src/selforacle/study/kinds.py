@@ -10,13 +10,17 @@
   causal mean of z is z of the causal mean.
 - A trend variant `<kind>-trend` is not scored from frames: it is the trend (`selforacle.filters.trend`) of
   the stored raw scores of `<kind>`, recalibrated on that kind's stored calibration errors, so it costs nothing.
+- What the study does with a kind (`study_kind`) comes from the registry's spec and the declarations of the
+  kind's class (`Monitor.trained_on`, `trains_on_side_cameras`, `ranked`, `offers_trend`), never from its name.
 
 Study settings (`STUDY_PARAMS`) bound the cost on ~290k frames: see benchmarks/results-whitebox.md.
 """
 
 from __future__ import annotations
 
+import functools
 import time
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -29,12 +33,6 @@ from selforacle.threshold import DEFAULT_EPSILONS, ConformalFit, conformal_fit, 
 #: The registry's white-box kinds (one monitor per driving model in the study).
 WHITEBOX_KINDS = white_box_kinds()
 TREND_SUFFIX = "-trend"
-#: Kinds whose trend the study offers: the registry's plain and white-box study kinds. DeepRoad's labelled name is
-#: a property (no trend variant), and score options other than the pixel error have no trend variant yet.
-TREND_BASES = tuple(k for k in study_kinds() if (not spec(k).kwargs and k != "deeproad") or k in WHITEBOX_KINDS)
-TREND_KINDS = tuple(f"{k}{TREND_SUFFIX}" for k in TREND_BASES)
-#: Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination.
-DERIVED_KINDS = (*TREND_KINDS, "combo")
 REFERENCE_EPSILON = 0.05
 #: Study settings per white-box kind. The strides were raised (mcdropout 3 -> 12, ensemble 30 -> 60, attention
 #: 24 -> 48, derivative 36 -> 72) so that the four kinds score ~290k frames in about 20 minutes on 2 cores (the
@@ -59,8 +57,8 @@ QUICK_PARAMS: dict[str, dict[str, Any]] = {
 
 
 def base_kind(kind: str) -> str:
-    """'attention-derivative' -> 'attention' (the registry's kind of a study kind)."""
-    return "attention" if kind.startswith("attention") else kind
+    """'attention-derivative' -> 'attention': the kind its class declares (what its files and the store name)."""
+    return str(spec(kind).load().kind)
 
 
 def trend_base(kind: str) -> str | None:
@@ -75,6 +73,73 @@ def closes_the_loop(kind: str) -> bool:
     return bool(kind)
 
 
+#: How the study fits a kind (`StudyKind.fit`): once on the collected nominal frames, once per driving model
+#: (white-box), from the labelled grid runs after scoring (the forecaster step), or from other kinds' stored values.
+FIT_NOMINAL = "nominal"
+FIT_PER_DRIVING_MODEL = "per-driving-model"
+FIT_LABELLED_RUNS = "labelled-runs"
+FIT_DERIVED = "derived"
+
+
+@dataclass(frozen=True)
+class StudyKind:
+    """What the study does with one kind: how it is fitted, whether it trains on side-camera frames, whether it is
+    ranked (a stand-in is not), whether the study scores it frame by frame."""
+
+    id: str
+    fit: str
+    side_cameras: bool = False
+    ranked: bool = True
+
+    @property
+    def scores_frames(self) -> bool:
+        """Scored frame by frame from decoded recordings (the labelled-run and derived kinds are not)."""
+        return self.fit in (FIT_NOMINAL, FIT_PER_DRIVING_MODEL)
+
+
+def study_kind(kind: str) -> StudyKind:
+    """The study's record of `kind`, from the registry's spec and its class's declarations (derived kinds: theirs)."""
+    if kind in derived_kinds():
+        return StudyKind(kind, FIT_DERIVED)
+    from selforacle.monitors.base import LABELLED_RUNS
+
+    s = spec(kind)
+    cls = s.load()
+    if s.white_box:
+        fit = FIT_PER_DRIVING_MODEL
+    else:
+        fit = FIT_LABELLED_RUNS if cls.trained_on == LABELLED_RUNS else FIT_NOMINAL
+    return StudyKind(kind, fit, side_cameras=bool(cls.trains_on_side_cameras), ranked=bool(cls.ranked))
+
+
+@functools.cache
+def trend_bases() -> tuple[str, ...]:
+    """Kinds whose trend the study offers: the registry's study kinds whose class offers one (`offers_trend`), plain
+    or white-box (score options other than the pixel error have no trend variant yet)."""
+    return tuple(k for k in study_kinds()
+                 if spec(k).load().offers_trend and (not spec(k).kwargs or k in WHITEBOX_KINDS))
+
+
+def trend_kinds() -> tuple[str, ...]:
+    """The trend variants `<kind>-trend` of `trend_bases`."""
+    return tuple(f"{k}{TREND_SUFFIX}" for k in trend_bases())
+
+
+def derived_kinds() -> tuple[str, ...]:
+    """Study kinds computed from other kinds' stored values (no frame decoded): the trends and the combination."""
+    return (*trend_kinds(), COMBO)
+
+
+_LAZY = {"TREND_BASES": trend_bases, "TREND_KINDS": trend_kinds, "DERIVED_KINDS": derived_kinds}
+
+
+def __getattr__(name: str) -> Any:
+    """TREND_BASES, TREND_KINDS and DERIVED_KINDS, computed on first use: they read the kinds' classes."""
+    if name in _LAZY:
+        return _LAZY[name]()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
     """A trend variant needs its base kind in the same study (its scores are derived from the base's); combo its parts."""
     if COMBO in monitors and not set(COMBO_PARTS) <= set(monitors):
@@ -83,6 +148,19 @@ def check_study_monitors(monitors: tuple[str, ...]) -> None:
         base = trend_base(kind)
         if base is not None and base not in monitors:
             raise DataError(f"--monitors {kind} needs {base} too (its trend is derived from it)")
+
+
+class MadeOfParts:
+    """Base of an online monitor made of other monitors: the interface `online.monitor_for_run` calls besides
+    `threshold`, `filter_k_` and `stream`."""
+
+    def online_parts(self) -> list[Any]:
+        """The monitors it is made of."""
+        return []
+
+    def match_offline_stride(self) -> None:
+        """Nothing of its own: its parts (`online_parts`) match their offline strides."""
+        return None
 
 
 class ByDrivingModel:
@@ -151,11 +229,15 @@ class ByDrivingModel:
         """What scores a run driven by `model`: its model's monitor, scores on the common scale."""
         return _ForModel(self, model)
 
+    def for_run(self, model: str, track: str | None = None, direction: str = "normal") -> Any:
+        """What watches a run driven by `model` (on any track): `for_model(model)`."""
+        return self.for_model(model)
+
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         raise DataError(f"{self.kind} scores a run with the monitor of the model that drove it: use for_model(model)")
 
 
-class _ForModel:
+class _ForModel(MadeOfParts):
     """One driving model's monitor of a kind, on the kind's common scale: offline (`score`) and online (`stream`,
     `threshold`, `filter_k_`: what `OnlineOracle` reads, the kind's thresholds and filter)."""
 
@@ -195,7 +277,7 @@ def whitebox_params(kind: str, model: str, *, seed: int, quick: bool, training_d
     """Constructor parameters of `kind`'s monitor of driving model `model` in the study."""
     params = {**(QUICK_PARAMS if quick else STUDY_PARAMS)[kind], "driving_model": model, "seed": seed,
               "calibration_split": 0.5}
-    if base_kind(kind) == "ensemble":
+    if "training_data" in spec(kind).load()._param_names():  # a kind that trains on the study's own data
         params["training_data"] = training_data
     return params
 
@@ -215,7 +297,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
         name = f"{kind}-{model}"
         path = study.monitor_file(name)
         if not study.is_trained(name):
-            monitor = make(base_kind(kind), **whitebox_params(kind, model, seed=cfg.seed, quick=cfg.quick,
+            monitor = make(kind, **whitebox_params(kind, model, seed=cfg.seed, quick=cfg.quick,
                                                               training_data=[str(d) for d in study.collect_dirs]))
             data = load_training_frames(monitor, study.collect_dirs, fraction=(0.6, 1.0))
             study.log(f"calibrating {name} on {len(data.frames)} nominal frames")
@@ -225,7 +307,7 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
             monitor.save(path)
             with study.store.transaction():
                 study.store.add_seconds(f"cost/train/{kind.upper()}", fit_s)
-                study.store.put_monitor(name.upper(), base_kind(kind), file=str(path), params=monitor.get_params(),
+                study.store.put_monitor(name.upper(), monitor.kind, file=str(path), params=monitor.get_params(),
                                         gamma=monitor.gamma_.to_dict(), filter_k=monitor.filter_k_)
                 study.store.mark_done(f"monitor/{name}", name=name.upper())
         members[model] = load_monitor(path)
@@ -331,12 +413,16 @@ class Combination:
         """The combination online for a run driven by `model` (its white-box part that model's monitor)."""
         return _CombinationForModel(self, model)
 
+    def for_run(self, model: str, track: str | None = None, direction: str = "normal") -> _CombinationForModel:
+        """What watches a run driven by `model` (on any track): `for_model(model)`."""
+        return self.for_model(model)
+
     def losses(self, whitebox_z: np.ndarray, autoencoder_values: np.ndarray) -> np.ndarray:
         """A run's combo values from its stored white-box trend (already z) and autoencoder trend values."""
         return np.asarray(whitebox_z, dtype=np.float64) + self.ae_z(autoencoder_values)
 
 
-class _CombinationForModel:
+class _CombinationForModel(MadeOfParts):
     """`combo` online: each frame's value is z(white-box trend) + z(autoencoder trend), the sum `losses` stores."""
 
     def __init__(self, owner: Combination, model: str) -> None:

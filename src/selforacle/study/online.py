@@ -45,29 +45,24 @@ def reference_oracle(reference: str, open_log: pd.DataFrame, *, window: int, rea
 
 
 def monitor_for_run(monitor: Any, model: str, track: str | None = None, direction: str = "normal") -> Any:
-    """What watches a run driven by `model` on `track` in `direction`: `monitor.for_run(model, track, direction)` for
-    a kind cross-fitted by track (the forecaster: the member that never saw the track, on the run's route),
-    `monitor.for_model(model)` for a kind that has one
-    (one monitor per driving model, a combination of kinds), else the monitor itself; strided white-box members
-    score online the frames their offline scoring scored."""
-    if hasattr(monitor, "for_run"):
-        online = monitor.for_run(model, track, direction)
-    elif hasattr(monitor, "for_model"):
-        online = monitor.for_model(model)
-    else:
-        online = monitor
+    """What watches a run driven by `model` on `track` in `direction`: `monitor.for_run(model, track, direction)`,
+    which every study kind answers (a plain monitor: itself, `Monitor.for_run`; a kind with one monitor per driving
+    model or a combination of kinds: its `for_model(model)`; the forecaster: the member that never saw the track,
+    on the run's route); strided white-box members score online the frames their offline scoring scored."""
+    online = monitor.for_run(model, track, direction)
     match_offline_stride(online)
     return online
 
 
 def match_offline_stride(monitor: Any) -> None:
-    """Set `online_stride` to `score_stride` on `monitor` and on the members it is made of (where they have one)."""
+    """`match_offline_stride()` on `monitor` and on the members it is made of (`online_parts`): a strided white-box
+    member scores online every `score_stride`-th frame, as offline (`Monitor.match_offline_stride`)."""
     for part in _parts(monitor):
-        if hasattr(part, "online_stride") and hasattr(part, "score_stride"):
-            part.online_stride = int(part.score_stride)
+        part.match_offline_stride()
 
 
 def _parts(monitor: Any) -> list[Any]:
+    """`monitor` and, recursively, its `online_parts()`, each once."""
     found, stack, seen = [], [monitor], set()
     while stack:
         obj = stack.pop()
@@ -75,5 +70,5 @@ def _parts(monitor: Any) -> list[Any]:
             continue
         seen.add(id(obj))
         found.append(obj)
-        stack += list(getattr(obj, "online_parts", lambda: [])())
+        stack += list(obj.online_parts())
     return found

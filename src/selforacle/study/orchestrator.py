@@ -294,15 +294,17 @@ class Study:
             join_collection(d)
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
-        """Constructor parameters of every monitor the study trains (DeepRoad skipped without weights/stand-in)."""
-        from selforacle.study.kinds import DERIVED_KINDS, WHITEBOX_KINDS
+        """Constructor parameters of every monitor the study fits once on the nominal frames (a kind that takes
+        VGG weights, DeepRoad, skipped without weights or a stand-in)."""
+        from selforacle.monitors import spec
+        from selforacle.study.kinds import FIT_NOMINAL, study_kind
 
         specs: dict[str, dict[str, Any]] = {}
         for kind in self.cfg.monitors_or_default():
-            if kind in WHITEBOX_KINDS or kind in DERIVED_KINDS or kind == "forecaster":
-                continue  # trained per driving model / derived: train_extra_monitors; the forecaster: score
+            if study_kind(kind).fit != FIT_NOMINAL:
+                continue  # per driving model / derived: train_extra_monitors; from labelled runs: score
             params: dict[str, Any] = {"seed": self.cfg.seed}
-            if kind == "deeproad":
+            if "vgg_weights" in spec(kind).load()._param_names():  # DeepRoad: its weights, no epochs
                 from selforacle.monitors.deeproad import study_params
 
                 extra = study_params(self.cfg.vgg_weights, self.cfg.deeproad_standin, quick=self.cfg.quick)
@@ -321,12 +323,13 @@ class Study:
         """The monitors still to train, grouped by what they train on (preprocessing, side cameras): each group
         decodes the training frames once. Largest groups first, so the longest jobs start first."""
         from selforacle.monitors import make
+        from selforacle.study.kinds import study_kind
 
         groups: dict[tuple, list[tuple[str, dict[str, Any]]]] = {}
         for kind, params in self.monitor_specs().items():
             if self.is_trained(kind):
                 continue
-            side = self.cfg.side_cameras and kind != "lstm"
+            side = self.cfg.side_cameras and study_kind(kind).side_cameras
             groups.setdefault((preprocessing_key(make(kind, **params)), side), []).append((kind, params))
         return sorted(((specs, key[1]) for key, specs in groups.items()), key=lambda g: -len(g[0]))
 
@@ -363,24 +366,25 @@ class Study:
         from selforacle.study.kinds import (
             COMBO,
             COMBO_PARTS,
-            TREND_KINDS,
-            WHITEBOX_KINDS,
+            FIT_PER_DRIVING_MODEL,
             Combination,
             check_study_monitors,
+            study_kind,
             train_whitebox,
             trend_base,
+            trend_kinds,
             trend_variant,
         )
 
         wanted = self.cfg.monitors_or_default()
         check_study_monitors(wanted)
         for kind in wanted:
-            if kind in WHITEBOX_KINDS:
+            if study_kind(kind).fit == FIT_PER_DRIVING_MODEL:
                 monitors[kind] = train_whitebox(self, kind)
         ordered = {k: monitors[k] for k in wanted if k in monitors}
         for kind in wanted:
             base = trend_base(kind)
-            if kind in TREND_KINDS and base in ordered:
+            if kind in trend_kinds() and base in ordered:
                 ordered[kind] = trend_variant(kind, ordered[base], self.cfg.trend_horizon)
         if COMBO in wanted and all(p in ordered for p in COMBO_PARTS):
             ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
@@ -430,11 +434,11 @@ class Study:
         recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
         its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import DERIVED_KINDS, ByDrivingModel
+        from selforacle.study.kinds import FIT_DERIVED, FIT_LABELLED_RUNS, ByDrivingModel, study_kind
 
         run_models = {r.name: r.model for r in self.grid_runs()}
-        derived = {k: m for k, m in monitors.items() if k in DERIVED_KINDS}
-        framed = {k: m for k, m in monitors.items() if k not in DERIVED_KINDS and k != "forecaster"}
+        derived = {k: m for k, m in monitors.items() if study_kind(k).fit == FIT_DERIVED}
+        framed = {k: m for k, m in monitors.items() if study_kind(k).scores_frames}
         jobs = []
         for run, sid in ids.items():
             pending = []
@@ -452,10 +456,11 @@ class Study:
             if pending:
                 jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
         self.run_jobs(jobs, _score_run, "scoring")
-        if "forecaster" in self.cfg.monitors_or_default():  # learnt from the grid runs, cross-fitted by track
-            from selforacle.study.forecasting import study_forecaster
+        for kind in self.cfg.monitors_or_default():  # learnt from the grid runs, cross-fitted by track
+            if study_kind(kind).fit == FIT_LABELLED_RUNS:
+                from selforacle.study.forecasting import study_forecaster
 
-            monitors["forecaster"] = self._timed("forecaster", study_forecaster, self, ids)
+                monitors[kind] = self._timed(kind, study_forecaster, self, ids)
         self.score_derived(derived, framed, ids, run_models)
 
     def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
@@ -545,15 +550,18 @@ def study_monitors(config: StudyConfig) -> dict[str, Any]:
     worker loads (the study is opened on a local executor; nothing is trained or written)."""
     from dataclasses import replace
 
+    from selforacle.study.kinds import FIT_LABELLED_RUNS, study_kind
+
     study = Study(replace(config, executor="local", workers=1), log=lambda text: None)
     try:
         monitors = study.trained_monitors()
-        if "forecaster" in config.monitors_or_default():
-            from selforacle.study.forecasting import load_study_forecaster
+        for kind in config.monitors_or_default():
+            if study_kind(kind).fit == FIT_LABELLED_RUNS:
+                from selforacle.study.forecasting import load_study_forecaster
 
-            forecaster = load_study_forecaster(study)
-            if forecaster is not None:
-                monitors["forecaster"] = forecaster
+                forecaster = load_study_forecaster(study)
+                if forecaster is not None:
+                    monitors[kind] = forecaster
         return monitors
     finally:
         study.store.close()
