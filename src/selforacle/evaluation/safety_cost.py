@@ -160,7 +160,8 @@ def estimate_curve(scores: Mapping[str, pd.DataFrame], monitors: Mapping[str, tu
 
     for kind, (name, filter_k, thetas) in monitors.items():
         df = scores[kind]
-        runs = [(int(sid), filtered(part["loss"].to_numpy(), int(filter_k), part["misbehaviour"].to_numpy()))
+        runs = [(int(sid), filtered(part["loss"].to_numpy(), int(filter_k),  # restarts from the run's own truth
+                                    truth[int(sid)].misbehaviour[:len(part)]))
                 for sid, part in df.sort_values(["setting_id", "frame"]).groupby("setting_id", sort=False)
                 if int(sid) in truth]
         for eps, theta in thetas.items():
