@@ -46,6 +46,7 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
     "bridge-flood": ("benchmarks.bridge_flood", [], [], None),
     # trains three monitors and drives four labelled runs first: tens of minutes, no quick mode
     "online-offline": ("benchmarks.bench_online_offline", [], None, None),
+    "batch-invariance": ("benchmarks.bench_batch_invariance", [], ["--frames", "16", "--batches", "4"], None),
     "whitebox": ("benchmarks.bench_whitebox", [],
                  ["--frames", "8", "--online", "1", "--models", "dave2", "--kinds", "mcdropout"], None),
 }
