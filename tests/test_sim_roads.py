@@ -23,7 +23,7 @@ from selforacle.sim.roads import (
     road_problems,
     road_spec,
 )
-from selforacle.sim.scenery import BARRIER_OFFSET, get_scenery
+from selforacle.sim.scenery import BARRIER_OFFSET, WATER_CLEARANCE, WATER_LEVEL, get_scenery
 from selforacle.sim.simulator import Simulator
 from selforacle.sim.tracks import HALF_WIDTH, check_track, get_track, parse_tracks, track_spec
 from selforacle.study.grid import GridRun
@@ -97,6 +97,18 @@ def test_every_road_is_valid(seed):
         rail_dist, _ = track.distance_to_road(rail[:, :2])
         assert rail_dist.min() >= BARRIER_OFFSET - 0.05
     assert track_spec(name).theme == THEMES[seed % 3]
+    if scenery.water_level is not None:  # the lake theme: the road never runs under its water
+        assert scenery.water_level <= track.z.min() - WATER_CLEARANCE + 1e-9
+
+
+def test_a_road_that_dips_low_gets_its_lake_lowered():
+    """road:56732205 dips to -1.58 m, below the lake theme's usual water level: its lake lies lower; the lake
+    track (road at 0 m) and a road that stays high keep the usual level."""
+    low = get_track("road:56732205")
+    assert low.z.min() < WATER_LEVEL
+    assert get_scenery("road:56732205").water_level == pytest.approx(low.z.min() - WATER_CLEARANCE)
+    assert get_scenery("lake").water_level == WATER_LEVEL
+    assert get_scenery("road:0").water_level == WATER_LEVEL
 
 
 def test_validity_rules_catch_bad_shapes():

@@ -25,6 +25,10 @@ TERRAIN_STEP = 8.0
 TERRAIN_MARGIN = 130.0
 #: Below this distance from the centre line the terrain is flat, just under the road [m].
 FLAT_DISTANCE = 9.0
+#: The lake theme's water level [m], and the least height of the road above the water: a road of the lake theme
+#: that dips lower gets its lake lowered to `WATER_CLEARANCE` below its lowest point (the road is never flooded).
+WATER_LEVEL = -1.2
+WATER_CLEARANCE = 0.5
 
 
 @dataclass(eq=False)
@@ -163,6 +167,12 @@ def _barrier_rails(track: Track, offset: float) -> list[np.ndarray]:
     return [np.vstack([rail, rail[:1]])]
 
 
+def water_level(road_z: np.ndarray) -> float:
+    """The lake theme's water level under a road of heights `road_z`: `WATER_LEVEL`, or lower where the road
+    dips within `WATER_CLEARANCE` of it (the lake track's road lies at 0 m: its level stays -1.2 m)."""
+    return float(min(WATER_LEVEL, float(np.min(road_z)) - WATER_CLEARANCE))
+
+
 def get_scenery(name: str) -> Scenery:
     """The (cached) scenery of track `name`, built from its fixed seed and theme."""
     return _scenery(check_track(name))
@@ -200,5 +210,5 @@ def _scenery(name: str) -> Scenery:
         placer.scatter("pine", 40, 12.0, 30.0, 1.0, (0.4, 0.7), (6.0, 11.0))
     props = placer.props()
     X, Y, H, D, S = _build_terrain(track, spec.scenery_seed, theme)
-    water = -1.2 if theme == "lake" else None
+    water = water_level(track.z) if theme == "lake" else None
     return Scenery(name, props, barriers, X, Y, H, D, S, water)
