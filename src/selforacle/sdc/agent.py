@@ -49,7 +49,34 @@ def throttle_rule(steering: float, speed: float, speed_limit: float = SPEED_LIMI
     return float(min(1.0, max(-1.0, value)))
 
 
-class ModelAgent:
+class SteeringAgent:
+    """What every driving-network agent shares: the frame check, and the call that steers from `predict` and sets
+    the throttle by the rule (subclasses give `predict` and `speed_limit`)."""
+
+    speed_limit: float
+    last_steering: float
+
+    @staticmethod
+    def check_frame(frame: np.ndarray) -> np.ndarray:
+        """The frame as an array; DataError unless it is RGB uint8 (H, W, 3)."""
+        frame = np.asarray(frame)
+        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
+        return frame
+
+    def predict(self, frame: np.ndarray) -> float:
+        """Steering for one RGB uint8 frame (160, 320, 3), clipped to [-1, 1]."""
+        raise NotImplementedError
+
+    def __call__(self, frame: np.ndarray, telemetry: Mapping[str, Any]) -> tuple[float, float]:
+        """(steering, throttle) for one frame and its telemetry (uses telemetry['speed'] in mph)."""
+        steering = self.predict(frame)
+        self.last_steering = steering
+        speed = float(telemetry.get("speed", 0.0) or 0.0)
+        return steering, throttle_rule(steering, speed, self.speed_limit)
+
+
+class ModelAgent(SteeringAgent):
     """A driving model with its preprocessing and the throttle rule, callable once per frame (an `Agent`).
 
     Parameters
@@ -112,9 +139,7 @@ class ModelAgent:
 
     def predict(self, frame: np.ndarray) -> float:
         """Steering for one RGB uint8 frame (160, 320, 3), clipped to [-1, 1]."""
-        frame = np.asarray(frame)
-        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-            raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
+        frame = self.check_frame(frame)
         x = to_tensor_layout(self.preprocessing(frame))[None]
         chauffeur = self.name == "chauffeur"
         with torch.inference_mode():
@@ -128,13 +153,6 @@ class ModelAgent:
             else:
                 steering = float(y[0])
         return float(min(1.0, max(-1.0, steering)))
-
-    def __call__(self, frame: np.ndarray, telemetry: Mapping[str, Any]) -> tuple[float, float]:
-        """(steering, throttle) for one frame and its telemetry (uses telemetry['speed'] in mph)."""
-        steering = self.predict(frame)
-        self.last_steering = steering
-        speed = float(telemetry.get("speed", 0.0) or 0.0)
-        return steering, throttle_rule(steering, speed, self.speed_limit)
 
     def __repr__(self) -> str:
         runtime = "" if self.runtime == "torch" else f", runtime={self.runtime!r}"
@@ -174,7 +192,7 @@ def torchscript_agent(path: Path, speed_limit: float = SPEED_LIMIT) -> ModelAgen
 ONNX_LAYOUTS = ("NCHW", "NHWC")
 
 
-class OnnxAgent:
+class OnnxAgent(SteeringAgent):
     """A driving network in an ONNX file, run on onnxruntime (one thread), with DAVE-2's preprocessing and the
     throttle rule (an `Agent`).
 
@@ -252,17 +270,8 @@ class OnnxAgent:
 
     def predict(self, frame: np.ndarray) -> float:
         """Steering for one RGB uint8 frame (160, 320, 3), clipped to [-1, 1]."""
-        frame = np.asarray(frame)
-        if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-            raise DataError(f"expected an RGB uint8 frame (H, W, 3), got {frame.dtype} {frame.shape}")
+        frame = self.check_frame(frame)
         return float(min(1.0, max(-1.0, float(self._run(frame)[0]))))
-
-    def __call__(self, frame: np.ndarray, telemetry: Mapping[str, Any]) -> tuple[float, float]:
-        """(steering, throttle) for one frame and its telemetry (uses telemetry['speed'] in mph)."""
-        steering = self.predict(frame)
-        self.last_steering = steering
-        speed = float(telemetry.get("speed", 0.0) or 0.0)
-        return steering, throttle_rule(steering, speed, self.speed_limit)
 
     def __repr__(self) -> str:
         return f"OnnxAgent({str(self.path)!r}, layout={self.layout!r}, speed_limit={self.speed_limit})"
