@@ -19,6 +19,10 @@ grades the condition oracle: the intensity oracle hands over while the injected 
 (`INTENSITY_LEVELS`), a weather gauge that knows how bad the weather is. Its curve gives the condition oracle's
 handover share at the prevented shares the monitors reach, so "as many failures prevented with less driving handed
 over" has a like-for-like comparison below 100% (`beats_intensity`).
+
+The closed-loop target (`HANDOVER_TARGET`): at least 90% prevented, at most 25% of the unexpected-condition driving
+handed over, at most one false handover per 10 minutes of nominal driving; `best_driven_point` picks the driven
+monitor point nearest to it.
 """
 
 from __future__ import annotations
@@ -259,3 +263,61 @@ def beats_intensity(curve: pd.DataFrame) -> list[dict[str, float | str]]:
         if best is not None:
             found.append(best)
     return sorted(found, key=lambda r: -float(r["saved_pp"]))
+
+
+@dataclass(frozen=True)
+class HandoverTarget:
+    """The closed-loop target of a handover point: at least `prevented` of the misbehaviours prevented, at most
+    `handover_share` of the unexpected-condition driving handed over, at most `false_per_10min` false handovers."""
+
+    prevented: float = 0.9
+    handover_share: float = 0.25
+    false_per_10min: float = 1.0
+
+
+#: The one definition of the closed-loop target (a point's columns as `curve_point` and the driven tables name them).
+HANDOVER_TARGET = HandoverTarget()
+#: The report's names of the reference oracles, never a candidate for the best driven point.
+REFERENCE_NAMES = tuple(f"{ref.upper()} ORACLE" for ref in (*REFERENCES, INTENSITY))
+
+
+def _figure(point: Mapping[str, Any], key: str) -> float:
+    value = point.get(key)
+    try:
+        return float(value) if value is not None else math.nan
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def shortfalls(point: Mapping[str, Any], target: HandoverTarget = HANDOVER_TARGET) -> dict[str, float]:
+    """Each criterion's relative miss of the target (0 where met, NaN where the point lacks the figure): the gap
+    to the bound as a share of the bound, so that the three add up on one scale."""
+    gaps = {"prevented": (target.prevented - _figure(point, "prevented"), target.prevented),
+            "handover_share": (_figure(point, "handover_share") - target.handover_share, target.handover_share),
+            "false_per_10min": (_figure(point, "false_per_10min") - target.false_per_10min, target.false_per_10min)}
+    return {k: gap if math.isnan(gap) else max(0.0, gap) / max(bound, 1e-9) for k, (gap, bound) in gaps.items()}
+
+
+def criteria_met(point: Mapping[str, Any], target: HandoverTarget = HANDOVER_TARGET) -> dict[str, bool]:
+    """Per criterion of the target, whether the point meets it (a missing figure meets nothing)."""
+    return {k: v == 0.0 for k, v in shortfalls(point, target).items()}
+
+
+def best_driven_point(driven: pd.DataFrame, target: HandoverTarget = HANDOVER_TARGET) -> dict[str, Any] | None:
+    """The driven monitor point (references excluded) that meets the most criteria of the target, ties broken by
+    the fewest missing figures, then the smallest total relative shortfall; None without a monitor point. The row
+    comes with 'met' (how many criteria), 'meets' (per criterion) and 'shortfall' (the finite misses summed)."""
+    if driven.empty:
+        return None
+    refs = driven["monitor"].astype(str).isin(REFERENCE_NAMES)
+    if "kind" in driven:
+        refs |= driven["kind"].astype(str).isin((*REFERENCES, INTENSITY))
+    best: tuple[tuple[int, int, float], dict[str, Any]] | None = None
+    for r in driven[~refs].to_dict("records"):
+        miss = shortfalls(r, target)
+        finite = [v for v in miss.values() if math.isfinite(v)]
+        met = sum(v == 0.0 for v in finite)
+        key = (-met, len(miss) - len(finite), sum(finite))
+        if best is None or key < best[0]:
+            best = (key, {**r, "met": met, "meets": criteria_met(r, target), "shortfall": sum(finite)})
+    return None if best is None else best[1]
