@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -279,6 +281,30 @@ def test_the_safety_cost_section_puts_the_like_for_like_estimate_beside_a_partly
     assert "| K | 0.05 | dave2 | 80% | 90% | 20% | 30% | 1.00 | 2.00 |" in text
     assert "fewer models" not in text  # the only driven point defines the driven scope
     assert "| K | 0.05 | 50% | 90% |" in text
+
+
+def test_the_safety_cost_section_names_safety_gain_residual_hazard_and_availability_cost_and_ends_on_the_target(
+        tmp_path):
+    from selforacle.report.closed_loop import safety_cost_markdown
+
+    curve = [{"monitor": m, "kind": k, "epsilon": e, "prevented": p, "handover_share": h, "false_per_10min": f,
+              "median_lead_s": 3.0} for m, k, e, p, h, f in [("K", "k", 0.05, 0.5, 0.2, 1.0),
+                                                             ("FORESIGHT ORACLE", "foresight", math.nan, 1.0, 0.1, 0.0)]]
+    tables = [{"action": "handover", "monitor": m, "epsilon": 0.05, "rows": [{"model": "dave2"}],
+               "total": {"prevented": p, "handover_share": h, "false_per_10min": f, "median_lead_s": 4.0}}
+              for m, p, h, f in [("K", 0.92, 0.3, 0.5), ("FORESIGHT ORACLE", 1.0, 0.2, 0.0)]]
+    lines = safety_cost_markdown(curve, tables, tmp_path, 1.5)
+    text = "\n".join(lines)
+    assert "Guerin et al. (2023)" in text and "*residual hazard*: the share left, 1 - safety gain" in text
+    assert ("| monitor | epsilon | safety gain (prevented) est. | driven | residual hazard driven | availability cost "
+            "(handed over) est. | driven |") in text
+    assert "| K | 0.05 | 50% | 92% | 8% | 20% | 30% | 1.00 | 0.50 |" in text
+    assert lines[-1] == ("Best driven point against the target (>= 90% prevented, <= 25% handed over, <= 1 false "
+                         "handover per 10 min): K at epsilon 0.05: 92% prevented, 30% handed over, 0.50 per 10 min; "
+                         "meets 2 of 3.")
+    tables[0]["total"]["handover_share"] = 0.25
+    assert safety_cost_markdown(curve, tables, tmp_path, 1.5)[-1].endswith("; meets the target.")
+    assert "Best driven point" not in "\n".join(safety_cost_markdown(curve, tables[1:], tmp_path, 1.5))
 
 
 def _one_failure_curve(levels):

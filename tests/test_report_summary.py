@@ -75,6 +75,29 @@ def test_summary_has_at_most_ten_lines_and_leads_with_the_scope():
     assert lines[-1] == "- **Time.** 60 s of wall time: simulations 100%."
 
 
+def test_summary_gives_the_best_driven_handover_point_against_the_target_within_ten_lines():
+    grid = [{"condition": "fog", "misbehaviours": 2, "obes": 1, "crashes": 1, "frames": 100}]
+    per = [{"condition": c, "monitor": "SAE", "auc_prc": 0.5, "chance_auc_prc": 0.1} for c in ("fog", "speed")]
+    strict = row("SAE", 0.3)
+    full = {**strict, **{k.replace("strict/", f"{p}/"): v for k, v in strict.items() if k.startswith("strict/")
+                         for p in ("paper", "nominal")}}  # a line per protocol
+    handover = [{"monitor": m, "epsilon": 0.05, "action": "handover",
+                 "total": {"prevented": p, "handover_share": h, "false_per_10min": f, "open_misbehaviours": 10.0,
+                           "misbehaviours": 10.0 * (1 - p)}}
+                for m, p, h, f in [("FORESIGHT ORACLE", 1.0, 0.2, 0.0), ("LSTM", 0.95, 0.55, 14.04),
+                                   ("SAE", 0.94, 0.68, 4.61)]]
+    results = {"grid": grid, "monitors": [{}], "rows": [full], "per_condition": per, "closed_loop": handover}
+    steps = pd.DataFrame({"key": ["time/simulations"], "info": [{"seconds": 60.0}]})
+    lines = summary_lines(results, steps, ["strict", "paper", "nominal"])
+    assert len(lines) == 9 <= MAX_LINES and lines[-1].startswith("- **Time.**")  # every kind of line, and time
+    (target,) = [line for line in lines if "target" in line]
+    assert target == ("- **Closed-loop target.** Best driven point against the target (>= 90% prevented, <= 25% "
+                      "handed over, <= 1 false handover per 10 min): SAE at epsilon 0.05: 94% prevented, 68% handed "
+                      "over, 4.61 per 10 min; meets 1 of 3.")
+    slow = [{**t, "action": "slow"} for t in handover]
+    assert not any("target" in line for line in summary_lines({**results, "closed_loop": slow}, steps, ["strict"]))
+
+
 def test_monitor_info_stores_the_registry_white_box_flag():
     from selforacle.evaluation.study_results import MonitorInfo, monitor_info
 

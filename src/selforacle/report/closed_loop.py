@@ -6,6 +6,9 @@ misbehaviour episodes of the open-loop run and of the run with healing, the shar
 healing as a share of the run, the distance per minute against the open-loop run and, on nominal runs, the
 healing episodes per 10 minutes of driving (false healing). A plot puts the share prevented against false
 healing for each monitor at each epsilon.
+
+The safety-cost section names its quantities as Guerin et al. (2023) do (safety gain, residual hazard,
+availability cost) beside the shares they are, and ends with the driven point nearest to the closed-loop target.
 """
 
 from __future__ import annotations
@@ -135,11 +138,15 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
              f"Healing 'handover': the fallback drives from {takeover_s:g} s after an alarm episode starts to its "
              "end. *Estimated* from the open-loop scores: a misbehaviour counts as prevented when an episode began "
              f"at least {takeover_s:g} s before it and lasted until it. *Driven*: the closed loop with 'handover'. "
-             "*prevented*: share of the unexpected-condition misbehaviours; *handed over*: share of the "
-             "unexpected-condition frames the fallback drove; *false*: episodes per 10 minutes of nominal driving; "
-             "*lead*: median seconds from the handover to the misbehaviour it prevented." + driven_scope(tables), "",
-             "| monitor | epsilon | prevented est. | prevented driven | handed over est. | handed over driven "
-             "| false per 10 min est. | driven | lead [s] est. | driven |", "|" + "---|" * 10]
+             "Named as in Guerin et al. (2023), who evaluate runtime monitors by safety gain, residual hazard and "
+             "availability cost: *safety gain (prevented)*: share of the unexpected-condition misbehaviours "
+             "prevented; *residual hazard*: the share left, 1 - safety gain (the misbehaviours that still happen); "
+             "*availability cost (handed over)*: share of the unexpected-condition frames the fallback drove, "
+             "together with *false* handovers, episodes per 10 minutes of nominal driving; *lead*: median seconds "
+             "from the handover to the misbehaviour it prevented." + driven_scope(tables), "",
+             "| monitor | epsilon | safety gain (prevented) est. | driven | residual hazard driven "
+             "| availability cost (handed over) est. | driven | false per 10 min est. | driven | lead [s] est. "
+             "| driven |", "|" + "---|" * 11]
 
     def driven_of(monitor: str, eps: float) -> dict:
         part = driven[driven["monitor"] == monitor]
@@ -152,7 +159,7 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
         eps = (f"{r['epsilon']:g}" if math.isfinite(r["epsilon"]) else
                f"intensity > {r['level']:g}" if math.isfinite(r["level"]) else "reference")
         lines.append(f"| {r['monitor']} | {eps} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
-                     f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
+                     f"{_pct(1.0 - d['prevented'] if 'prevented' in d else None)} | {_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
                      f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
                      f"{_num(r['median_lead_s'])} | {_num(d.get('median_lead_s'))} |")
     lines += same_runs_lines(same_runs or [], driven_of)
@@ -162,7 +169,8 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
               "star (as many failures prevented, less driving handed over). The dashed line is the intensity "
               "oracle, which hands over while the injected intensity exceeds a level: a weather gauge that knows "
               "how bad the weather is (estimated only).", "", beats_sentence(est), "", beats_intensity_sentence(est)]
-    return lines
+    target = target_sentence(driven)
+    return lines + (["", target] if target else [])
 
 
 def same_runs_lines(same_runs: list[dict], driven_of: Any) -> list[str]:
@@ -170,8 +178,8 @@ def same_runs_lines(same_runs: list[dict], driven_of: Any) -> list[str]:
     if not same_runs:
         return []
     lines = ["", "Driven on some driving models only, beside the estimate over the same runs:", "",
-             "| monitor | epsilon | driven models | prevented est. | prevented driven | handed over est. | handed over "
-             "driven | false per 10 min est. | driven |", "|" + "---|" * 9]
+             "| monitor | epsilon | driven models | safety gain (prevented) est. | driven | availability cost (handed "
+             "over) est. | driven | false per 10 min est. | driven |", "|" + "---|" * 9]
     for r in same_runs:
         eps = float(r["epsilon"]) if r.get("epsilon") is not None else math.nan
         d = driven_of(r["monitor"], eps)
@@ -195,6 +203,23 @@ def driven_scope(tables: list[dict]) -> str:
     if partial:
         text += f", and of fewer models for {'; '.join(partial)}"
     return text + "."
+
+
+def target_sentence(driven: pd.DataFrame) -> str | None:
+    """One sentence: the driven monitor point nearest to the closed-loop target (`safety_cost.best_driven_point`),
+    its three figures and how many criteria it meets (None without a driven monitor point)."""
+    from selforacle.evaluation.safety_cost import HANDOVER_TARGET as T
+    from selforacle.evaluation.safety_cost import best_driven_point
+
+    best = best_driven_point(driven)
+    if best is None:
+        return None
+    false = "false handover" if T.false_per_10min == 1 else "false handovers"
+    meets = "meets the target" if best["met"] == len(best["meets"]) else f"meets {best['met']} of {len(best['meets'])}"
+    return (f"Best driven point against the target (>= {T.prevented:.0%} prevented, <= {T.handover_share:.0%} "
+            f"handed over, <= {T.false_per_10min:g} {false} per 10 min): {best['monitor']} at epsilon "
+            f"{best['epsilon']:g}: {_pct(best['prevented'])} prevented, {_pct(best['handover_share'])} handed over, "
+            f"{_num(best['false_per_10min'], 2)} per 10 min; {meets}.")
 
 
 def beats_sentence(curve: pd.DataFrame) -> str:

@@ -2,7 +2,8 @@
 
 Scope (runs, misbehaviours, frames); per protocol the best monitor's AUC-PRC with its 95% intervals, resampling runs
 and resampling roads (tracks), beside the chance level; the best monitor per condition, one line per group of
-conditions; the closed-loop headline when the study drove with healing; where the study's time went. Nothing is
+conditions; the closed-loop headline when the study drove with healing, and the best driven handover point against
+the closed-loop target; where the study's time went. Nothing is
 recomputed: chance is the anomalous share of the windows the stored counts hold.
 """
 
@@ -14,7 +15,7 @@ from typing import Any
 
 import pandas as pd
 
-from selforacle.report.closed_loop import headline
+from selforacle.report.closed_loop import driven_handover, headline, target_sentence
 from selforacle.report.tables import ONE_ROAD, TITLES, missing, road_ci, step_seconds, with_ci
 from selforacle.sim.conditions import CONDITIONS
 
@@ -133,6 +134,9 @@ def summary_lines(results: Mapping[str, Any], steps: pd.DataFrame, protocols: Se
     closed = headline(results.get("closed_loop") or [])
     if closed:
         lines.append(f"**Closed loop.** {closed}")
+    target = target_sentence(driven_handover(results.get("closed_loop") or []))
+    if target:
+        lines.append(f"**Closed-loop target.** {target}")
     spent = time_line(steps)
     if spent:
         lines.append(spent)
