@@ -35,6 +35,16 @@ MONITOR_COLUMNS: tuple[str, ...] = ("loss", "score", "alarm", "healing")
 LOG_NAME = "driving_log.csv"
 IMAGE_DIR = "IMG"
 NUMERIC_COLUMNS = ("steering", "throttle", "brake", "speed")
+#: How a recording writes a float (six significant digits, as the Udacity simulator's log does).
+FLOAT_FORMAT = ".6g"
+
+
+def as_recorded(value: float) -> float:
+    """`value` as a recording writes and reads it back (`FLOAT_FORMAT`): what an online monitor that reads the
+    telemetry must see so that it scores as the recording is scored offline."""
+    return float(f"{float(value):{FLOAT_FORMAT}}")
+
+
 #: (height, width) of the simulator's camera frames; other sizes are resized by the preprocessing (and reported).
 CAMERA_SIZE = (160, 320)
 
@@ -329,7 +339,7 @@ class RecordingWriter:
         for key, value in fields.items():
             if key not in row:
                 raise KeyError(f"unknown recording column {key!r}; known: {', '.join(self.columns)}")
-            row[key] = f"{value:.6g}" if isinstance(value, float) else value
+            row[key] = f"{value:{FLOAT_FORMAT}}" if isinstance(value, float) else value
         self._csv.writerow(row)
         self._fh.flush()
         self.count += 1

@@ -424,7 +424,7 @@ class ForecastStream:
         scores = scores or {}
         extra = [float(scores.get(n, np.nan)) for n in m.inputs]
         row = self.telemetry.push(telemetry)
-        ahead = (self.route.curvature_ahead(np.array([self.odometer.push(float(telemetry["speed"]))]))[0]
+        ahead = (self.route.curvature_ahead(np.array([self.odometer.push(float(self.telemetry.prev_speed))]))[0]
                  if self.route is not None else np.zeros(0))
         base = np.concatenate([image_stats(frame), row, ahead, np.asarray(extra)])
         value = float(m.learner_.predict(self.history.push(base)[None])[0])
