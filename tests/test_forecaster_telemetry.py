@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from selforacle.data.recordings import RecordingWriter, as_recorded, read_recording
-from selforacle.monitors.forecaster.features import TelemetryState, telemetry_rows
+from selforacle.monitors.forecaster import TelemetryState, telemetry_rows
 from selforacle.sim.synthetic import road_frames
 
 FRAME = road_frames(1, seed=0)[0]
