@@ -28,6 +28,7 @@ import numpy as np
 import pandas as pd
 
 from benchmarks.common import publish
+from selforacle.restarts import restart_segments
 
 KINDS = ("sae", "lstm", "forecaster")
 #: Relative tolerance of a loss's agreement (0.1%), and the absolute floor for losses near 0.
@@ -82,9 +83,8 @@ def compare(online: pd.DataFrame, offline: pd.DataFrame) -> dict[str, float | in
     close = np.abs(a[both] - b[both]) <= RTOL * np.abs(b[both]) + ATOL
     alarm_on = pd.to_numeric(online["alarm"], errors="coerce").fillna(0).to_numpy(dtype=int)
     alarm_off = offline["alarm"].to_numpy(dtype=int)
-    mis = pd.to_numeric(online.get("misbehaviour", pd.Series(np.zeros(len(a)))), errors="coerce").fillna(0)
-    flag = mis.to_numpy() > 0
-    restarts = int((flag[:-1] & ~flag[1:]).sum())
+    mis = online["misbehaviour"].to_numpy() if "misbehaviour" in online else None
+    restarts = int(restart_segments(mis, len(a)).max(initial=0))  # the streams the rule cuts the run into, less one
     return {
         "frames": len(a), "restarts": restarts, "scored": int(both.sum()),
         "unscored_differ": int((np.isfinite(a) != np.isfinite(b)).sum()),
