@@ -28,7 +28,8 @@ from selforacle.monitors import make
 from selforacle.oracle import OnlineOracle
 from selforacle.sdc.models import build_model
 from selforacle.sim.synthetic import road_frames
-from selforacle.study.kinds import STUDY_PARAMS, base_kind
+from selforacle.study.kinds import base_kind
+from selforacle.study.whitebox import STUDY_PARAMS
 
 BUDGET_MS = 1000.0 / 12
 STUDY_FRAMES = 290_000

@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from selforacle.cli import main
 from selforacle.errors import DataError, SelfOracleError
 from selforacle.monitors import make, spec
-from selforacle.monitors.base import calibration_mask
+from selforacle.monitors.calibration import calibration_mask
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -167,7 +167,7 @@ def _streams(folder: Path) -> np.ndarray:
 
 
 def trend_kind(env: Env, base: str) -> Any:
-    from selforacle.study.kinds import trend_variant
+    from selforacle.study.trends import trend_variant
 
     return trend_variant(f"{base}-trend", RECIPES_TREND_BASES[base](env), HORIZON)
 
@@ -181,13 +181,14 @@ RECIPES_TREND_BASES: dict[str, Callable[[Env], Any]] = {
 
 
 def by_driving_model(kind: str, member: Any) -> Offline:
-    from selforacle.study.kinds import ByDrivingModel
+    from selforacle.study.whitebox import ByDrivingModel
 
     return Offline(ByDrivingModel(kind, {"dave2": member}).for_model("dave2"))
 
 
 def mcdropout_trend(env: Env) -> Offline:
-    from selforacle.study.kinds import ByDrivingModel, trend_variant
+    from selforacle.study.trends import trend_variant
+    from selforacle.study.whitebox import ByDrivingModel
 
     kind = trend_variant("mcdropout-trend", ByDrivingModel("mcdropout", {"dave2": mcdropout(env, 2, **TREND)}), HORIZON)
     return Offline(kind.for_model("dave2"))
@@ -196,7 +197,9 @@ def mcdropout_trend(env: Env) -> Offline:
 def combo(env: Env) -> Offline:
     """`combo` = z(mcdropout-trend) + z(lstm-trend); offline each part scores the run with its own preprocessing
     and the sum is `Combination.losses`, as the study derives it from the parts' stored values."""
-    from selforacle.study.kinds import ByDrivingModel, Combination, trend_variant
+    from selforacle.study.combination import Combination
+    from selforacle.study.trends import trend_variant
+    from selforacle.study.whitebox import ByDrivingModel
 
     wb = trend_variant("mcdropout-trend", ByDrivingModel("mcdropout", {"dave2": mcdropout(env, 2, **TREND)}), HORIZON)
     ae = trend_kind(env, "lstm")

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from selforacle.errors import DataError
 from selforacle.monitors import load_monitor, make
 from selforacle.sim.synthetic import road_frames
-from selforacle.study.kinds import ByDrivingModel
+from selforacle.study.whitebox import ByDrivingModel
 from selforacle.threshold import ConformalFit, PerRunConformalFit, conformal_fit
 
 runs_of_scores = st.lists(st.lists(st.floats(-5, 5, allow_nan=False), min_size=2, max_size=80), min_size=1,

@@ -214,8 +214,8 @@ def test_a_white_box_kind_runs_online_for_its_driving_model_on_the_frames_scored
     from selforacle.monitors import make
     from selforacle.oracle import OnlineOracle
     from selforacle.sim.synthetic import road_frames
-    from selforacle.study.kinds import ByDrivingModel
     from selforacle.study.online import monitor_for_run
+    from selforacle.study.whitebox import ByDrivingModel
 
     raw = road_frames(30, seed=3)
     member = make("mcdropout", driving_model="chauffeur", passes=2, score_stride=4, scope="last",

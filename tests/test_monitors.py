@@ -5,7 +5,7 @@ from sklearn.metrics import roc_auc_score
 
 from selforacle.errors import DataError, NotFittedError, UnknownIdError
 from selforacle.monitors import kinds, load_monitor, make
-from selforacle.monitors.base import calibration_mask, choose_filter_k
+from selforacle.monitors.calibration import calibration_mask, choose_filter_k
 from selforacle.oracle import OnlineOracle
 from selforacle.sim.synthetic import CORRUPTIONS, road_frames
 

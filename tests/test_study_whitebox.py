@@ -7,7 +7,8 @@ import selforacle.study.grid as grid
 from selforacle.errors import DataError
 from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, run_study
-from selforacle.study.kinds import ByDrivingModel, check_study_monitors
+from selforacle.study.kinds import check_study_monitors
+from selforacle.study.whitebox import ByDrivingModel
 
 
 def test_study_with_whitebox_and_trend_kinds(tmp_path, monkeypatch):
@@ -40,7 +41,7 @@ def test_trend_needs_its_base_and_members_share_a_scale():
 
 def test_combination_sums_standardised_trends_on_paired_calibration_frames():
     from selforacle.monitors import make
-    from selforacle.study.kinds import Combination
+    from selforacle.study.combination import Combination
 
     raw = road_frames(80, seed=6)
     sae = make("sae", epochs=1, calibration_split=0.5)

@@ -32,7 +32,8 @@ from tqdm.auto import tqdm
 
 from selforacle.data.preprocessing import Preprocessing
 from selforacle.errors import DataError, UnknownIdError
-from selforacle.monitors.base import Monitor, stride_mask
+from selforacle.monitors.base import Monitor
+from selforacle.monitors.calibration import stride_mask
 from selforacle.monitors.vgg import VGG19Features, feature_dim, load_vgg19_weights, weights_fingerprint
 
 #: Documented stand-ins for the ImageNet weights: id -> what its outputs are labelled with.

@@ -17,7 +17,6 @@ import torch
 from torch import nn
 
 from selforacle.data.augmentation import Augmenter
-from selforacle.monitors.base import FrameStream
 from selforacle.monitors.cae import conv_decoder, conv_encoder
 from selforacle.monitors.reconstructor import (
     SCORE_BATCH,
@@ -25,6 +24,7 @@ from selforacle.monitors.reconstructor import (
     ReconstructorMonitor,
     to_tensor,
 )
+from selforacle.monitors.streams import FrameStream
 
 
 class SequenceNet(nn.Module):

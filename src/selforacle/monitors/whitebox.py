@@ -27,7 +27,9 @@ import torch
 from torch import nn
 
 from selforacle.errors import DataError
-from selforacle.monitors.base import FrameStream, Monitor, stride_mask
+from selforacle.monitors.base import Monitor
+from selforacle.monitors.calibration import stride_mask
+from selforacle.monitors.streams import FrameStream
 from selforacle.sdc.model_input import DrivingPreprocessing, to_tensor_layout
 from selforacle.sdc.models import Chauffeur, build_model
 

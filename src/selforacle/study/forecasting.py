@@ -27,7 +27,7 @@ from selforacle.monitors.forecaster import (
     track_groups,
     track_token,
 )
-from selforacle.study.kinds import ByDrivingModel
+from selforacle.study.whitebox import ByDrivingModel
 
 #: What the study's forecaster reads: the camera frame's statistics, the telemetry and the route map.
 STUDY_SOURCES: tuple[str, ...] = ("image", "telemetry", "route")
@@ -61,7 +61,7 @@ def _same(a: Any, b: Any) -> bool:
 
 def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
     """Leave-one-track-out forecasters of every driving model of a study, fitted (or reused) and their scores of
-    the held-out runs stored as FORECASTER, each fold's on the common scale of `kinds.ByDrivingModel` (0 = its
+    the held-out runs stored as FORECASTER, each fold's on the common scale of `whitebox.ByDrivingModel` (0 = its
     median nominal value, 1 = its own 5% threshold), thresholded conformally over the pooled nominal values. A
     file trained with other parameters (`DEFINING`) than `study_params` is trained again and its runs scored again.
     Writes monitors/forecaster-provenance.json. Returns the kind (a `ByDrivingModel` over the folds)."""

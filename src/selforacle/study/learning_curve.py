@@ -36,7 +36,7 @@ def learning_curve(study: Any, runs: Sequence[StudyRun], data: StudyData, ids: d
     """Fit (or reuse) each model's forecaster on the first n training tracks for each size below all, score the
     fresh roads' runs with it and store the values; returns the sizes. `params(model)` gives a forecaster's
     parameters (the study's)."""
-    from selforacle.study.kinds import ByDrivingModel
+    from selforacle.study.whitebox import ByDrivingModel
 
     cfg = study.cfg
     tracks, fresh = list(cfg.tracks), set(cfg.test_tracks)

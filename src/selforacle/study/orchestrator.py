@@ -363,18 +363,18 @@ class Study:
 
     def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
         """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
+        from selforacle.study.combination import Combination
         from selforacle.study.kinds import (
             COMBO,
             COMBO_PARTS,
             FIT_PER_DRIVING_MODEL,
-            Combination,
             check_study_monitors,
             study_kind,
-            train_whitebox,
             trend_base,
             trend_kinds,
-            trend_variant,
         )
+        from selforacle.study.trends import trend_variant
+        from selforacle.study.whitebox import train_whitebox
 
         wanted = self.cfg.monitors_or_default()
         check_study_monitors(wanted)
@@ -434,7 +434,8 @@ class Study:
         recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
         its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import FIT_DERIVED, FIT_LABELLED_RUNS, ByDrivingModel, study_kind
+        from selforacle.study.kinds import FIT_DERIVED, FIT_LABELLED_RUNS, study_kind
+        from selforacle.study.whitebox import ByDrivingModel
 
         run_models = {r.name: r.model for r in self.grid_runs()}
         derived = {k: m for k, m in monitors.items() if study_kind(k).fit == FIT_DERIVED}
@@ -467,7 +468,8 @@ class Study:
                       run_models: dict[str, str]) -> None:
         """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import COMBO, COMBO_PARTS, derived_losses, trend_base
+        from selforacle.study.kinds import COMBO, COMBO_PARTS, trend_base
+        from selforacle.study.trends import derived_losses
 
         everything = {**monitors, **derived}
         for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
