@@ -95,6 +95,7 @@ class ScriptedMonitor:
     """A monitor stand-in: theta(eps) = THETA, k = 1, and its stream returns `values[i]` at the i-th frame."""
 
     filter_k_ = 1
+    reads_telemetry = False
 
     def __init__(self, values):
         self.values = list(values)

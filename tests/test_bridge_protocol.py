@@ -177,6 +177,7 @@ class ScriptedMonitor:
     """A monitor stand-in for a real OnlineOracle: theta 1.0, k 1, its stream returns the scripted scores."""
 
     filter_k_ = 1
+    reads_telemetry = False
 
     def __init__(self, scores: list[float]) -> None:
         self.scores = iter(scores)  # one script over the monitor's life, across new streams

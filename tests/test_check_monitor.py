@@ -149,6 +149,7 @@ class Offline:
         self.online = online
         self.filter_k_ = online.filter_k_
         self.display_name = online.display_name
+        self.reads_telemetry, self.scores_recordings = bool(online.reads_telemetry), score_recording is not None
         if score_recording is not None:
             self.score_recording = score_recording
         elif hasattr(online, "member"):

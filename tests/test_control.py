@@ -54,6 +54,7 @@ class Steady:
 
 class MonitorStub:
     filter_k_ = 1
+    reads_telemetry = False
 
     def threshold(self, eps):
         return 1.0
@@ -71,6 +72,20 @@ def test_protocols_are_runtime_checkable():
     assert isinstance(ConstantAgent(0.1), Agent) and not isinstance(3, Agent)
     assert isinstance(OnlineOracle(MonitorStub()), Oracle) and isinstance(Scripted([0.1]), Oracle)
     assert not isinstance(Steady(), Oracle)  # no step()
+
+
+def test_an_online_monitor_declares_what_it_reads():
+    """The oracle asks the monitor's declaration, never probes it: one without `reads_telemetry` is refused."""
+    from selforacle.control import Attaching, ReadsTelemetry
+    from selforacle.errors import DataError
+
+    oracle = OnlineOracle(MonitorStub())
+    assert isinstance(oracle, ReadsTelemetry) and oracle.needs_telemetry is False
+    assert not isinstance(Scripted([0.1]), ReadsTelemetry) and not isinstance(oracle, Attaching)
+    undeclared = type("Undeclared", (), {"filter_k_": 1, "threshold": lambda self, e: 1.0,
+                                         "stream": MonitorStub.stream})
+    with pytest.raises(DataError, match="reads_telemetry"):
+        OnlineOracle(undeclared())
 
 
 def test_reset_calls_only_what_can_reset():

@@ -124,6 +124,7 @@ def test_usage_errors_exit_2(scores_csv, tmp_path):
 
 class FakeMonitor:
     filter_k_ = 4
+    reads_telemetry = False
 
     def threshold(self, epsilon: float) -> float:
         return 10 * epsilon

@@ -10,8 +10,10 @@ from pathlib import Path
 import selforacle
 
 ROOT = Path(selforacle.__file__).parent
-#: The modules checked: the study, the commands, the CLI and the online path.
-ONLINE_PATH = ("oracle.py", "control.py", "healing.py", "alarms.py", "threshold.py", "filters.py")
+#: The modules checked: the study, the commands, the CLI and the online path (the runner that steps it, the offline
+#: scoring that must agree with it, and the bridge).
+ONLINE_PATH = ("oracle.py", "control.py", "healing.py", "alarms.py", "threshold.py", "filters.py", "sim/runner.py",
+               "monitors/pipeline.py", "monitors/onnx_scoring.py", "monitors/streams.py", "monitors/calibration.py")
 #: (file relative to src/selforacle, a snippet of the offending line) -> why it must stay. Keep it near empty.
 ALLOWED: dict[tuple[str, str], str] = {}
 COMPARISONS = (ast.Eq, ast.NotEq, ast.In, ast.NotIn)
@@ -19,7 +21,8 @@ COMPARISONS = (ast.Eq, ast.NotEq, ast.In, ast.NotIn)
 
 def checked_files() -> list[Path]:
     """Every module of the study, the commands, the CLI and the online path."""
-    files = [*sorted((ROOT / "study").rglob("*.py")), *sorted((ROOT / "commands").rglob("*.py")), ROOT / "cli.py"]
+    files = [*sorted((ROOT / "study").rglob("*.py")), *sorted((ROOT / "commands").rglob("*.py")),
+             *sorted((ROOT / "bridge").rglob("*.py")), ROOT / "cli.py"]
     return files + [ROOT / name for name in ONLINE_PATH]
 
 

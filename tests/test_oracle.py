@@ -53,6 +53,7 @@ class FakeMonitor:
     """theta(eps) = 1/eps so that theta(0.1)=10 (alarm), theta(0.5)=2... warning at 10x epsilon."""
 
     filter_k_ = 1
+    reads_telemetry = False
 
     def __init__(self, values):
         self.values = values

@@ -104,6 +104,7 @@ class FakeMonitor:
     """Loss = mean brightness; the threshold is fixed so that bright frames alarm."""
 
     filter_k_ = 2
+    reads_telemetry = False
 
     def __init__(self, theta: float) -> None:
         self.theta = theta

@@ -45,6 +45,23 @@ class Oracle(Protocol):
 
 
 @runtime_checkable
+class ReadsTelemetry(Protocol):
+    """An oracle that says whether its monitor reads the car's telemetry (`selforacle.oracle.OnlineOracle`): when
+    `needs_telemetry` is True the `Controller` passes `step(frame, telemetry)`."""
+
+    @property
+    def needs_telemetry(self) -> bool: ...
+
+
+@runtime_checkable
+class Attaching(Protocol):
+    """An oracle that needs the simulator it runs on and the `Controller` it serves (a look-ahead reference rolls
+    the driving model out): `selforacle.sim.runner.drive` attaches it before the first frame."""
+
+    def attach(self, sim: Any, controller: Any, /) -> None: ...
+
+
+@runtime_checkable
 class Resettable(Protocol):
     """Anything with a ``reset()``: an agent with a frame history, an oracle, a misbehaviour tracker."""
 
@@ -180,7 +197,7 @@ class Controller:
         driving model's command of the frame before."""
         if self.oracle is None:
             return None
-        if getattr(self.oracle, "needs_telemetry", False):
+        if isinstance(self.oracle, ReadsTelemetry) and self.oracle.needs_telemetry:
             return self.oracle.step(frame, {"speed": float(telemetry["speed"]), **self._last_command})
         return self.oracle.step(frame)
 

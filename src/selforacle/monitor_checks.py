@@ -27,7 +27,8 @@ check and what differed:
 - ``determinism``: a second `build()` (the same seed) scores the recording equally.
 
 `build` is called twice (the second time for ``determinism`` only); a kind whose offline path is not
-frame-based offers `score_recording(folder)` (as the forecaster does) and the pipeline uses it.
+frame-based declares `scores_recordings` and offers `score_recording(folder)` (as the forecaster does), and the
+pipeline uses it.
 """
 
 from __future__ import annotations
@@ -230,8 +231,8 @@ def check_monitor(build: Callable[[], Any], recording: str | os.PathLike, *, tmp
     Parameters
     ----------
     build : a zero-argument callable returning a fitted monitor (a `selforacle.monitors.base.Monitor`, or any
-        object the oracle and `score_recording` take: `threshold`, `filter_k_`, `stream`, and `preprocess` +
-        `score` or `score_recording`). Called again, with the same seed, for ``determinism``.
+        object the oracle and `score_recording` take: `threshold`, `filter_k_`, `stream`, `reads_telemetry`,
+        `scores_recordings`, and `preprocess` + `score` or `score_recording`). Called again, with the same seed, for ``determinism``.
     recording : a recording folder with a misbehaviour column and restarts (`write_check_recording`).
     tmp_dir : where the ``save`` check writes its file.
     name : the kind's name in messages and in `REFUSAL_ALLOWLIST` (default: the monitor's display name).

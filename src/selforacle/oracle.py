@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from selforacle.alarms import HEALING_FRAMES, Episodes, OracleStep, State, is_alarm
+from selforacle.errors import DataError
 from selforacle.filters import CausalMean
 from selforacle.healing import HEALING, SLOW_MPH  # noqa: F401  (re-exported: their old home)
 
@@ -54,6 +55,11 @@ class OnlineOracle:
 
             monitor = with_runtime(monitor, runtime)
         self.monitor = monitor
+        try:  #: True when the monitor reads the car's telemetry too (the forecaster): pass it to `step`.
+            self.needs_telemetry = bool(monitor.reads_telemetry)
+        except AttributeError:
+            raise DataError(f"{type(monitor).__name__} does not declare reads_telemetry: an online monitor is a "
+                            "selforacle.monitors.base.Monitor or declares what it reads") from None
         self.epsilon = epsilon
         self.warning_epsilon = warning_epsilon if warning_epsilon is not None else min(10 * epsilon, 0.5)
         self.theta = monitor.threshold(epsilon)
@@ -80,10 +86,6 @@ class OnlineOracle:
         self._stream = self.monitor.stream()
         self._episodes.reset()
 
-    @property
-    def needs_telemetry(self) -> bool:
-        """True when the monitor reads the car's telemetry too (the forecaster): pass it to `step`."""
-        return bool(getattr(self._stream, "needs_telemetry", False))
 
     def step(self, frame: np.ndarray, telemetry: Mapping[str, float] | None = None) -> OracleStep:
         """Score one RGB uint8 frame (H, W, 3) as it comes from the camera; `telemetry` (speed now, the last

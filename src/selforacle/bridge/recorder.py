@@ -13,7 +13,7 @@ import time
 from typing import Any
 
 from selforacle.bridge.protocol import Telemetry
-from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
+from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter, command_as_logged
 from selforacle.oracle import OracleStep
 
 #: Columns the bridge adds after `SIM_COLUMNS` (+ `MONITOR_COLUMNS`): the simulator's counters and what the bridge sent.
@@ -77,8 +77,7 @@ class BridgeRecorder:
         crashed, obe = self.tracker.update(extra)
         self.misbehaviour_frames += int(crashed or obe)
         fields: dict[str, object] = {
-            "steering": float(steering), "throttle": float(max(throttle, 0.0)), "brake": float(brake),
-            "speed": float(telemetry.speed), "frame": self.writer.count,
+            **command_as_logged(steering, throttle, brake), "speed": float(telemetry.speed), "frame": self.writer.count,
             "time_s": round(float(extra.get("time_s", time.monotonic() - self._t0)), 4),
             "lap": int(extra["lap"]) if "lap" in extra else "",
             "crashed": crashed, "obe": obe, "misbehaviour": int(crashed or obe),

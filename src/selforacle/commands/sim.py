@@ -92,9 +92,8 @@ def run(track: str, condition: str, laps: int, agent: str, out: str, direction: 
         from selforacle.monitors import load_monitor
         from selforacle.oracle import OnlineOracle
 
-        watcher = load_monitor(monitor)
-        if getattr(watcher, "uses_route", False):
-            watcher.set_route(f"{track}:{direction}")  # a forecaster with the route map drives this run's route
+        # what watches this run: a forecaster with the route map drives this run's route
+        watcher = load_monitor(monitor).for_run(str(agent), track, direction)
         oracle = OnlineOracle(watcher, epsilon=epsilon, runtime=oracle_runtime)
     from selforacle.sim.runner import run_simulation
 

@@ -45,6 +45,12 @@ def as_recorded(value: float) -> float:
     return float(f"{float(value):{FLOAT_FORMAT}}")
 
 
+def command_as_logged(steering: float, throttle: float, brake: float) -> dict[str, float]:
+    """A driving command as a recording logs it: throttle >= 0, as the Udacity simulator writes it (a negative
+    throttle brakes). The recorders write it and the forecaster's online telemetry reads it, so both agree."""
+    return {"steering": float(steering), "throttle": float(max(float(throttle), 0.0)), "brake": float(brake)}
+
+
 #: (height, width) of the simulator's camera frames; other sizes are resized by the preprocessing (and reported).
 CAMERA_SIZE = (160, 320)
 

@@ -76,6 +76,12 @@ class Monitor(Calibrated, ABC):
     ranked: ClassVar[bool] = True
     #: The study offers its trend variant `<kind>-trend` (False where the kind's display name cannot be renamed).
     offers_trend: ClassVar[bool] = True
+    #: It reads the car's telemetry beside the frames: online its stream takes `push(frame, telemetry)` (the
+    #: forecaster); False: the frames alone.
+    reads_telemetry: ClassVar[bool] = False
+    #: Offline it scores a whole recording folder (`score_recording(folder)`, the forecaster: frames, telemetry and
+    #: route) instead of the prepared frames (`preprocess`, then `score`).
+    scores_recordings: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -198,6 +204,10 @@ class Monitor(Calibrated, ABC):
         """The monitors an online monitor is made of (none: a plain monitor is its own only part)."""
         return []
 
+    def onnx_parts(self) -> dict[str, torch.Tensor]:
+        """Networks that batched scoring may run on onnxruntime (attribute path -> example input); none by default."""
+        return {}
+
     def match_offline_stride(self) -> None:
         """Score online the frames that offline scoring scores (nothing to do for a kind that scores every frame)."""
         return None
@@ -303,7 +313,7 @@ class Monitor(Calibrated, ABC):
         return out
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "gamma_"):
+        if self.gamma_ is None:
             raise NotFittedError(f"this {type(self).__name__} is not fitted yet: call fit() or load a monitor file")
 
     def save(self, path: str | os.PathLike) -> None:

@@ -18,6 +18,7 @@ from selforacle.filters import trend
 from selforacle.threshold import (
     CONFORMAL_METHODS,
     DEFAULT_EPSILONS,
+    GammaFit,
     check_epsilon,
     conformal_fit,
     fit_gamma,
@@ -99,6 +100,8 @@ class Calibrated:
     threshold_method: str | None
     trend_horizon: int
     trend_window: int
+    #: The gamma of the calibration scores: None until `fit` or a loaded file sets it (the monitor is not fitted).
+    gamma_: GammaFit | None = None
 
     @property
     def threshold_method_(self) -> str:
@@ -179,7 +182,7 @@ class Calibrated:
 
     def threshold(self, epsilon: float) -> float:
         """theta at false-alarm rate epsilon (from the stored table, else computed by the threshold method)."""
-        if not hasattr(self, "gamma_"):
+        if self.gamma_ is None:
             raise ThresholdNotInferredError(f"{type(self).__name__} has no fitted gamma: call fit() or load()")
         epsilon = check_epsilon(epsilon)
         for eps, theta in self.thresholds_.items():

@@ -173,6 +173,10 @@ class OnnxMonitor:
     """A fitted single-image reconstructor whose online scoring runs on onnxruntime (benchmarks/results-export.md:
     faster on one core); thresholds, filter k and preprocessing stay the monitor's. What `OnlineOracle` needs."""
 
+    #: A single-image reconstructor reads frames only, scored frame by frame.
+    reads_telemetry = False
+    scores_recordings = False
+
     def __init__(self, monitor: Any, *, threads: int = 1) -> None:
         self.monitor = monitor
         self.errors = fused_errors(monitor, threads=threads)

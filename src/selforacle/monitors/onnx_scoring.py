@@ -65,11 +65,11 @@ def onnx_scoring(monitor: Any, *, check_frames: int = 4, rtol: float = 1e-4) -> 
     """
     from selforacle.monitors.export import fused_errors, single_image_reconstructor
 
-    parts = monitor.onnx_parts() if hasattr(monitor, "onnx_parts") else {}
+    parts = monitor.onnx_parts()
     if not parts:
         return monitor
     h, w, c = monitor.preprocessing.shape
-    context = int(getattr(monitor, "context_frames", 0))
+    context = int(monitor.context_frames)
     frames = np.random.default_rng(0).integers(0, 256, (check_frames + context, h, w, c), dtype=np.uint8)
     expected = monitor.score_selected(frames)
     originals = {path: _get(monitor, path) for path in parts}

@@ -90,7 +90,7 @@ def score_recording(
     rec = read_recording(directory)
     misbehaviour = rec.log.get("misbehaviour")
     streams = restart_segments(misbehaviour, len(rec))  # each restart begins a new stream, as online
-    if hasattr(monitor, "score_recording"):  # the forecaster reads the telemetry beside the frames
+    if monitor.scores_recordings:  # the forecaster scores the frames and the telemetry of the whole recording
         loss, report = monitor.score_recording(directory), LoadReport(loaded=len(rec))
     else:
         frames, kept, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad)

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from selforacle.alarms import OracleStep
-from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter
+from selforacle.data.recordings import MONITOR_COLUMNS, SIM_COLUMNS, RecordingWriter, command_as_logged
 
 #: Recording column of the frames the fallback driver drove (healing 'handover').
 FALLBACK_COLUMN = "fallback"
@@ -34,8 +34,7 @@ class SimRecorder:
               brake: float, oracle_step: OracleStep | None = None, *, fallback: bool = False) -> None:
         """Append the frame's images and row (throttle >= 0 and brake >= 0, as Udacity writes them)."""
         fields: dict[str, object] = {
-            "steering": float(steering), "throttle": float(max(throttle, 0.0)), "brake": float(brake),
-            "speed": float(telemetry["speed"]),
+            **command_as_logged(steering, throttle, brake), "speed": float(telemetry["speed"]),
         }
         for key in SIM_COLUMNS:
             fields[key] = telemetry[key]

@@ -15,7 +15,7 @@ import time
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from selforacle.control import Agent, Controller, Oracle
+from selforacle.control import Agent, Attaching, Controller, Oracle
 from selforacle.errors import UnknownIdError
 from selforacle.healing import (  # noqa: F401  (SLOW_MPH, HealingPolicy, limit_speed: old imports)
     SLOW_MPH,
@@ -76,7 +76,7 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
     after `takeover_s`). A restart of the car resets the agents, the oracle and the handover."""
     controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit, fallback=fallback,
                             takeover_frames=takeover_frames(takeover_s, sim.fps))
-    if hasattr(oracle, "attach"):  # a look-ahead reference rolls the driving model out on this simulator
+    if isinstance(oracle, Attaching):  # a look-ahead reference rolls the driving model out on this simulator
         oracle.attach(sim, controller)
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress

@@ -133,9 +133,7 @@ class ByHeldOutTrack(ByDrivingModel):
         prefix = fold_name(model, "")
         held_out = [n for n in self.members if n.startswith(prefix) and track_token(track) in n[len(prefix):].split("+")]
         name = held_out[0] if held_out else fold_name(model, FRESH)
-        member = self.member(name)
-        if member.uses_route:
-            member.set_route(f"{track}:{direction}")
+        self.member(name).for_run(model, track, direction)  # a forecaster with the route map drives this route
         return self.for_model(name)
 
 

@@ -50,6 +50,10 @@ class MadeOfParts:
     """Base of an online monitor made of other monitors: the interface `online.monitor_for_run` calls besides
     `threshold`, `filter_k_` and `stream`."""
 
+    #: Its parts read frames only (a white-box kind, a combination) and are scored frame by frame.
+    reads_telemetry = False
+    scores_recordings = False
+
     def online_parts(self) -> list[Any]:
         """The monitors it is made of."""
         return []
@@ -142,9 +146,15 @@ class _ForModel(MadeOfParts):
         self.member = owner.member(model)
         self.filter_k_ = owner.filter_k_
         self.display_name = owner.display_name
+        # a forecaster fold reads the telemetry and scores whole recordings; a white-box kind's member does neither
+        self.reads_telemetry, self.scores_recordings = bool(self.member.reads_telemetry), bool(self.member.scores_recordings)
 
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         return self.owner.normalise(self.model, self.member.score(frames, groups))
+
+    def score_recording(self, folder: Any) -> np.ndarray:
+        """A member that scores whole recordings (`scores_recordings`): its values of a whole recording, on the common scale."""
+        return self.owner.normalise(self.model, self.member.score_recording(folder))
 
     def threshold(self, epsilon: float) -> float:
         return self.owner.threshold(epsilon)
@@ -162,7 +172,6 @@ class _Scaled:
 
     def __init__(self, inner: Any, a: float, b: float) -> None:
         self.inner, self.a, self.b = inner, a, b
-        self.needs_telemetry = bool(getattr(inner, "needs_telemetry", False))
 
     def push(self, frame: np.ndarray, *telemetry: Any) -> float | None:
         value = self.inner.push(frame, *telemetry)

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.data.preprocessing import check_camera_frame
-from selforacle.data.recordings import as_recorded
+from selforacle.data.recordings import as_recorded, command_as_logged
 from selforacle.errors import DataError
 from selforacle.filters import stream_bounds
 
@@ -122,14 +122,14 @@ class TelemetryState:
 
     def push(self, telemetry: Mapping[str, float]) -> np.ndarray:
         """`telemetry`: 'speed' at this frame and 'steering', 'throttle', 'brake' of the command before it (0 at the
-        first frame of a run). Each value is taken as a recording stores it (`as_recorded`; throttle >= 0, as the
-        log writes it), so that the row equals the one `telemetry_rows` reads back from the recording."""
+        first frame of a run). Each value is taken as a recording stores it (`command_as_logged`, `as_recorded`),
+        so that the row equals the one `telemetry_rows` reads back from the recording."""
         try:
-            cmd = [as_recorded(float(telemetry.get(c, 0.0))) for c in COMMANDS]
+            logged = command_as_logged(*(float(telemetry.get(c, 0.0)) for c in COMMANDS))
+            cmd = [as_recorded(logged[c]) for c in COMMANDS]
             speed = as_recorded(float(telemetry["speed"]))
         except (KeyError, TypeError, ValueError) as exc:
             raise DataError(f"forecaster telemetry needs a numeric 'speed' (and the last command): {exc}") from None
-        cmd[COMMANDS.index("throttle")] = max(cmd[COMMANDS.index("throttle")], 0.0)
         prev_speed = speed if self.prev_speed is None else self.prev_speed
         row = np.array([*cmd, speed, abs(cmd[0]), cmd[0] - self.prev_steer, speed - prev_speed])
         self.prev_steer, self.prev_speed = cmd[0], speed

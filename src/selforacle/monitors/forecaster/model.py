@@ -196,6 +196,8 @@ class Forecaster(Monitor):
 
     kind = "forecaster"
     trained_on = LABELLED_RUNS  # learnt from labelled runs of any condition; scores a recording with its telemetry
+    reads_telemetry = True
+    scores_recordings = True
 
     def __init__(self, *, driving_model: str = "dave2", learner: str = DEFAULT_LEARNER, inputs: tuple[str, ...] = (),
                  sources: tuple[str, ...] = ("image", "telemetry", "scores"), window: int = 30, reaction: int = 50,
@@ -222,6 +224,12 @@ class Forecaster(Monitor):
     @property
     def uses_route(self) -> bool:
         return "route" in self.sources
+
+    def for_run(self, model: str, track: str | None = None, direction: str = "normal") -> Forecaster:
+        """What watches a run on `track` in `direction`: itself, driving that route when it reads the route map."""
+        if self.uses_route and track is not None:
+            self.set_route(f"{track}:{direction}")
+        return self
 
     def set_route(self, route: str) -> Forecaster:
         """Drive `route` ('track[:direction]') from its start: the streams that follow share one odometer, so a
@@ -400,7 +408,6 @@ class Forecaster(Monitor):
 class ForecastStream:
     """Online forecast: one frame, the telemetry (speed now, the last command) and the input monitors' values."""
 
-    needs_telemetry = True
 
     def __init__(self, monitor: Forecaster) -> None:
         self.monitor = monitor
