@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selforacle.evaluation.step_keys import TIME
 from selforacle.evaluation.store import ResultsStore
 from selforacle.report import plots
 from selforacle.report.closed_loop import closed_loop_markdown, safety_cost_markdown
@@ -108,7 +109,7 @@ RESTART_RULE = ("A restart of the car begins a new stream for every monitor, onl
 
 def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
     cfg, lab = results.get("config", {}), results["labelling"]
-    times = step_seconds(steps, "time/")
+    times = step_seconds(steps, TIME)
     lines = ["## Study", ""]
     if cfg:
         lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selforacle.evaluation.step_keys import COST
 from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP
 
 #: Counts and rates of each protocol's Table 1, per epsilon (as `selforacle.evaluation.protocol_tables` stores).
@@ -174,7 +175,7 @@ def step_seconds(steps: pd.DataFrame, prefix: str) -> dict[str, float]:
 def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:
     """Training and scoring seconds per monitor (the study's `cost/...` steps) and their share of the study."""
     cost: dict[str, dict[str, float]] = {}
-    for key, seconds in step_seconds(steps, "cost/").items():
+    for key, seconds in step_seconds(steps, COST).items():
         what, name = key.split("/", 1)
         cost.setdefault(name, {})[what] = seconds
     if not cost:

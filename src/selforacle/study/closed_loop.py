@@ -26,7 +26,7 @@ import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -34,23 +34,8 @@ import pandas as pd
 from selforacle.errors import SelfOracleError
 from selforacle.evaluation.closed_loop_results import STEP, results
 from selforacle.healing import TAKEOVER_S, check_action
+from selforacle.study.context import StudyContext
 from selforacle.study.online import REFERENCES
-
-
-class StudyContext(Protocol):
-    """What the closed-loop step reads of a study (`selforacle.study.orchestrator.Study` is one)."""
-
-    cfg: Any
-    out: Path
-    store: Any
-    labelling: Any
-
-    def log(self, text: str) -> Any: ...
-
-    def grid_runs(self) -> list: ...
-
-    def run_jobs(self, jobs: list[tuple], func: Callable[..., Any], desc: str) -> None: ...
-
 
 #: Loads every monitor of a study in a worker, from its config (`orchestrator.study_monitors`).
 MonitorLoader = Callable[[Any], dict[str, Any]]

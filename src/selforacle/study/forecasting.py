@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from selforacle.errors import DataError
+from selforacle.evaluation.step_keys import cost_key, monitor_key, score_key
 from selforacle.monitors.forecaster import (
     FRESH,
     KIND,
@@ -27,6 +28,7 @@ from selforacle.monitors.forecaster import (
     track_groups,
     track_token,
 )
+from selforacle.study.context import StudyContext
 from selforacle.study.whitebox import ByDrivingModel
 
 #: What the study's forecaster reads: the camera frame's statistics, the telemetry and the route map.
@@ -44,7 +46,7 @@ def study_params(cfg: Any, model: str) -> dict[str, Any]:
             "healing": cfg.healing, "sources": STUDY_SOURCES, "learner": default_learner(STUDY_SOURCES)}
 
 
-def is_current(study: Any, name: str, wanted: Forecaster) -> bool:
+def is_current(study: StudyContext, name: str, wanted: Forecaster) -> bool:
     """Whether the study's trained forecaster `name` was trained with the parameters the study now gives it."""
     from selforacle.monitors.base import read_monitor_file
 
@@ -59,7 +61,7 @@ def _same(a: Any, b: Any) -> bool:
     return (tuple(a) == tuple(b)) if isinstance(a, list | tuple) and isinstance(b, list | tuple) else a == b
 
 
-def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
+def study_forecaster(study: StudyContext, ids: dict[str, int]) -> Any:
     """Leave-one-track-out forecasters of every driving model of a study, fitted (or reused) and their scores of
     the held-out runs stored as FORECASTER, each fold's on the common scale of `whitebox.ByDrivingModel` (0 = its
     median nominal value, 1 = its own 5% threshold), thresholded conformally over the pooled nominal values. A
@@ -87,22 +89,22 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
             if study.is_trained(fold.name):
                 study.log(f"training {fold.name} again: its file's parameters differ from the study's")
                 for name in fold.test:
-                    study.store.forget(f"score/FORECASTER/{name}")
+                    study.store.forget(score_key("FORECASTER", name))
             study.log(f"training {fold.name} on {len(fold.train)} runs (threshold: {len(fold.nominal)} nominal)")
             started = time.perf_counter()
             forecaster.fit_runs([data[n] for n in fold.train], [data[n] for n in fold.nominal])
             forecaster.save(path)
             with study.store.transaction():
-                study.store.add_seconds("cost/train/FORECASTER", time.perf_counter() - started)
+                study.store.add_seconds(cost_key("train", "FORECASTER"), time.perf_counter() - started)
                 study.store.put_monitor(fold.name.upper(), KIND, file=str(path), params=forecaster.get_params(),
                                         gamma=forecaster.gamma_.to_dict(), filter_k=forecaster.filter_k_)
-                study.store.mark_done(f"monitor/{fold.name}", name=fold.name.upper())
+                study.store.mark_done(monitor_key(fold.name), name=fold.name.upper())
         members[fold.name] = load_monitor(path)
     kind = ByHeldOutTrack(KIND, members)
     for fold in folds_:
         member = members[fold.name]
         for name in fold.test:
-            if study.store.is_done(f"score/FORECASTER/{name}"):
+            if study.store.is_done(score_key("FORECASTER", name)):
                 continue
             started = time.perf_counter()
             loss = kind.normalise(fold.name, member.score_run(data[name]))
@@ -110,9 +112,9 @@ def study_forecaster(study: Any, ids: dict[str, int]) -> Any:
             if len(frames) != len(loss):
                 raise DataError(f"{name}: {len(loss)} forecasts for {len(frames)} stored frames")
             with study.store.transaction():
-                study.store.add_seconds("cost/score/FORECASTER", time.perf_counter() - started)
+                study.store.add_seconds(cost_key("score", "FORECASTER"), time.perf_counter() - started)
                 study.store.put_distances(ids[name], "FORECASTER", frames, loss)
-                study.store.mark_done(f"score/FORECASTER/{name}")
+                study.store.mark_done(score_key("FORECASTER", name))
     if cfg.test_tracks:
         from selforacle.study.learning_curve import learning_curve
 
@@ -137,7 +139,7 @@ class ByHeldOutTrack(ByDrivingModel):
         return self.for_model(name)
 
 
-def load_study_forecaster(study: Any) -> ByHeldOutTrack | None:
+def load_study_forecaster(study: StudyContext) -> ByHeldOutTrack | None:
     """The study's trained leave-one-track-out forecasters, loaded from their files (what a closed-loop worker
     watches with), or None when the study has none."""
     from selforacle.monitors import load_monitor

@@ -12,8 +12,10 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+from selforacle.evaluation.step_keys import cost_key, score_key
 from selforacle.evaluation.study_results import LEARNING_CURVE_KEY
 from selforacle.monitors.forecaster import NOMINAL, Forecaster, StudyData, StudyRun
+from selforacle.study.context import StudyContext
 
 #: Training-track counts of the curve (the last point is every training track).
 SIZES: tuple[int, ...] = (3, 6)
@@ -31,7 +33,7 @@ def score_name(size: int, total: int) -> str:
     return "FORECASTER" if size >= total else f"FORECASTER@{size}"
 
 
-def learning_curve(study: Any, runs: Sequence[StudyRun], data: StudyData, ids: dict[str, int],
+def learning_curve(study: StudyContext, runs: Sequence[StudyRun], data: StudyData, ids: dict[str, int],
                    params: Any) -> list[int]:
     """Fit (or reuse) each model's forecaster on the first n training tracks for each size below all, score the
     fresh roads' runs with it and store the values; returns the sizes. `params(model)` gives a forecaster's
@@ -46,7 +48,7 @@ def learning_curve(study: Any, runs: Sequence[StudyRun], data: StudyData, ids: d
         for model in cfg.models:
             mine = [r for r in runs if r.model == model]
             test = [r.name for r in mine if r.track in fresh]
-            if all(study.store.is_done(f"score/{name}/{n}") for n in test):
+            if all(study.store.is_done(score_key(name, n)) for n in test):
                 continue
             train = [r.name for r in mine if r.track in subset and r.condition != NOMINAL]
             nominal = [r.name for r in mine if r.track in subset and r.condition == NOMINAL]
@@ -54,13 +56,13 @@ def learning_curve(study: Any, runs: Sequence[StudyRun], data: StudyData, ids: d
             forecaster = Forecaster(**params(model))
             started = time.perf_counter()
             forecaster.fit_runs([data[n] for n in train], [data[n] for n in nominal])
-            study.store.add_seconds(f"cost/train/{name}", time.perf_counter() - started)
+            study.store.add_seconds(cost_key("train", name), time.perf_counter() - started)
             scale = ByDrivingModel(name, {model: forecaster})  # the common scale, as the study's forecaster's
             for run in test:
                 loss = scale.normalise(model, forecaster.score_run(data[run]))
                 frames = study.store.frames(ids[run])["frame"].to_numpy()
                 with study.store.transaction():
                     study.store.put_distances(ids[run], name, frames, loss)
-                    study.store.mark_done(f"score/{name}/{run}")
+                    study.store.mark_done(score_key(name, run))
     study.store.mark_done(LEARNING_CURVE_KEY, sizes=sizes, tracks=tracks)
     return sizes

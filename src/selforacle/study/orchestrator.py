@@ -27,6 +27,14 @@ import pandas as pd
 
 from selforacle.data.recordings import frame_rate, load_frames_shared, read_recording
 from selforacle.errors import DataError
+from selforacle.evaluation.step_keys import (
+    FRESH_TRACKS,
+    cost_key,
+    frames_key,
+    monitor_key,
+    score_key,
+    time_key,
+)
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study_results import Labelling
 from selforacle.logs import show_progress
@@ -35,7 +43,7 @@ from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
 
 #: The store's step that keeps the fresh roads (`--test-tracks`) of the folder's first invocation.
-FRESH_TRACKS_KEY = "config/test-tracks"
+FRESH_TRACKS_KEY = FRESH_TRACKS  # its old name
 
 
 def _simulate(grid_out: str, model: str, track: str, condition: str, laps: int, max_seconds: float | None,
@@ -90,7 +98,7 @@ def monitor_file(out: Path, name: str) -> Path:
 
 def is_trained(store: ResultsStore, out: Path, name: str) -> bool:
     """Whether the monitor file of `name` exists and the store marks its training done."""
-    return monitor_file(out, name).is_file() and store.is_done(f"monitor/{name}")
+    return monitor_file(out, name).is_file() and store.is_done(monitor_key(name))
 
 
 def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[Path],
@@ -117,10 +125,10 @@ def train_group(store: ResultsStore, out: Path, specs: list[tuple[str, dict[str,
         model.save(path)
         name = display_name_of(model)
         with store.transaction():
-            store.add_seconds(f"cost/train/{name}", fit_s)
+            store.add_seconds(cost_key("train", name), fit_s)
             store.put_monitor(name, kind, file=str(path), params=model.get_params(), provenance=model.provenance_,
                               gamma=model.gamma_.to_dict(), filter_k=model.filter_k_)
-            store.mark_done(f"monitor/{kind}", name=name)
+            store.mark_done(monitor_key(kind), name=name)
 
 
 def _train_group(out_dir: str, specs: list[tuple[str, dict[str, Any]]], collect_dirs: list[str],
@@ -183,7 +191,7 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
     """
     scales = scales or {}
     run = recording.name
-    pending = {name: m for name, m in monitors.items() if not store.is_done(f"score/{name}/{run}")}
+    pending = {name: m for name, m in monitors.items() if not store.is_done(score_key(name, run))}
     if not pending:
         return
     rec = read_recording(recording)
@@ -208,10 +216,10 @@ def score_run(store: ResultsStore, recording: Path, setting_id: int, monitors: d
                 loss = (loss - a) / b
             score_s = time.perf_counter() - started
             with store.transaction():
-                store.add_seconds(f"cost/score/{name}", score_s)
-                store.add_seconds(f"cost/decode/{name}", decode_share)
+                store.add_seconds(cost_key("score", name), score_s)
+                store.add_seconds(cost_key("decode", name), decode_share)
                 store.put_distances(setting_id, name, frames, loss)
-                store.mark_done(f"score/{name}/{run}")
+                store.mark_done(score_key(name, run))
 
 
 class Study:
@@ -236,7 +244,7 @@ class Study:
         started = time.perf_counter()
         result = func(*args)
         elapsed = time.perf_counter() - started
-        self.store.add_seconds(f"time/{name}", elapsed)
+        self.store.add_seconds(time_key(name), elapsed)
         self.timings[name] = elapsed
         return result
 
@@ -413,7 +421,7 @@ class Study:
         """Store each run's frames and misbehaviour flags (once); returns run name -> setting id."""
         ids = {}
         for run in self.grid_runs():
-            key = f"frames/{run.name}"
+            key = frames_key(run.name)
             if self.store.is_done(key):
                 ids[run.name] = self.store.setting_id(run.model, run.track, run.condition, run.direction)
                 continue
@@ -445,7 +453,7 @@ class Study:
             pending = []
             for kind, monitor in framed.items():
                 name = display_name_of(monitor)
-                if self.store.is_done(f"score/{name}/{run}"):
+                if self.store.is_done(score_key(name, run)):
                     continue
                 if isinstance(monitor, ByDrivingModel):
                     model = run_models[run]
@@ -477,7 +485,7 @@ class Study:
             parts = COMBO_PARTS if kind == COMBO else (trend_base(kind),)
             part_names = [display_name_of(everything[p]) for p in parts]
             for run, sid in ids.items():
-                if self.store.is_done(f"score/{name}/{run}"):
+                if self.store.is_done(score_key(name, run)):
                     continue
                 stored = [self.store.scores(p, [sid]) for p in part_names]
                 started = time.perf_counter()
@@ -489,9 +497,9 @@ class Study:
                     loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0], streams)
                 stored = stored[0]
                 with self.store.transaction():
-                    self.store.add_seconds(f"cost/score/{name}", time.perf_counter() - started)
+                    self.store.add_seconds(cost_key("score", name), time.perf_counter() - started)
                     self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)
-                    self.store.mark_done(f"score/{name}/{run}")
+                    self.store.mark_done(score_key(name, run))
 
     @property
     def labelling(self) -> Labelling:

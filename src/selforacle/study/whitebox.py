@@ -19,8 +19,10 @@ from typing import Any
 import numpy as np
 
 from selforacle.errors import DataError
+from selforacle.evaluation.step_keys import cost_key, monitor_key
 from selforacle.logs import show_progress
 from selforacle.monitors.registry import spec
+from selforacle.study.context import StudyContext
 from selforacle.study.kinds import REFERENCE_EPSILON
 from selforacle.threshold import DEFAULT_EPSILONS, conformal_fit, fit_gamma
 
@@ -187,7 +189,7 @@ def whitebox_params(kind: str, model: str, *, seed: int, quick: bool, training_d
     return params
 
 
-def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
+def train_whitebox(study: StudyContext, kind: str) -> ByDrivingModel:
     """Fit (or reuse) monitors/<kind>-<model>.pt for every driving model of the study; returns the kind.
 
     Calibration: the last 20% of each collected nominal recording (loaded: its last 40%, calibration split 0.5,
@@ -211,9 +213,9 @@ def train_whitebox(study: Any, kind: str) -> ByDrivingModel:
             fit_s = time.perf_counter() - started
             monitor.save(path)
             with study.store.transaction():
-                study.store.add_seconds(f"cost/train/{kind.upper()}", fit_s)
+                study.store.add_seconds(cost_key("train", kind.upper()), fit_s)
                 study.store.put_monitor(name.upper(), monitor.kind, file=str(path), params=monitor.get_params(),
                                         gamma=monitor.gamma_.to_dict(), filter_k=monitor.filter_k_)
-                study.store.mark_done(f"monitor/{name}", name=name.upper())
+                study.store.mark_done(monitor_key(name), name=name.upper())
         members[model] = load_monitor(path)
     return ByDrivingModel(kind, members)
