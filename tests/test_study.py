@@ -52,7 +52,7 @@ def test_study_runs_reports_and_resumes(study_out, monkeypatch):
 
     monkeypatch.setattr("selforacle.monitors.reconstructor.ReconstructorMonitor._fit", refuse)
     monkeypatch.setattr(grid, "drive", refuse)
-    monkeypatch.setattr("selforacle.study.orchestrator.load_frames_shared", refuse)
+    monkeypatch.setattr("selforacle.study.jobs.load_frames_shared", refuse)
     assert run_study(config(study_out), log=notices.append) == report
     info = json.loads((study_out / "grid" / "recordings" / "dave2-lake-fog" / "run.json").read_text())
     assert info["frames"] == 120  # 10 s at 12 fps
@@ -119,7 +119,7 @@ def test_score_run_shares_one_decode_and_matches_each_monitor(tmp_path):
     from selforacle.data.recordings import load_frames, read_recording
     from selforacle.evaluation.store import ResultsStore
     from selforacle.monitors import make
-    from selforacle.study.orchestrator import score_run
+    from selforacle.study.jobs import score_run
 
     frames = road_frames(40, seed=5)
     write_recording(tmp_path / "rec", frames)
