@@ -85,3 +85,32 @@ def test_train_samples_per_epoch_is_stored(nominal_recording, tmp_path):
     assert result.exit_code == 0, result.output
     info = json.loads(CliRunner().invoke(main, ["monitor", "info", str(out), "--json"]).output)
     assert info["params"]["samples_per_epoch"] == 16 and info["training"]["samples_per_epoch"] == 16
+
+
+def test_train_help_shows_each_kinds_own_options():
+    """`monitor train --help` ends with every registered kind and the options its class takes."""
+    from selforacle.monitors import kinds
+
+    result = CliRunner().invoke(main, ["monitor", "train", "--help"])
+    assert result.exit_code == 0
+    own = result.output.split("Each kind's own options")[1]
+    lines = {line.split()[0]: line for line in own.splitlines() if line.startswith("  ") and line.split()[0] in kinds()}
+    assert set(lines) == set(kinds())
+    assert "--passes" in lines["mcdropout"] and "--route-map" in lines["forecaster"] and "--passes" not in lines["sae"]
+
+
+@pytest.mark.parametrize(("kind", "option", "value"), [("sae", "--passes", "4"), ("mcdropout", "--tails", "both"),
+                                                       ("forecaster", "--vgg-weights", None), ("lstm", "--learner", "hgb")])
+def test_train_refuses_another_kinds_option_in_one_line(kind, option, value, nominal_recording, tmp_path):
+    """An option of another kind exits 2 with one line naming it and the kind's own options; nothing is written."""
+    from selforacle.commands.monitor import kind_options
+
+    value = value or str(tmp_path / "vgg.pth")
+    if value.endswith(".pth"):
+        (tmp_path / "vgg.pth").write_bytes(b"x")
+    out = tmp_path / "m.pt"
+    result = CliRunner().invoke(main, ["monitor", "train", "--kind", kind, "--data", str(nominal_recording),
+                                       "--out", str(out), option, value])
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1, result.output
+    assert f"{option} does not apply to --kind {kind}" in result.output
+    assert f"its own options: {', '.join(kind_options(kind)) or 'none'}" in result.output and not out.exists()

@@ -225,7 +225,7 @@ def test_cli_score_options(nominal_recording, tmp_path):
     assert r.exit_code == 2 and "unknown score 'psnr'" in r.output and len(r.output.strip().splitlines()) == 1
     r = runner.invoke(main, ["monitor", "train", "--kind", "deeproad", "--data", str(nominal_recording),
                              "--out", str(bad), "--score", "ssim", "--deeproad-standin", "random-vgg19"])
-    assert r.exit_code == 2 and "reconstructor kinds only" in r.output
+    assert r.exit_code == 2 and "--score does not apply to --kind deeproad (its own options: --vgg-weights" in r.output
     assert not bad.exists()
 
 

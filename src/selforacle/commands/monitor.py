@@ -22,12 +22,52 @@ EPSILON = click.FloatRange(0.0, 1.0, min_open=True, max_open=True)
 DATA_HELP = "Recording folder(s); several may follow one --data, or repeat --data."
 
 
+#: Each kind's own option of `monitor train` and the constructor parameters it sets: an option applies to a kind
+#: whose class takes one of them (read from the class's signature, so a plugin kind gets the options it takes).
+KIND_OPTIONS: dict[str, tuple[str, ...]] = {
+    "--score": ("scoring", "map_score"), "--tails": ("tails",),
+    "--vgg-weights": ("vgg_weights",), "--deeproad-standin": ("standin",), "--deeproad-input": ("input_size",),
+    "--pca-frames": ("pca_frames",), "--score-stride": ("score_stride",), "--driving-model": ("driving_model",),
+    "--passes": ("passes",), "--mc-scope": ("scope",), "--members": ("members",),
+    "--member-epochs": ("member_epochs",), "--smoothgrad-samples": ("smoothgrad_samples",),
+    "--inputs": ("inputs",), "--learner": ("learner",), "--route-map": ("sources",), "--labelling": ("window",),
+}
+
+
+def kind_options(kind: str) -> list[str]:
+    """The options of `KIND_OPTIONS` that apply to `kind` (its class takes what they set)."""
+    from selforacle.monitors import spec
+
+    takes = set(spec(kind).load()._param_names())
+    return [option for option, params in KIND_OPTIONS.items() if takes & set(params)]
+
+
+def check_kind_options(kind: str, given: dict[str, object]) -> None:
+    """DataError (exit 2) naming the options given that do not apply to `kind`, and the ones that do."""
+    foreign = [option for option, value in given.items() if value is not None and option not in kind_options(kind)]
+    if foreign:
+        own = ", ".join(kind_options(kind)) or "none"
+        raise DataError(f"{', '.join(foreign)} {'does' if len(foreign) == 1 else 'do'} not apply to --kind {kind} "
+                        f"(its own options: {own})")
+
+
+class KindOptionsCommand(click.Command):
+    """`monitor train`: its --help ends with each registered kind's own options (read when help is shown)."""
+
+    def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        from selforacle.monitors import kinds
+
+        with formatter.section("Each kind's own options (the others above apply to every kind)"):
+            formatter.write_dl([(kind, ", ".join(kind_options(kind)) or "none") for kind in kinds()])
+        super().format_epilog(ctx, formatter)
+
+
 @click.group()
 def monitor() -> None:
     """Train monitors on nominal recordings, score recordings, inspect monitor files."""
 
 
-@monitor.command()
+@monitor.command(cls=KindOptionsCommand)
 @click.option("--kind", required=True, type=monitor_kinds(),
               help="Monitor kind, from the registry (plugins included; `selforacle monitor kinds` lists them).")
 @click.option("--data", "data", required=True, multiple=True, help=DATA_HELP + " Nominal driving.")
@@ -106,6 +146,12 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
     from selforacle.monitors.base import LABELLED_RUNS
     from selforacle.monitors.pipeline import load_training_frames
 
+    check_kind_options(kind, {
+        "--score": score_option, "--tails": tails, "--vgg-weights": vgg_weights, "--deeproad-standin": deeproad_standin,
+        "--deeproad-input": deeproad_input, "--pca-frames": pca_frames, "--score-stride": score_stride,
+        "--driving-model": driving_model, "--passes": passes, "--mc-scope": mc_scope, "--members": members,
+        "--member-epochs": member_epochs, "--smoothgrad-samples": smoothgrad_samples, "--inputs": inputs,
+        "--learner": learner, "--route-map": route_map, "--labelling": labelling})
     dirs = existing_folders((*data, *more_data))
     check_outputs({"--out": out}, inputs={"--vgg-weights": vgg_weights}, recordings=dirs)
     if spec(kind).load().trained_on == LABELLED_RUNS:  # the forecaster: labelled runs of any condition
@@ -117,8 +163,6 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
                          inputs=inputs, learner=learner or default_learner(sources), labelling=labelling,
                          sources=sources)
         return
-    if inputs is not None or learner is not None or labelling is not None or route_map is not None:
-        raise DataError("--inputs, --learner, --route-map and --labelling apply to --kind forecaster only")
     takes = set(spec(kind).load()._param_names())  # what the kind's class takes decides which options apply
     attention_score, scoring = (score_option, None) if "map_score" in takes else (None, score_option)
     if attention_score is not None and attention_score not in ("mean", "derivative"):
@@ -143,13 +187,7 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
         deeproad.pop("score_stride")
     if "vgg_weights" in takes:
         params.update({k: v for k, v in deeproad.items() if v is not None or k in ("vgg_weights", "standin")})
-    elif any(v is not None for v in deeproad.values()):
-        raise DataError("--vgg-weights, --deeproad-standin, --deeproad-input, --score-stride and --pca-frames "
-                        "apply to --kind deeproad only")
-    score_options = {k: v for k, v in {"scoring": scoring, "tails": tails}.items() if v is not None}
-    if score_options and "scoring" not in takes:
-        raise DataError(f"--score and --tails apply to the reconstructor kinds only, not to {kind}")
-    params.update(score_options)
+    params.update({k: v for k, v in {"scoring": scoring, "tails": tails}.items() if v is not None})
     model = make(kind, **params)
     loaded = load_training_frames(model, dirs, side_cameras=side_cameras, skip_bad=skip_bad)
     for folder, report in loaded.reports.items():
@@ -162,21 +200,12 @@ def train(kind, data, more_data, out, epochs, samples_per_epoch, batch_size, see
 
 def _white_box_params(kind: str, takes: set[str], data: tuple[str, ...], driving_model: str | None,
                       score_stride: int | None, options: dict) -> dict:
-    """Constructor parameters of a white-box kind (one whose class takes a `driving_model`); DataError for a
-    white-box option its class does not take."""
-    given = {k for k, v in options.items() if v is not None}
-    if "driving_model" not in takes:
-        if given or driving_model is not None:
-            raise DataError(f"--driving-model, --passes, --mc-scope, --members, --member-epochs, --score and "
-                            f"--smoothgrad-samples apply to the white-box kinds only (those that watch a driving "
-                            f"model), not to {kind}")
+    """Constructor parameters of a white-box kind (one whose class takes a `driving_model`)."""
+    if "driving_model" not in takes:  # the options of another kind were refused by check_kind_options
         return {}
     if driving_model is None:
         raise DataError(f"--kind {kind} needs --driving-model (dave2, epoch, chauffeur or a model file)")
-    foreign = given - takes
-    if foreign:
-        raise DataError(f"--kind {kind} does not take {', '.join(sorted(foreign))}")
-    params = {"driving_model": driving_model, **{k: options[k] for k in given}}
+    params = {"driving_model": driving_model, **{k: v for k, v in options.items() if v is not None}}
     if score_stride is not None:
         params["score_stride"] = score_stride
     if "training_data" in takes:  # the ensemble trains its members on the monitor's own data
