@@ -344,7 +344,7 @@ def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):
     np.testing.assert_allclose(table["loss"].to_numpy(), load_monitor(out).score_recording(runs["test-a"]))
     wrong = cli.invoke(main, ["monitor", "train", "--kind", "sae", "--data", str(runs["nominal-a"]),
                               "--inputs", "x.pt", "--out", str(tmp_path / "s.pt")])
-    assert wrong.exit_code == 2 and "forecaster only" in wrong.output
+    assert wrong.exit_code == 2 and "--inputs does not apply to --kind sae" in wrong.output
 
 
 def test_the_controller_gives_the_oracle_the_last_command(forecaster, runs):

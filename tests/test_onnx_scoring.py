@@ -44,8 +44,11 @@ def test_torch_runtime_and_kinds_without_parts_are_unchanged():
     m, frames = fitted("sae", hidden=8)
     assert with_scoring_runtime(m, "torch") is m and m.error_graph_ is None
 
-    class NoParts:
+    class NoParts:  # a kind that declares no network for onnxruntime (the base Monitor's default)
         kind = "opaque"
+
+        def onnx_parts(self) -> dict:
+            return {}
 
     opaque = NoParts()
     assert onnx_scoring(opaque) is opaque
