@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sqlite3
 import sys
 import time
 from pathlib import Path
@@ -29,6 +28,7 @@ from benchmarks.common import results_path, write_results  # noqa: E402
 from selforacle.errors import DataError  # noqa: E402
 from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
+from selforacle.evaluation.store import ResultsStore  # noqa: E402
 from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
 from selforacle.labels import label_run, score_windows  # noqa: E402
@@ -47,26 +47,6 @@ from selforacle.monitors.forecaster import (  # noqa: E402
 
 LABELLING = {"window": 30, "reaction": 50, "healing": 60}
 CEILING = "PRIVILEGED CEILING (given intensity and cte; upper reference, not a result)"
-
-
-class ReadOnlyStore:
-    """The two queries the forecaster needs of a study's results.sqlite, on a read-only connection."""
-
-    def __init__(self, path: Path) -> None:
-        self.db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
-
-    def settings(self) -> pd.DataFrame:
-        df = pd.read_sql_query("SELECT id, model, track, condition, run, info FROM settings ORDER BY id", self.db)
-        df["info"] = [json.loads(s) for s in df["info"]]
-        return df
-
-    def scores(self, monitor: str, setting_ids: list[int]) -> pd.DataFrame:
-        marks = ",".join("?" * len(setting_ids))
-        return pd.read_sql_query(f"SELECT frame, loss FROM distances WHERE monitor = ? AND setting_id IN ({marks})",
-                                 self.db, params=[monitor, *setting_ids])
-
-    def monitors(self) -> set[str]:
-        return {r[0] for r in self.db.execute("SELECT DISTINCT monitor FROM distances")}
 
 
 def finished_runs(study: Path) -> list[StudyRun]:
@@ -233,9 +213,9 @@ def online_timing(cf, data: StudyData, frames: int = 600) -> str:
             f"trees); largest |online - offline| forecast: {diff:.1e}.")
 
 
-def stored_windows(store: ReadOnlyStore, monitor: str, data: StudyData, names: list[str]) -> pd.DataFrame | None:
+def stored_windows(store: ResultsStore, monitor: str, data: StudyData, names: list[str]) -> pd.DataFrame | None:
     """A stored monitor's strict windows over the same runs (its stored values, filter 1)."""
-    if monitor not in store.monitors():
+    if monitor not in store.scored_monitors():
         return None
     scores = {}
     for name in names:
@@ -261,13 +241,13 @@ def main(argv: list[str] | None = None) -> int:
     study = args.study.resolve()
     if args.cache and study in args.cache.resolve().parents:
         raise SystemExit("--cache must lie outside the study folder")
-    store = ReadOnlyStore(study / "results.sqlite")
+    store = ResultsStore(study / "results.sqlite", read_only=True)
     try:
         runs = study_runs(store, study)
     except DataError:  # a study still simulating: its finished recordings, no stored monitor values
         runs = finished_runs(study)
         print(f"no stored settings yet: {len(runs)} finished recordings", flush=True)
-    stored = store.monitors()
+    stored = store.scored_monitors()
     inputs = tuple(n for n in args.inputs.split(",") if n)
     unknown = [n for n in inputs if n.upper() not in stored]
     if unknown:

@@ -279,3 +279,16 @@ def test_the_forecaster_package_is_below_the_study_and_the_evaluation():
     above = ("selforacle.study", "selforacle.commands", "selforacle.cli", "selforacle.evaluation", "selforacle.report")
     assert sorted(m for m in reached if m.startswith(above)) == []
     assert FORECASTER in graph["selforacle.study.forecasting"]
+
+
+def test_no_sql_outside_the_results_store():
+    """evaluation/store.py alone knows the schema: the package and the benchmarks read through its API."""
+    import re
+
+    repo = Path(selforacle.__file__).resolve().parents[2]
+    sql = re.compile(r"\b(SELECT|INSERT INTO|CREATE TABLE)\b.*\b(FROM|VALUES|\()|sqlite3\.connect\(")
+    offenders = [f"{p.relative_to(repo)}:{n}" for root in ("src/selforacle", "benchmarks")
+                 for p in sorted((repo / root).rglob("*.py")) if p.name != "store.py" or p.parent.name != "evaluation"
+                 for n, line in enumerate(p.read_text().splitlines(), 1) if sql.search(line)]
+    assert offenders == []
+    assert sql.search('self._db.execute("SELECT value FROM meta")') and sql.search("sqlite3.connect(path)")

@@ -192,3 +192,25 @@ def test_two_processes_write_the_same_file(tmp_path):
     errors = [p.communicate(timeout=120)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errors
     assert count(path, "steps") == 50 and count(path, "distances") == 50 * 50 and count(path, "settings") == 50
+
+
+def test_a_read_only_store_reads_what_was_written_and_refuses_every_write(tmp_path):
+    """What an analysis of a study folder opens: the same API, no file created, sqlite refuses writes."""
+    path = tmp_path / "results.db"
+    with ResultsStore(path) as store:
+        sid, _, loss = fill(store)
+    before = path.read_bytes() if not (tmp_path / "results.db-wal").exists() else None
+    with ResultsStore(path, read_only=True) as ro:
+        assert ro.scored_monitors() == {"sae"}
+        assert ro.settings()["id"].tolist() == [sid]
+        np.testing.assert_allclose(ro.scores("sae", [sid])["loss"].to_numpy(), loss)
+        with pytest.raises(sqlite3.OperationalError, match="readonly"):
+            ro.mark_done("score/sae/2")
+    if before is not None:
+        assert path.read_bytes() == before
+    with pytest.raises(DataError, match="no results store"):
+        ResultsStore(tmp_path / "missing.db", read_only=True)
+    assert not (tmp_path / "missing.db").exists()
+    (tmp_path / "junk.db").write_bytes(b"not a database" * 100)
+    with pytest.raises(DataError, match="not a SelfOracle results store"):
+        ResultsStore(tmp_path / "junk.db", read_only=True)

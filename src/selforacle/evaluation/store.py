@@ -162,10 +162,13 @@ class ResultsStore:
     timeout : seconds to wait for another process's write lock before failing.
     """
 
-    def __init__(self, path: str | os.PathLike, *, timeout: float = 60.0) -> None:
+    def __init__(self, path: str | os.PathLike, *, timeout: float = 60.0, read_only: bool = False) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._depth = 0
+        if read_only:  # an analysis of a finished (or running) study: nothing created, every write refused
+            self._open_read_only(timeout)
+            return
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         try:
             self._db = sqlite3.connect(self.path, timeout=timeout, isolation_level=None)
         except sqlite3.Error as exc:
@@ -191,6 +194,21 @@ class ResultsStore:
         except BaseException:
             self._db.close()
             raise
+
+    def _open_read_only(self, timeout: float) -> None:
+        """Open an existing store read-only (sqlite refuses writes) and check its schema version."""
+        if not self.path.is_file():
+            raise DataError(f"no results store at {self.path}")
+        try:
+            self._db = sqlite3.connect(f"{self.path.resolve().as_uri()}?mode=ro", uri=True, timeout=timeout,
+                                       isolation_level=None)
+            row = self._db.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise DataError(f"{self.path} is not a SelfOracle results store: {exc}") from exc
+        if row is None or int(row[0]) > SCHEMA_VERSION:
+            self._db.close()
+            raise DataError(f"{self.path}: results store schema version {row[0] if row else 'missing'}; this "
+                            f"SelfOracle reads up to {SCHEMA_VERSION}")
 
     # -- connection and transactions ------------------------------------------------------------------------
     def close(self) -> None:
@@ -288,6 +306,10 @@ class ResultsStore:
         df = self._query("SELECT name, kind, info FROM monitors ORDER BY name")
         df["info"] = [json.loads(s) for s in df["info"]]
         return df
+
+    def scored_monitors(self) -> set[str]:
+        """The names of the monitors with stored per-frame values."""
+        return {str(r[0]) for r in self._db.execute("SELECT DISTINCT monitor FROM distances")}
 
     # -- per-frame data -------------------------------------------------------------------------------------
     def put_frames(
