@@ -382,3 +382,22 @@ def test_the_safety_cost_section_shows_the_intensity_levels_and_renders_results_
     old = [{k: v for k, v in r.items() if k != "level"} for r in curve if r["kind"] != "intensity"]
     text = "\n".join(safety_cost_markdown(old, [], tmp_path, 1.5))
     assert "intensity >" not in text and "| CONDITION ORACLE | reference |" in text
+
+
+def test_the_safety_cost_plot_draws_the_driven_monitors_then_the_widest_margins_at_most_five(tmp_path):
+    """Eight monitors: the driven one first, then the four with the largest prevented-minus-handed-over margin;
+    each line and reference in its own colour, none in the intensity oracle's grey."""
+    import pandas as pd
+
+    from selforacle.report.plots import SAFETY_COST_MONITORS, SAFETY_COST_PALETTE, safety_cost_monitors, safety_cost_plot
+
+    rows = [{"monitor": f"M{i}", "epsilon": e, "level": math.nan, "prevented": p, "handover_share": 0.5}
+            for i, p in enumerate((0.9, 0.8, 0.7, 0.6, 0.55, 0.52, 0.51, 0.1)) for e in (0.05, 0.01)]
+    rows.append({"monitor": "FORESIGHT ORACLE", "epsilon": math.nan, "level": math.nan, "prevented": 1.0,
+                 "handover_share": 0.2})
+    est = pd.DataFrame(rows)
+    driven = pd.DataFrame([{"monitor": "M7", "epsilon": 0.05, "prevented": 0.3, "handover_share": 0.1}])
+    assert safety_cost_monitors(est, driven) == ["M7", "M0", "M1", "M2", "M3"]
+    assert len(safety_cost_monitors(est, driven.iloc[:0])) == SAFETY_COST_MONITORS
+    assert "tab:gray" not in SAFETY_COST_PALETTE and len(set(SAFETY_COST_PALETTE)) == len(SAFETY_COST_PALETTE)
+    assert safety_cost_plot(est, driven, tmp_path / "sc.png") == "sc.png" and (tmp_path / "sc.png").stat().st_size

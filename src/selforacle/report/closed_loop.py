@@ -20,7 +20,7 @@ from typing import Any
 import pandas as pd
 
 from selforacle.healing import TAKEOVER_S
-from selforacle.report.plots import safety_cost_plot, tradeoff_plot
+from selforacle.report.plots import SAFETY_COST_MONITORS, safety_cost_plot, tradeoff_plot
 
 
 def _pct(value: float | None) -> str:
@@ -168,7 +168,9 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
               "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "
               "star (as many failures prevented, less driving handed over). The dashed line is the intensity "
               "oracle, which hands over while the injected intensity exceeds a level: a weather gauge that knows "
-              "how bad the weather is (estimated only).", "", beats_sentence(est), "", beats_intensity_sentence(est)]
+              "how bad the weather is (estimated only). At most "
+              f"{SAFETY_COST_MONITORS} monitors are drawn (those driven, then the largest margin of the prevented "
+              "share over the handed-over share); the table above and safety_cost.csv have every monitor.", "", beats_sentence(est), "", beats_intensity_sentence(est)]
     target = target_sentence(driven)
     return lines + (["", target] if target else [])
 

@@ -186,12 +186,33 @@ def tradeoff_plot(points: pd.DataFrame, path: Path) -> str:
     return save(fig, path)
 
 
+#: Monitors drawn on the safety-cost plot beside the references (the rest are in its CSV).
+SAFETY_COST_MONITORS = 5
+#: Distinct colours of the safety-cost plot's monitors and references (tab10 without its grey, which is the
+#: intensity oracle's).
+SAFETY_COST_PALETTE = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                       "tab:olive", "tab:cyan", "black")
+
+
+def safety_cost_monitors(estimated: pd.DataFrame, driven: pd.DataFrame,
+                         limit: int = SAFETY_COST_MONITORS) -> list[str]:
+    """The monitors the safety-cost plot draws: those with driven points first, then the largest margin of the
+    prevented share over the handed-over share at any epsilon, at most `limit`."""
+    curves = estimated[estimated["epsilon"].notna()]
+    margin = (curves["prevented"] - curves["handover_share"]).groupby(curves["monitor"], sort=False).max()
+    driven_first = [str(m) for m in dict.fromkeys(driven["monitor"]) if m in margin.index]
+    rest = [str(m) for m in margin.sort_values(ascending=False, kind="stable").index if str(m) not in driven_first]
+    return (driven_first + rest)[:limit]
+
+
 def safety_cost_plot(estimated: pd.DataFrame, driven: pd.DataFrame, path: Path) -> str:
     """Share of misbehaviours prevented against the handover share: one line per monitor over its epsilons
-    (estimated, from the open-loop scores), the references as stars, the intensity
-    oracle's levels as a dashed line, driven points as hollow markers beside them."""
+    (estimated, from the open-loop scores) for at most `SAFETY_COST_MONITORS` monitors (`safety_cost_monitors`),
+    the references as stars, the intensity oracle's levels as a dashed line, driven points as hollow markers
+    beside them, each monitor and reference in its own colour."""
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     colours: dict[str, str] = {}
+    palette = iter(SAFETY_COST_PALETTE)
     levels = estimated["level"].notna() if "level" in estimated else pd.Series(False, index=estimated.index)
     graded = estimated[levels].sort_values("handover_share")
     if len(graded):
@@ -201,18 +222,21 @@ def safety_cost_plot(estimated: pd.DataFrame, driven: pd.DataFrame, path: Path) 
             ax.annotate(f">{r.level:g}", (100 * r.handover_share, 100 * r.prevented), fontsize=6, color="grey")
     estimated = estimated[~levels]
     refs = estimated["epsilon"].isna() if len(estimated) else pd.Series(dtype=bool)
-    for monitor, part in estimated[~refs].groupby("monitor", sort=False):
-        part = part.sort_values("handover_share")
-        (line,) = ax.plot(100 * part["handover_share"], 100 * part["prevented"], marker="o", ms=4,
-                          label=f"{monitor} (estimated)")
-        colours[str(monitor)] = line.get_color()
+    shown = safety_cost_monitors(estimated, driven)
+    for monitor in shown:
+        part = estimated[~refs & (estimated["monitor"] == monitor)].sort_values("handover_share")
+        colours[monitor] = next(palette)
+        ax.plot(100 * part["handover_share"], 100 * part["prevented"], marker="o", ms=4, color=colours[monitor],
+                label=f"{monitor} (estimated)")
         for r in part.itertuples(index=False):
-            ax.annotate(f"{r.epsilon:g}", (100 * r.handover_share, 100 * r.prevented), fontsize=6)
+            ax.annotate(f"{r.epsilon:g}", (100 * r.handover_share, 100 * r.prevented), fontsize=6,
+                        color=colours[monitor])
     for r in estimated[refs].itertuples(index=False):
-        (pt,) = ax.plot([100 * r.handover_share], [100 * r.prevented], marker="*", ms=12, ls="",
-                        label=f"{r.monitor} (estimated)")
-        colours[str(r.monitor)] = pt.get_color()
-    for r in driven.itertuples(index=False):
+        colours[str(r.monitor)] = next(palette)
+        ax.plot([100 * r.handover_share], [100 * r.prevented], marker="*", ms=12, ls="", color=colours[str(r.monitor)],
+                label=f"{r.monitor} (estimated)")
+    hidden = set(estimated["monitor"].astype(str)) - set(colours)  # in the CSV only
+    for r in driven[~driven["monitor"].astype(str).isin(hidden)].itertuples(index=False):
         ax.plot([100 * r.handover_share], [100 * r.prevented], marker="D", ms=7, ls="", mfc="none",
                 color=colours.get(str(r.monitor), "black"), label=f"{r.monitor}, eps {r.epsilon:g} (driven)")
     ax.set_xlabel("unexpected-condition driving handed over to the fallback [%]")
