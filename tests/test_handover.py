@@ -389,7 +389,12 @@ def test_the_safety_cost_plot_draws_the_driven_monitors_then_the_widest_margins_
     each line and reference in its own colour, none in the intensity oracle's grey."""
     import pandas as pd
 
-    from selforacle.report.plots import SAFETY_COST_MONITORS, SAFETY_COST_PALETTE, safety_cost_monitors, safety_cost_plot
+    from selforacle.report.plots import (
+        SAFETY_COST_MONITORS,
+        SAFETY_COST_PALETTE,
+        safety_cost_monitors,
+        safety_cost_plot,
+    )
 
     rows = [{"monitor": f"M{i}", "epsilon": e, "level": math.nan, "prevented": p, "handover_share": 0.5}
             for i, p in enumerate((0.9, 0.8, 0.7, 0.6, 0.55, 0.52, 0.51, 0.1)) for e in (0.05, 0.01)]
