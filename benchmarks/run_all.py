@@ -49,6 +49,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
     "batch-invariance": ("benchmarks.bench_batch_invariance", [], ["--frames", "16", "--batches", "4"], None),
     "whitebox": ("benchmarks.bench_whitebox", [],
                  ["--frames", "8", "--online", "1", "--models", "dave2", "--kinds", "mcdropout"], None),
+    # a study subset at the baseline commit and at HEAD, one after the other: tens of minutes, no quick mode
+    "study-speed": ("benchmarks.bench_study", [], None, None),
 }
 
 #: Scripts run by hand, not by this runner: name -> what it is for. Each needs a study folder, a real
