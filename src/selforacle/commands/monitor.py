@@ -44,11 +44,11 @@ def kind_options(kind: str) -> list[str]:
 
 def check_kind_options(kind: str, given: dict[str, object]) -> None:
     """DataError (exit 2) naming the options given that do not apply to `kind`, and the ones that do."""
-    foreign = [option for option, value in given.items() if value is not None and option not in kind_options(kind)]
+    own = kind_options(kind)
+    foreign = [option for option, value in given.items() if value is not None and option not in own]
     if foreign:
-        own = ", ".join(kind_options(kind)) or "none"
         raise DataError(f"{', '.join(foreign)} {'does' if len(foreign) == 1 else 'do'} not apply to --kind {kind} "
-                        f"(its own options: {own})")
+                        f"(its own options: {', '.join(own) or 'none'})")
 
 
 class KindOptionsCommand(click.Command):

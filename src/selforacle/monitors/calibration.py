@@ -140,10 +140,7 @@ class Calibrated:
     def calibration_runs(self) -> tuple[np.ndarray, np.ndarray]:
         """Finite calibration scores under this monitor's filter and the calibration run of each; also (re)builds
         the conformal fit (pooled, or per run with threshold_method 'conformal-per-run')."""
-        e = self.calibration_errors_
-        if self.filter == "trend":
-            e = trend_by_group(e, self.calibration_groups_, self.smooth_k_, int(self.trend_horizon),
-                               int(self.trend_window))
+        e = self.apply_filter(self.calibration_errors_, self.calibration_groups_)
         ok = np.isfinite(e)
         finite, groups = e[ok], np.asarray(self.calibration_groups_)[ok]
         if finite.size < 2:

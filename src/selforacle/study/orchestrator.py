@@ -52,9 +52,6 @@ from selforacle.study.jobs import (
     train_group,
 )
 
-#: The store's step that keeps the fresh roads (`--test-tracks`) of the folder's first invocation.
-FRESH_TRACKS_KEY = FRESH_TRACKS  # its old name
-
 
 class Study:
     """Runs the steps of a `StudyConfig`, skipping those the store says are done."""
@@ -103,9 +100,9 @@ class Study:
         if set(fresh) & set(tracks):
             raise DataError(f"--test-tracks {','.join(sorted(set(fresh) & set(tracks)))} also in --tracks: a "
                             "fresh road is never trained on")
-        info = self.store.step_info(FRESH_TRACKS_KEY)
+        info = self.store.step_info(FRESH_TRACKS)
         if info is None:
-            self.store.mark_done(FRESH_TRACKS_KEY, tracks=list(fresh))
+            self.store.mark_done(FRESH_TRACKS, tracks=list(fresh))
         elif tuple(info.get("tracks", ())) != fresh:
             raise DataError(f"{self.out} was started with --test-tracks {','.join(info.get('tracks', ())) or '(none)'}"
                             f", not {','.join(fresh) or '(none)'}: resume it with those, or start a new folder")

@@ -148,14 +148,21 @@ class _ForModel(MadeOfParts):
         self.member = owner.member(model)
         self.filter_k_ = owner.filter_k_
         self.display_name = owner.display_name
-        # a forecaster fold reads the telemetry and scores whole recordings; a white-box kind's member does neither
-        self.reads_telemetry, self.scores_recordings = bool(self.member.reads_telemetry), bool(self.member.scores_recordings)
+
+    # a forecaster fold reads the telemetry and scores whole recordings; a white-box kind's member does neither
+    @property
+    def reads_telemetry(self) -> bool:
+        return bool(self.member.reads_telemetry)
+
+    @property
+    def scores_recordings(self) -> bool:
+        return bool(self.member.scores_recordings)
 
     def score(self, frames: np.ndarray, groups: np.ndarray | None = None) -> np.ndarray:
         return self.owner.normalise(self.model, self.member.score(frames, groups))
 
     def score_recording(self, folder: Any) -> np.ndarray:
-        """A member that scores whole recordings (`scores_recordings`): its values of a whole recording, on the common scale."""
+        """A member that scores whole recordings (`scores_recordings`): its values of one, on the common scale."""
         return self.owner.normalise(self.model, self.member.score_recording(folder))
 
     def threshold(self, epsilon: float) -> float:
