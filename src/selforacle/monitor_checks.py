@@ -232,7 +232,8 @@ def check_monitor(build: Callable[[], Any], recording: str | os.PathLike, *, tmp
     ----------
     build : a zero-argument callable returning a fitted monitor (a `selforacle.monitors.base.Monitor`, or any
         object the oracle and `score_recording` take: `threshold`, `filter_k_`, `stream`, `reads_telemetry`,
-        `scores_recordings`, and `preprocess` + `score` or `score_recording`). Called again, with the same seed, for ``determinism``.
+        `scores_recordings`, and `preprocess` + `score` or `score_recording`). Called again, with the same seed,
+        for ``determinism``.
     recording : a recording folder with a misbehaviour column and restarts (`write_check_recording`).
     tmp_dir : where the ``save`` check writes its file.
     name : the kind's name in messages and in `REFUSAL_ALLOWLIST` (default: the monitor's display name).

@@ -55,7 +55,7 @@ class OnlineOracle:
 
             monitor = with_runtime(monitor, runtime)
         self.monitor = monitor
-        try:  #: True when the monitor reads the car's telemetry too (the forecaster): pass it to `step`.
+        try:  # True when the monitor reads the car's telemetry too (the forecaster): `step` is given it
             self.needs_telemetry = bool(monitor.reads_telemetry)
         except AttributeError:
             raise DataError(f"{type(monitor).__name__} does not declare reads_telemetry: an online monitor is a "
@@ -85,7 +85,6 @@ class OnlineOracle:
         self.filter.reset()
         self._stream = self.monitor.stream()
         self._episodes.reset()
-
 
     def step(self, frame: np.ndarray, telemetry: Mapping[str, float] | None = None) -> OracleStep:
         """Score one RGB uint8 frame (H, W, 3) as it comes from the camera; `telemetry` (speed now, the last

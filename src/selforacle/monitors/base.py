@@ -47,7 +47,6 @@ FILTERS: tuple[str, ...] = ("mean", "trend")
 POOR_GAMMA_KS = 0.1
 
 
-
 class Monitor(Calibrated, ABC):
     """Base class of all monitors (reconstructors and DeepRoad).
 

@@ -66,7 +66,8 @@ from selforacle.monitors.forecaster.trees import TreeArrays
 __all__ = [
     "DEFAULT_LEARNER", "FRESH", "IMAGE_NAMES", "KIND", "LEARNERS", "MAX_FOLDS", "NOMINAL", "PRIVILEGED",
     "ROUTE_AHEAD_M", "ROUTE_LEARNER", "ROUTE_NAMES", "SCHEMES", "SOURCES", "TELEMETRY_NAMES", "CrossFit", "Fold",
-    "ForecastStream", "Forecaster", "History", "Odometer", "TelemetryState", "Route", "RunData", "StudyData", "StudyRun", "TreeArrays",
+    "ForecastStream", "Forecaster", "History", "Odometer", "Route", "RunData", "StudyData", "StudyRun",
+    "TelemetryState", "TreeArrays",
     "base_names", "check_fold", "check_inputs", "cross_fit", "default_learner", "feature_names", "fold_name", "folds",
     "frame_targets", "held_out_label", "image_stats", "load_run", "provenance", "route_rows", "run_meta", "run_route",
     "study_runs", "telemetry_rows", "track_groups", "track_token",

@@ -408,7 +408,6 @@ class Forecaster(Monitor):
 class ForecastStream:
     """Online forecast: one frame, the telemetry (speed now, the last command) and the input monitors' values."""
 
-
     def __init__(self, monitor: Forecaster) -> None:
         self.monitor = monitor
         self.telemetry = TelemetryState()
