@@ -28,7 +28,7 @@ def make_raw_recording(root, n=5, *, header=False, windows=True, corrupt=None, m
             (img / name).write_bytes(b"not a jpeg")
         elif i != missing:
             Image.fromarray(frames[i]).save(img / name)
-        prefix = "C:\\Sim\\Data\\IMG\\" if windows else "/Users/u/data/IMG/"
+        prefix = "C:\\Sim\\Data\\IMG\\" if windows else "/data/udacity/IMG/"
         left = f"{prefix}left_2019_05_31_15_25_{i:02d}_593.jpg"
         right = f"{prefix}right_2019_05_31_15_25_{i:02d}_593.jpg"
         lines.append(f"{prefix}{name}, {left}, {right}, {i * 0.01}, 0, 0, 7.890798E-05")

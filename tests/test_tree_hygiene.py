@@ -27,8 +27,6 @@ MACHINE_PATH = re.compile(
 #: (file, the text that matched) -> why it may stay. Keep this short. (The paths are joined so that this
 #: file does not match itself.)
 ALLOWED = {
-    ("tests/test_recordings.py", "/" + "home/u"):
-        "a driving log written on another machine: the test checks that its absolute image paths are read",
     ("docs/closed-loop.md", "/" + "tmp/ho/"):
         "a shell example: the quick study written to a scratch folder, which every Unix machine has",
 }
