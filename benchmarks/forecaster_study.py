@@ -4,8 +4,9 @@
 
 Leave one track out (each model's runs of two tracks train the forecaster, their nominal runs give its threshold,
 the third track's runs are scored) and leave one condition out. Reports total, per model and per condition strict
-AUC-PRC / AUC-ROC with 95% bootstrap intervals (runs resampled), the nominal per-frame alarm rate at epsilon 0.05
-on the held-out tracks' nominal runs, both learners (boosting, late fusion), the ablation (image, telemetry,
+AUC-PRC / AUC-ROC with 95% bootstrap intervals (runs resampled), labelled, scored and resampled by the study's
+own evaluation (`label_windows`, `auc_intervals`: one figure for the same values), the nominal per-frame alarm
+rate at epsilon 0.05 on the held-out tracks' nominal runs, both learners (boosting, late fusion), the ablation (image, telemetry,
 monitor values, all) and the privileged ceiling (the same learner also given intensity and cte: an upper
 reference, not a result), beside COMBO's stored values on the same windows. Writes
 benchmarks/results-forecaster.md and the folds' provenance (benchmarks/results-forecaster-provenance.json).
@@ -26,12 +27,13 @@ import pandas as pd
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import results_path, write_results  # noqa: E402
 from selforacle.errors import DataError  # noqa: E402
-from selforacle.evaluation.bootstrap import bootstrap_ci  # noqa: E402
+from selforacle.evaluation.labelling import label_windows  # noqa: E402
 from selforacle.evaluation.metrics import auc_arrays  # noqa: E402
+from selforacle.evaluation.protocol_tables import auc_intervals, road_auc_intervals  # noqa: E402
 from selforacle.evaluation.store import ResultsStore  # noqa: E402
 from selforacle.fileio import atomic_write_text  # noqa: E402
 from selforacle.filters import causal_mean  # noqa: E402
-from selforacle.labels import label_run, score_windows  # noqa: E402
+from selforacle.labels import ANOMALOUS  # noqa: E402
 from selforacle.monitors.forecaster import (  # noqa: E402
     NOMINAL,
     Forecaster,
@@ -45,6 +47,8 @@ from selforacle.monitors.forecaster import (  # noqa: E402
     study_runs,
 )
 
+#: The study's strict protocol: every window of the unexpected-condition runs.
+PROTOCOL = "strict"
 LABELLING = {"window": 30, "reaction": 50, "healing": 60}
 CEILING = "PRIVILEGED CEILING (given intensity and cte; upper reference, not a result)"
 
@@ -95,25 +99,27 @@ def with_privileged(data: StudyData) -> StudyData:
 
 
 def windows_of(scores: dict[str, np.ndarray], data: StudyData, k_of: dict[str, int]) -> pd.DataFrame:
-    """Strict windows of every scored run: run, model, condition, label, score (max of the causal mean)."""
+    """Strict windows of every scored run, labelled and scored as the study's evaluation does
+    (`selforacle.evaluation.labelling.label_windows`: the causal mean begun again at each restart), with the run's
+    model, condition and track."""
     parts = []
     for name, s in scores.items():
         run = data.runs[name]
-        labels = label_run(data[name].misbehaviour, **LABELLING)
-        w = score_windows(causal_mean(s, k_of[name]), labels)
-        ok = np.isfinite(w)
-        parts.append(pd.DataFrame({"run": name, "model": run.model, "condition": run.condition,
-                                   "anomalous": labels.anomalous[ok], "score": w[ok]}))
+        w = label_windows(data[name].misbehaviour, s, run=name, filter_k=k_of[name], **LABELLING)
+        parts.append(w.assign(model=run.model, condition=run.condition, track=run.track))
     return pd.concat(parts, ignore_index=True)
 
 
 def aucs(w: pd.DataFrame, seed: int = 0) -> dict[str, Any]:
-    """AUC-PRC and AUC-ROC of windows with 95% intervals resampling runs; chance = the anomalous share."""
-    y, s = w["anomalous"].to_numpy(), w["score"].to_numpy()
-    roc, prc = auc_arrays(y, s)
-    ci = bootstrap_ci(w["run"].to_numpy(), lambda i: auc_arrays(y[i], s[i]), seed=seed) if roc is not None \
-        else [None, None]
-    return {"prc": prc, "roc": roc, "prc_ci": ci[1], "roc_ci": ci[0], "windows": len(w), "anomalous": int(y.sum())}
+    """Strict AUC-PRC and AUC-ROC of windows with the study's 95% intervals (`protocol_tables`): resampling runs
+    and resampling tracks; chance = the anomalous share."""
+    anomalous = (w["kind"] == ANOMALOUS).to_numpy()
+    roc, prc = auc_arrays(anomalous, w["score"].to_numpy())
+    runs = auc_intervals(PROTOCOL, w, seed=seed) if roc is not None else {}
+    tracks = dict(zip(w["run"], w["track"], strict=True))
+    roads = road_auc_intervals(PROTOCOL, w, tracks, seed=seed) if roc is not None else {}
+    return {"prc": prc, "roc": roc, "prc_ci": runs.get("auc_prc"), "roc_ci": runs.get("auc_roc"),
+            "prc_road_ci": roads.get("auc_prc"), "windows": len(w), "anomalous": int(anomalous.sum())}
 
 
 def fmt(v: float | None, ci: tuple[float, float] | None = None) -> str:

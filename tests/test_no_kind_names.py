@@ -115,3 +115,33 @@ def test_the_study_reads_what_each_kind_declares():
     assert not study_kind("lstm").side_cameras and study_kind("lstm-trend").fit == FIT_DERIVED
     assert [k for k in REGISTRY if not study_kind(k).ranked] == ["deeproad"]
     assert "deeproad" not in trend_bases() and {"lstm", "attention-derivative"} <= set(trend_bases())
+
+
+def test_each_study_kind_has_its_family_and_derived_kinds_come_after_their_parts():
+    from selforacle.study import families
+    from selforacle.study.kinds import COMBO_PARTS, closes_the_loop, study_kind
+
+    expected = {"sae": families.Framed, "lstm": families.Framed, "mcdropout": families.PerDrivingModel,
+                "forecaster": families.CrossFitted, "lstm-trend": families.Trend, "combo": families.Combination}
+    assert {k: type(study_kind(k).family) for k in expected} == expected
+    assert study_kind("combo").family.parts("combo") == COMBO_PARTS
+    assert study_kind("lstm-trend").family.parts("lstm-trend") == ("lstm",)
+    for part in COMBO_PARTS:  # a derived kind is fitted and scored after each kind it is computed from
+        assert study_kind(part).family.stage < study_kind("combo").family.stage
+        assert study_kind(study_kind(part).family.parts(part)[0]).family.stage < study_kind(part).family.stage
+    assert [k for k in expected if study_kind(k).scores_frames] == ["sae", "lstm", "mcdropout"]
+    assert all(closes_the_loop(k) for k in expected)
+
+
+def test_a_derived_kind_without_its_parts_is_not_fitted():
+    from selforacle.study.kinds import study_kind
+
+    assert study_kind("lstm-trend").family.fitted(None, "lstm-trend", {}) is None
+    assert study_kind("combo").family.fitted(None, "combo", {"lstm-trend": object()}) is None
+
+
+def test_the_orchestrator_runs_its_steps_over_the_families():
+    """No branch on how a kind is fitted, and no type test of a monitor: each step calls the kind's family."""
+    source = (ROOT / "study" / "orchestrator.py").read_text()
+    assert "FIT_" not in source and "isinstance(" not in source
+    assert ".family" in source

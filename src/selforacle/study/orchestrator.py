@@ -28,7 +28,6 @@ from selforacle.data.recordings import frame_rate, read_recording
 from selforacle.errors import DataError
 from selforacle.evaluation.step_keys import (
     FRESH_TRACKS,
-    cost_key,
     frames_key,
     score_key,
     time_key,
@@ -36,7 +35,6 @@ from selforacle.evaluation.step_keys import (
 from selforacle.evaluation.store import ResultsStore
 from selforacle.evaluation.study_results import Labelling
 from selforacle.logs import show_progress
-from selforacle.restarts import restart_segments
 from selforacle.study.config import StudyConfig
 from selforacle.study.executors import make_executor
 from selforacle.study.jobs import (
@@ -133,30 +131,12 @@ class Study:
             join_collection(d)
 
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
-        """Constructor parameters of every monitor the study fits once on the nominal frames (a kind that takes
-        VGG weights, DeepRoad, skipped without weights or a stand-in)."""
-        from selforacle.monitors import spec
-        from selforacle.study.kinds import FIT_NOMINAL, study_kind
+        """Constructor parameters of every monitor the study fits once on the nominal frames, from each kind's
+        family (`Family.training_params`; a kind that takes VGG weights is skipped without them or a stand-in)."""
+        from selforacle.study.kinds import study_kind
 
-        specs: dict[str, dict[str, Any]] = {}
-        for kind in self.cfg.monitors_or_default():
-            if study_kind(kind).fit != FIT_NOMINAL:
-                continue  # per driving model / derived: train_extra_monitors; from labelled runs: score
-            params: dict[str, Any] = {"seed": self.cfg.seed}
-            if "vgg_weights" in spec(kind).load()._param_names():  # DeepRoad: its weights, no epochs
-                from selforacle.monitors.deeproad import study_params
-
-                extra = study_params(self.cfg.vgg_weights, self.cfg.deeproad_standin, quick=self.cfg.quick)
-                if extra is None:
-                    self.log("notice: DeepRoad skipped: no --vgg-weights and no --deeproad-standin given")
-                    continue
-                params.update(extra)
-            else:
-                if kind in self.cfg.monitor_epochs:
-                    params["epochs"] = self.cfg.monitor_epochs[kind]
-                params["samples_per_epoch"] = self.cfg.samples_per_epoch
-            specs[kind] = params
-        return specs
+        specs = {kind: study_kind(kind).family.training_params(self, kind) for kind in self.cfg.monitors_or_default()}
+        return {kind: params for kind, params in specs.items() if params is not None}
 
     def training_groups(self) -> list[tuple[list[tuple[str, dict[str, Any]]], bool]]:
         """The monitors still to train, grouped by what they train on (preprocessing, side cameras): each group
@@ -179,12 +159,23 @@ class Study:
         return self.trained_monitors()
 
     def trained_monitors(self) -> dict[str, Any]:
-        """Every monitor of the study that is trained, loaded, with the white-box and derived kinds
-        (`train_extra_monitors`)."""
-        from selforacle.monitors import load_monitor
+        """Every monitor of the study that is fitted before scoring, loaded or fitted now (`Family.fitted`)."""
+        return self.assemble_monitors(reload=False)
 
-        return self.train_extra_monitors({kind: load_monitor(self.monitor_file(kind))
-                                          for kind in self.cfg.monitors_or_default() if self.is_trained(kind)})
+    def assemble_monitors(self, *, reload: bool) -> dict[str, Any]:
+        """Each kind's monitor from its family, lower stages first (a derived kind after its parts), in --monitors
+        order; `reload`: a finished study's (`Family.reloaded`, the cross-fitted kinds' included)."""
+        from selforacle.study.kinds import check_study_monitors, study_kind
+
+        wanted = self.cfg.monitors_or_default()
+        check_study_monitors(wanted)
+        monitors: dict[str, Any] = {}
+        for kind in sorted(wanted, key=lambda k: study_kind(k).family.stage):
+            family = study_kind(kind).family
+            monitor = (family.reloaded if reload else family.fitted)(self, kind, monitors)
+            if monitor is not None:
+                monitors[kind] = monitor
+        return {k: monitors[k] for k in wanted if k in monitors}
 
     def train_and_simulate(self) -> tuple[dict[str, Any], pd.DataFrame]:
         """Monitor training and the simulations on the same workers: neither needs the other, so the long LSTM
@@ -199,35 +190,6 @@ class Study:
         jobs += [("simulate", *job) for job in simulations]
         self.run_jobs(jobs, _study_job, "monitors and simulations")
         return self.trained_monitors(), self.grid_table()
-
-    def train_extra_monitors(self, monitors: dict[str, Any]) -> dict[str, Any]:
-        """The white-box kinds (one monitor per driving model) and the trend variants (derived), in --monitors order."""
-        from selforacle.study.combination import Combination
-        from selforacle.study.kinds import (
-            COMBO,
-            COMBO_PARTS,
-            FIT_PER_DRIVING_MODEL,
-            check_study_monitors,
-            study_kind,
-            trend_base,
-            trend_kinds,
-        )
-        from selforacle.study.trends import trend_variant
-        from selforacle.study.whitebox import train_whitebox
-
-        wanted = self.cfg.monitors_or_default()
-        check_study_monitors(wanted)
-        for kind in wanted:
-            if study_kind(kind).fit == FIT_PER_DRIVING_MODEL:
-                monitors[kind] = train_whitebox(self, kind)
-        ordered = {k: monitors[k] for k in wanted if k in monitors}
-        for kind in wanted:
-            base = trend_base(kind)
-            if kind in trend_kinds() and base in ordered:
-                ordered[kind] = trend_variant(kind, ordered[base], self.cfg.trend_horizon)
-        if COMBO in wanted and all(p in ordered for p in COMBO_PARTS):
-            ordered[COMBO] = Combination(*(ordered[p] for p in COMBO_PARTS))
-        return {k: ordered[k] for k in wanted if k in ordered}
 
     def simulation_jobs(self) -> list[tuple]:
         """`_simulate` arguments of every grid run not yet finished."""
@@ -270,67 +232,30 @@ class Study:
 
     def score(self, monitors: dict[str, Any], ids: dict[str, int]) -> None:
         """Every monitor's error on every frame of every run, runs in parallel on the executor's workers; each
-        recording is decoded once for all its monitors (see `score_run`). A white-box kind scores each run with
-        its driving model's monitor, on the kind's common scale; derived kinds (trends, combo) come after."""
+        recording is decoded once for all its monitors (see `score_run`), each with the file and scale its family
+        gives (`Family.frame_source`). Then each family stores what it computes from the stored values
+        (`Family.score_stored`: the cross-fitted kinds, then the derived ones)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import FIT_DERIVED, FIT_LABELLED_RUNS, study_kind
-        from selforacle.study.whitebox import ByDrivingModel
+        from selforacle.study.kinds import study_kind
 
         run_models = {r.name: r.model for r in self.grid_runs()}
-        derived = {k: m for k, m in monitors.items() if study_kind(k).fit == FIT_DERIVED}
-        framed = {k: m for k, m in monitors.items() if study_kind(k).scores_frames}
+        families = {k: study_kind(k).family for k in self.cfg.monitors_or_default()}
+        framed = {k: m for k, m in monitors.items() if families[k].scores_frames}
         jobs = []
         for run, sid in ids.items():
             pending = []
             for kind, monitor in framed.items():
                 name = display_name_of(monitor)
-                if self.store.is_done(score_key(name, run)):
-                    continue
-                if isinstance(monitor, ByDrivingModel):
-                    model = run_models[run]
-                    monitor.member(model)  # a clear error when the kind has no monitor for this driving model
-                    path, scale = self.monitor_file(f"{kind}-{model}"), tuple(monitor.scale_[model])
-                else:
-                    path, scale = self.monitor_file(kind), None
-                pending.append((name, str(path), scale))
+                if not self.store.is_done(score_key(name, run)):
+                    path, scale = families[kind].frame_source(self, kind, monitor, run_models[run])
+                    pending.append((name, str(path), scale))
             if pending:
                 jobs.append((str(self.out), run, sid, pending, self.cfg.runtime))
         self.run_jobs(jobs, _score_run, "scoring")
-        for kind in self.cfg.monitors_or_default():  # learnt from the grid runs, cross-fitted by track
-            if study_kind(kind).fit == FIT_LABELLED_RUNS:
-                from selforacle.study.forecasting import study_forecaster
-
-                monitors[kind] = self._timed(kind, study_forecaster, self, ids)
-        self.score_derived(derived, framed, ids, run_models)
-
-    def score_derived(self, derived: dict[str, Any], monitors: dict[str, Any], ids: dict[str, int],
-                      run_models: dict[str, str]) -> None:
-        """Trend variants and the combination: each run's values from other kinds' stored values (no frame decoded)."""
-        from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import COMBO, COMBO_PARTS, trend_base
-        from selforacle.study.trends import derived_losses
-
-        everything = {**monitors, **derived}
-        for kind, variant in sorted(derived.items(), key=lambda item: item[0] == COMBO):  # combo after its parts
-            name = display_name_of(variant)
-            parts = COMBO_PARTS if kind == COMBO else (trend_base(kind),)
-            part_names = [display_name_of(everything[p]) for p in parts]
-            for run, sid in ids.items():
-                if self.store.is_done(score_key(name, run)):
-                    continue
-                stored = [self.store.scores(p, [sid]) for p in part_names]
-                started = time.perf_counter()
-                values = [s["loss"].to_numpy() for s in stored]
-                if kind == COMBO:
-                    loss = variant.losses(*values)
-                else:
-                    streams = restart_segments(stored[0]["misbehaviour"].to_numpy())
-                    loss = derived_losses(variant, everything[parts[0]], run_models[run], values[0], streams)
-                stored = stored[0]
-                with self.store.transaction():
-                    self.store.add_seconds(cost_key("score", name), time.perf_counter() - started)
-                    self.store.put_distances(sid, name, stored["frame"].to_numpy(), loss)
-                    self.store.mark_done(score_key(name, run))
+        for kind in sorted(families, key=lambda k: families[k].stage):
+            made = families[kind].score_stored(self, kind, monitors, ids, run_models)
+            if made is not None:
+                monitors[kind] = made
 
     @property
     def labelling(self) -> Labelling:
@@ -374,23 +299,13 @@ class Study:
 
 
 def study_monitors(config: StudyConfig) -> dict[str, Any]:
-    """Every trained monitor of the study at `config.out`, by kind (`Study.trained_monitors`): what a closed-loop
+    """Every monitor of the finished study at `config.out`, by kind (`Study.assemble_monitors`): what a closed-loop
     worker loads (the study is opened on a local executor; nothing is trained or written)."""
     from dataclasses import replace
 
-    from selforacle.study.kinds import FIT_LABELLED_RUNS, study_kind
-
     study = Study(replace(config, executor="local", workers=1), log=lambda text: None)
     try:
-        monitors = study.trained_monitors()
-        for kind in config.monitors_or_default():
-            if study_kind(kind).fit == FIT_LABELLED_RUNS:
-                from selforacle.study.forecasting import load_study_forecaster
-
-                forecaster = load_study_forecaster(study)
-                if forecaster is not None:
-                    monitors[kind] = forecaster
-        return monitors
+        return study.assemble_monitors(reload=True)
     finally:
         study.store.close()
 
