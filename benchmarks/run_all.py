@@ -62,6 +62,8 @@ ANALYSES: dict[str, str] = {
                         "(results-forecaster*.md)",
     "bench_safety_cost": "a finished study's estimated safety-cost curve of handing over "
                          "(results-safety-cost-*.md)",
+    "closed_loop_estimate": "where a finished study's estimated safety gain of handing over parts from the "
+                            "driven one (results-closed-loop-estimate.md)",
     "bench_scoring_runtime": "a study's monitors scored on torch and on onnxruntime "
                              "(results-scoring-runtime.md)",
     "lake_validation": "the monitors on a real Udacity recording, held-out frames "

@@ -100,3 +100,17 @@ def test_the_learning_curve_is_a_table_and_a_plot(tmp_path):
     assert (tmp_path / "learning_curve.png").is_file() and "![learning curve](learning_curve.png)" in text
     budget = nominal_budget_table(runs)
     assert budget.iloc[0][["runs", "within"]].tolist() == [3, 2] and budget.iloc[0]["highest"] == 0.2
+
+
+def test_the_safety_cost_estimate_covers_the_fresh_roads_as_the_closed_loop_does(fresh_study):
+    """The closed loop drives every run, fresh roads included, so the estimate beside it covers the same runs."""
+    out, _ = fresh_study
+    with ResultsStore(out / "results.sqlite", read_only=True) as store:
+        results = store.results()
+        settings = store.settings()
+        nominal = settings[settings["condition"] == "nominal"]
+        minutes = sum(len(store.frames(int(sid))) / float(info.get("fps", 12.0)) / 60.0
+                      for sid, info in zip(nominal["id"], nominal["info"], strict=True))
+    assert set(nominal["track"]) == {"lake", "road:3"}
+    rows = [r for r in results["safety_cost"] if r["kind"] == "sae"]
+    assert rows and all(r["nominal_minutes"] == pytest.approx(minutes) for r in rows)

@@ -338,8 +338,8 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
     """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
 
     `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of
-    handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv). The runs of
-    `fresh_tracks` are evaluated apart (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
+    handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv), over every run
+    as the closed loop drives them, fresh roads included. The runs of `fresh_tracks` are evaluated apart (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
 
     Returns the stored results (what `ResultsStore.results` gives back).
     """
@@ -368,12 +368,15 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
         truth = study_truth(store)
         setup = {"healing_frames": labelling.healing, "window": labelling.window, "reaction": labelling.reaction,
                  "takeover_s": takeover_s}
-        safety = estimate_curve(ev.scores, curve_monitors, truth, **setup)
+        # over every run, fresh roads included: the closed loop drives them all, so estimate and driven compare
+        # like for like
+        every = ev if trained is None else Evaluation(store, monitors, labelling, models=models, seed=seed)
+        safety = estimate_curve(every.scores, curve_monitors, truth, **setup)
         atomic_write_csv(report_dir / "safety_cost.csv", safety)
         if not driven.empty:
             settings = store.settings()
             run_models = dict(zip(settings["id"].astype(int), settings["model"].astype(str), strict=True))
-            same_runs = estimate_on_driven_runs(ev.scores, curve_monitors, truth, run_models, driven, **setup)
+            same_runs = estimate_on_driven_runs(every.scores, curve_monitors, truth, run_models, driven, **setup)
     timelines = []
     for model, track, condition, direction in timeline_runs(grid):
         sid = store.setting_id(model, track, condition, direction)
