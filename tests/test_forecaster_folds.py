@@ -91,8 +91,8 @@ def test_an_overlapping_fold_is_refused():
 
 def test_every_study_kind_closes_the_loop_and_the_forecaster_needs_the_run_s_track():
     from selforacle.monitors.forecaster import fold_name
+    from selforacle.study.families import closes_the_loop
     from selforacle.study.forecasting import ByHeldOutTrack
-    from selforacle.study.kinds import closes_the_loop
     from selforacle.study.online import monitor_for_run
 
     assert all(closes_the_loop(k) for k in ("forecaster", "combo", "mcdropout", "lstm-trend"))

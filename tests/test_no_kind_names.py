@@ -119,29 +119,31 @@ def test_the_study_reads_what_each_kind_declares():
 
 def test_each_study_kind_has_its_family_and_derived_kinds_come_after_their_parts():
     from selforacle.study import families
-    from selforacle.study.kinds import COMBO_PARTS, closes_the_loop, study_kind
+    from selforacle.study.families import closes_the_loop, family_of
+    from selforacle.study.kinds import COMBO_PARTS, study_kind
 
     expected = {"sae": families.Framed, "lstm": families.Framed, "mcdropout": families.PerDrivingModel,
                 "forecaster": families.CrossFitted, "lstm-trend": families.Trend, "combo": families.Combination}
-    assert {k: type(study_kind(k).family) for k in expected} == expected
-    assert study_kind("combo").family.parts("combo") == COMBO_PARTS
-    assert study_kind("lstm-trend").family.parts("lstm-trend") == ("lstm",)
+    assert {k: type(family_of(k)) for k in expected} == expected
+    assert family_of("combo").parts("combo") == COMBO_PARTS
+    assert family_of("lstm-trend").parts("lstm-trend") == ("lstm",)
     for part in COMBO_PARTS:  # a derived kind is fitted and scored after each kind it is computed from
-        assert study_kind(part).family.stage < study_kind("combo").family.stage
-        assert study_kind(study_kind(part).family.parts(part)[0]).family.stage < study_kind(part).family.stage
-    assert [k for k in expected if study_kind(k).scores_frames] == ["sae", "lstm", "mcdropout"]
+        assert family_of(part).stage < family_of("combo").stage
+        assert family_of(family_of(part).parts(part)[0]).stage < family_of(part).stage
+    scored = [k for k in expected if family_of(k).scores_frames]
+    assert scored == [k for k in expected if study_kind(k).scores_frames] == ["sae", "lstm", "mcdropout"]
     assert all(closes_the_loop(k) for k in expected)
 
 
 def test_a_derived_kind_without_its_parts_is_not_fitted():
-    from selforacle.study.kinds import study_kind
+    from selforacle.study.families import family_of
 
-    assert study_kind("lstm-trend").family.fitted(None, "lstm-trend", {}) is None
-    assert study_kind("combo").family.fitted(None, "combo", {"lstm-trend": object()}) is None
+    assert family_of("lstm-trend").fitted(None, "lstm-trend", {}) is None
+    assert family_of("combo").fitted(None, "combo", {"lstm-trend": object()}) is None
 
 
 def test_the_orchestrator_runs_its_steps_over_the_families():
     """No branch on how a kind is fitted, and no type test of a monitor: each step calls the kind's family."""
     source = (ROOT / "study" / "orchestrator.py").read_text()
     assert "FIT_" not in source and "isinstance(" not in source
-    assert ".family" in source
+    assert "family_of(" in source

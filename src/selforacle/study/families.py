@@ -6,8 +6,9 @@
 - `CrossFitted`: learnt from the labelled grid runs after scoring, cross-fitted by track (`study.forecasting`).
 - `Trend` and `Combination` (both `Derived`): computed from other kinds' stored values, no frame decoded.
 
-The orchestrator asks a kind's family (`selforacle.study.kinds.study_kind(kind).family`) and never its name.
-Every family closes the loop the same way (`closes_the_loop`, `selforacle.study.online.monitor_for_run`).
+The orchestrator asks a kind's family (`family_of(kind)`, from the record `selforacle.study.kinds.study_kind`)
+and never its name. Every family closes the loop the same way (`closes_the_loop`,
+`selforacle.study.online.monitor_for_run`).
 """
 
 from __future__ import annotations
@@ -21,6 +22,16 @@ import numpy as np
 from selforacle.evaluation.step_keys import cost_key, score_key, time_key
 from selforacle.restarts import restart_segments
 from selforacle.study.context import StudyContext
+from selforacle.study.kinds import (
+    COMBO,
+    COMBO_PARTS,
+    FIT_DERIVED,
+    FIT_LABELLED_RUNS,
+    FIT_NOMINAL,
+    FIT_PER_DRIVING_MODEL,
+    study_kind,
+    trend_base,
+)
 
 
 class Family:
@@ -163,8 +174,6 @@ class Trend(Derived):
     stage = 1
 
     def parts(self, kind: str) -> tuple[str, ...]:
-        from selforacle.study.kinds import trend_base
-
         return (str(trend_base(kind)),)
 
     def fitted(self, study: StudyContext, kind: str, monitors: dict[str, Any]) -> Any | None:
@@ -187,8 +196,6 @@ class Combination(Derived):
     stage = 2
 
     def parts(self, kind: str) -> tuple[str, ...]:
-        from selforacle.study.kinds import COMBO_PARTS
-
         return COMBO_PARTS
 
     def fitted(self, study: StudyContext, kind: str, monitors: dict[str, Any]) -> Any | None:
@@ -200,3 +207,18 @@ class Combination(Derived):
     def losses(self, kind: str, variant: Any, monitors: dict[str, Any], model: str, values: list[np.ndarray],
                misbehaviour: np.ndarray) -> np.ndarray:
         return variant.losses(*values)
+
+
+def family_of(kind: str) -> Family:
+    """The family object that fits, scores and reloads `kind`, from how its record says it is fitted."""
+    fit = study_kind(kind).fit
+    if fit == FIT_DERIVED:
+        return Combination() if kind == COMBO else Trend()
+    return {FIT_NOMINAL: Framed, FIT_PER_DRIVING_MODEL: PerDrivingModel, FIT_LABELLED_RUNS: CrossFitted}[fit]()
+
+
+def closes_the_loop(kind: str) -> bool:
+    """Whether the kind's family runs online (every family does, through `selforacle.study.online.monitor_for_run`:
+    a white-box kind with the monitor of the run's driving model, the forecaster with the one that left the run's
+    track out, a trend with its streaming trend, `combo` with both its parts)."""
+    return family_of(kind).closes_the_loop

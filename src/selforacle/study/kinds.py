@@ -13,13 +13,10 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from selforacle.errors import DataError
 from selforacle.monitors.registry import spec, study_kinds, white_box_kinds
-
-if TYPE_CHECKING:
-    from selforacle.study.families import Family
 
 #: The registry's white-box kinds (one monitor per driving model in the study).
 WHITEBOX_KINDS = white_box_kinds()
@@ -33,14 +30,6 @@ def base_kind(kind: str) -> str:
 def trend_base(kind: str) -> str | None:
     """'lstm-trend' -> 'lstm': the kind a trend variant is derived from; None for a kind that is not a trend."""
     return kind[: -len(TREND_SUFFIX)] if kind.endswith(TREND_SUFFIX) else None
-
-
-def closes_the_loop(kind: str) -> bool:
-    """Whether the kind's family runs online (`Family.closes_the_loop`; every family does, through
-    `selforacle.study.online.monitor_for_run`: a white-box kind with the monitor of the run's driving model, the
-    forecaster with the one that left the run's track out, a trend with its streaming trend, `combo` with both
-    its parts)."""
-    return study_kind(kind).family.closes_the_loop
 
 
 #: How the study fits a kind (`StudyKind.fit`): once on the collected nominal frames, once per driving model
@@ -62,19 +51,9 @@ class StudyKind:
     ranked: bool = True
 
     @property
-    def family(self) -> Family:
-        """The family object that fits, scores and reloads the kind (`selforacle.study.families`)."""
-        from selforacle.study import families
-
-        if self.fit == FIT_DERIVED:
-            return families.Combination() if self.id == COMBO else families.Trend()
-        return {FIT_NOMINAL: families.Framed, FIT_PER_DRIVING_MODEL: families.PerDrivingModel,
-                FIT_LABELLED_RUNS: families.CrossFitted}[self.fit]()
-
-    @property
     def scores_frames(self) -> bool:
         """Scored frame by frame from decoded recordings (the labelled-run and derived kinds are not)."""
-        return self.family.scores_frames
+        return self.fit in (FIT_NOMINAL, FIT_PER_DRIVING_MODEL)
 
 
 def study_kind(kind: str) -> StudyKind:

@@ -133,9 +133,9 @@ class Study:
     def monitor_specs(self) -> dict[str, dict[str, Any]]:
         """Constructor parameters of every monitor the study fits once on the nominal frames, from each kind's
         family (`Family.training_params`; a kind that takes VGG weights is skipped without them or a stand-in)."""
-        from selforacle.study.kinds import study_kind
+        from selforacle.study.families import family_of
 
-        specs = {kind: study_kind(kind).family.training_params(self, kind) for kind in self.cfg.monitors_or_default()}
+        specs = {kind: family_of(kind).training_params(self, kind) for kind in self.cfg.monitors_or_default()}
         return {kind: params for kind, params in specs.items() if params is not None}
 
     def training_groups(self) -> list[tuple[list[tuple[str, dict[str, Any]]], bool]]:
@@ -165,13 +165,14 @@ class Study:
     def assemble_monitors(self, *, reload: bool) -> dict[str, Any]:
         """Each kind's monitor from its family, lower stages first (a derived kind after its parts), in --monitors
         order; `reload`: a finished study's (`Family.reloaded`, the cross-fitted kinds' included)."""
-        from selforacle.study.kinds import check_study_monitors, study_kind
+        from selforacle.study.families import family_of
+        from selforacle.study.kinds import check_study_monitors
 
         wanted = self.cfg.monitors_or_default()
         check_study_monitors(wanted)
         monitors: dict[str, Any] = {}
-        for kind in sorted(wanted, key=lambda k: study_kind(k).family.stage):
-            family = study_kind(kind).family
+        for kind in sorted(wanted, key=lambda k: family_of(k).stage):
+            family = family_of(kind)
             monitor = (family.reloaded if reload else family.fitted)(self, kind, monitors)
             if monitor is not None:
                 monitors[kind] = monitor
@@ -236,10 +237,10 @@ class Study:
         gives (`Family.frame_source`). Then each family stores what it computes from the stored values
         (`Family.score_stored`: the cross-fitted kinds, then the derived ones)."""
         from selforacle.monitors.registry import display_name_of
-        from selforacle.study.kinds import study_kind
+        from selforacle.study.families import family_of
 
         run_models = {r.name: r.model for r in self.grid_runs()}
-        families = {k: study_kind(k).family for k in self.cfg.monitors_or_default()}
+        families = {k: family_of(k) for k in self.cfg.monitors_or_default()}
         framed = {k: m for k, m in monitors.items() if families[k].scores_frames}
         jobs = []
         for run, sid in ids.items():
