@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -39,10 +40,11 @@ COLUMNS = ("kind", "epsilon", "models", "runs", "open", "before", "driven before
 COUNTS = COLUMNS[3:15]
 
 
-def first_episode(log: pd.DataFrame) -> int:
-    """The first frame of a driven run's first alarm episode (the run's length when it has none)."""
-    healing = np.flatnonzero(flags(log, "healing"))
-    return int(healing[0]) if len(healing) else len(log)
+def first_episode(healing: np.ndarray) -> int:
+    """The first frame of a driven run's first alarm episode, from its per-frame healing flags (the run's length
+    when it has none)."""
+    frames = np.flatnonzero(healing)
+    return int(frames[0]) if len(frames) else len(healing)
 
 
 def flags(log: pd.DataFrame, column: str) -> np.ndarray:
@@ -59,46 +61,64 @@ def open_split(loss: np.ndarray, misbehaviour: np.ndarray, *, filter_k: int, the
     """The estimate on one open-loop run (`safety_cost.run_handover`): misbehaviours prevented, those inside an
     episode begun less than the takeover time before them (too late), and those outside every episode."""
     alarm = alarms(filtered(loss, filter_k, misbehaviour[:len(loss)]), theta)
-    prevented = run_handover(alarm, misbehaviour[:len(alarm)], healing_frames=healing, takeover=takeover).prevented
+    flags_ = misbehaviour[:len(alarm)]
+    prevented = run_handover(alarm, flags_, healing_frames=healing, takeover=takeover).prevented
     first, last = episode_spans(alarm, healing)
-    inside = sum(bool(((first <= t) & (last >= t)).any()) for t in starts(misbehaviour[:len(alarm)]))
-    return prevented, inside - prevented, len(starts(misbehaviour[:len(alarm)])) - inside
+    at = starts(flags_)
+    inside = sum(bool(((first <= t) & (last >= t)).any()) for t in at)
+    return prevented, inside - prevented, len(at) - inside
 
 
-def point_rows(study: Path, store: ResultsStore, kind: str, epsilon: float, action: str) -> dict[str, object]:
+@dataclass(frozen=True)
+class StudyView:
+    """What every point's split reads of the study, loaded once: its stored results, settings, open-loop truth
+    per setting and driven closed-loop runs."""
+
+    folder: Path
+    store: ResultsStore
+    results: dict
+    settings: pd.DataFrame
+    truth: dict
+    driven: pd.DataFrame
+
+    @classmethod
+    def load(cls, folder: Path, store: ResultsStore, action: str) -> StudyView:
+        return cls(folder, store, store.results() or {}, store.settings(), study_truth(store),
+                   closed_loop_rows(store, actions=[action]))
+
+
+def point_rows(view: StudyView, kind: str, epsilon: float, action: str) -> dict[str, object]:
     """The split of one driven point over its unexpected-condition runs."""
-    results = store.results() or {}
-    infos = {m["kind"]: m for m in results.get("monitors", [])}
+    infos = {m["kind"]: m for m in view.results.get("monitors", [])}
     if kind not in infos:
-        raise DataError(f"{study}: no stored monitor of kind {kind!r} (it has {', '.join(infos)})")
-    info, labelling = infos[kind], results["labelling"]
+        raise DataError(f"{view.folder}: no stored monitor of kind {kind!r} (it has {', '.join(infos)})")
+    info, labelling = infos[kind], view.results["labelling"]
     theta = {float(e): float(t) for e, t in info["thetas"].items()}[float(epsilon)]
-    settings = store.settings()
-    truth = study_truth(store)
-    driven = closed_loop_rows(store, actions=[action])
-    driven = driven[(driven["kind"] == kind) & np.isclose(driven["epsilon"].astype(float), epsilon)
-                    & (driven["condition"] != "nominal")]
-    scores = store.scores(info["name"])
+    takeover_s = float(view.results.get("takeover_s") or 1.5)
+    driven = view.driven[(view.driven["kind"] == kind) & np.isclose(view.driven["epsilon"].astype(float), epsilon)
+                         & (view.driven["condition"] != "nominal")]
+    scores = view.store.scores(info["name"])
     totals = dict.fromkeys(COUNTS, 0)
     for row in driven.itertuples(index=False):
-        sid = store.setting_id(row.model, row.track, row.condition, row.direction)
-        recording = settings.loc[settings["id"] == sid, "info"].iloc[0]["recording"]
-        log = read_log(run_dir(study, action, kind, epsilon, Path(recording).name))
-        d = first_episode(log)
-        open_starts, driven_starts = starts(truth[sid].misbehaviour), starts(log["misbehaviour"].to_numpy())
+        sid = view.store.setting_id(row.model, row.track, row.condition, row.direction)
+        truth = view.truth[sid]
+        recording = view.settings.loc[view.settings["id"] == sid, "info"].iloc[0]["recording"]
+        log = read_log(run_dir(view.folder, action, kind, epsilon, Path(recording).name))
+        healing, fallback = flags(log, "healing"), flags(log, "fallback")
+        d = first_episode(healing)
+        open_starts, driven_starts = starts(truth.misbehaviour), starts(log["misbehaviour"].to_numpy())
         loss = scores[scores["setting_id"] == sid].sort_values("frame")["loss"].to_numpy(dtype=np.float64)
-        prevented, late, missed = open_split(loss, truth[sid].misbehaviour, filter_k=int(info["filter_k"]),
-                                             theta=theta, healing=int(labelling["healing"]),
-                                             takeover=takeover_frames(float(results.get("takeover_s") or 1.5),
-                                                                      truth[sid].fps))
+        prevented, late, missed = open_split(loss, truth.misbehaviour, filter_k=int(info["filter_k"]), theta=theta,
+                                             healing=int(labelling["healing"]),
+                                             takeover=takeover_frames(takeover_s, truth.fps))
         after = driven_starts[driven_starts >= d]
-        healing, fallback = flags(log, "healing")[after], flags(log, "fallback")[after]
-        part = {"runs": 1, "open": len(open_starts), "before": int((open_starts < d).sum()),
-                "driven before": int((driven_starts < d).sum()), "after": int((open_starts >= d).sum()),
+        before = int((open_starts < d).sum())
+        part = {"runs": 1, "open": len(open_starts), "before": before,
+                "driven before": int((driven_starts < d).sum()), "after": len(open_starts) - before,
                 "estimate prevents": prevented, "estimate leaves: too late": late,
-                "estimate leaves: no episode": missed - int((open_starts < d).sum()),
-                "driven after": len(after), "of them slowing": int((healing & ~fallback).sum()),
-                "of them handed over": int(fallback.sum()), "of them driving": int((~healing).sum())}
+                "estimate leaves: no episode": missed - before,
+                "driven after": len(after), "of them slowing": int((healing[after] & ~fallback[after]).sum()),
+                "of them handed over": int(fallback[after].sum()), "of them driving": int((~healing[after]).sum())}
         for key, value in part.items():
             totals[key] += value
     models = ",".join(sorted(set(driven["model"].astype(str))))
@@ -115,15 +135,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--action", default="handover", help="the closed loop's stored action label")
     args = p.parse_args(argv)
     study = args.study.resolve()
-    store = ResultsStore(study / "results.sqlite", read_only=True)
-    driven = closed_loop_rows(store, actions=[args.action])
-    infos = {m["kind"] for m in (store.results() or {}).get("monitors", [])}
-    points = driven[driven["kind"].isin(infos)][["kind", "epsilon"]].drop_duplicates()
+    view = StudyView.load(study, ResultsStore(study / "results.sqlite", read_only=True), args.action)
+    infos = {m["kind"] for m in view.results.get("monitors", [])}
+    points = view.driven[view.driven["kind"].isin(infos)][["kind", "epsilon"]].drop_duplicates()
     if args.kinds:
         points = points[points["kind"].isin(args.kinds.split(","))]
     if points.empty:
         raise SystemExit(f"{study}: no driven '{args.action}' point of a stored monitor")
-    rows = [point_rows(study, store, str(k), float(e), args.action) for k, e in points.itertuples(index=False)]
+    rows = [point_rows(view, str(k), float(e), args.action) for k, e in points.itertuples(index=False)]
     table = pd.DataFrame(rows, columns=list(COLUMNS))
     fmt = {c: (lambda v: f"{v:.0%}") for c in ("estimated gain", "driven gain")}
     lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]

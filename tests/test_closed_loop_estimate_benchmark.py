@@ -10,7 +10,7 @@ import pandas as pd
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.closed_loop_estimate import first_episode, open_split  # noqa: E402
+from benchmarks.closed_loop_estimate import first_episode, flags, open_split  # noqa: E402
 
 
 def test_each_misbehaviour_is_prevented_too_late_or_outside_every_episode():
@@ -24,5 +24,5 @@ def test_each_misbehaviour_is_prevented_too_late_or_outside_every_episode():
 
 def test_a_driven_run_leaves_the_open_loop_at_its_first_alarm_episode():
     log = pd.DataFrame({"healing": [0, 0, 0, 1, 1, 0], "fallback": [0, 0, 0, 0, 1, 0]})
-    assert first_episode(log) == 3
-    assert first_episode(log.assign(healing=0)) == len(log)
+    assert first_episode(flags(log, "healing")) == 3
+    assert first_episode(flags(log.assign(healing=0), "healing")) == len(log)

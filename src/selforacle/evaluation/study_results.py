@@ -339,7 +339,8 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
 
     `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of
     handing over after `takeover_s` (`selforacle.evaluation.safety_cost`, report/safety_cost.csv), over every run
-    as the closed loop drives them, fresh roads included. The runs of `fresh_tracks` are evaluated apart (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
+    as the closed loop drives them, fresh roads included. The runs of `fresh_tracks` are evaluated apart
+    (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
 
     Returns the stored results (what `ResultsStore.results` gives back).
     """

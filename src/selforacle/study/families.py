@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from selforacle.evaluation.step_keys import cost_key, score_key, time_key
+from selforacle.evaluation.step_keys import cost_key, score_key
 from selforacle.restarts import restart_segments
 from selforacle.study.context import StudyContext
 from selforacle.study.kinds import (
@@ -122,10 +122,7 @@ class CrossFitted(Family):
                      run_models: dict[str, str]) -> Any | None:
         from selforacle.study.forecasting import study_forecaster
 
-        started = time.perf_counter()
-        forecaster = study_forecaster(study, ids)
-        study.store.add_seconds(time_key(kind), time.perf_counter() - started)
-        return forecaster
+        return study.timed(kind, study_forecaster, study, ids)
 
     def reloaded(self, study: StudyContext, kind: str, monitors: dict[str, Any]) -> Any | None:
         from selforacle.study.forecasting import load_study_forecaster

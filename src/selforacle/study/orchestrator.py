@@ -69,7 +69,8 @@ class Study:
         self.check_fresh_tracks()
 
     # -- helpers ----------------------------------------------------------------------------------------
-    def _timed(self, name: str, func, *args) -> Any:
+    def timed(self, name: str, func: Callable[..., Any], *args: Any) -> Any:
+        """`func(*args)`, its wall time added to the store's step time `name` (the report's time per step)."""
         started = time.perf_counter()
         result = func(*args)
         elapsed = time.perf_counter() - started
@@ -170,9 +171,10 @@ class Study:
 
         wanted = self.cfg.monitors_or_default()
         check_study_monitors(wanted)
+        families = {k: family_of(k) for k in wanted}
         monitors: dict[str, Any] = {}
-        for kind in sorted(wanted, key=lambda k: family_of(k).stage):
-            family = family_of(kind)
+        for kind in sorted(wanted, key=lambda k: families[k].stage):
+            family = families[kind]
             monitor = (family.reloaded if reload else family.fitted)(self, kind, monitors)
             if monitor is not None:
                 monitors[kind] = monitor
@@ -279,15 +281,15 @@ class Study:
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""
         started = time.perf_counter()
-        self._timed("collect", self.collect)
-        monitors, grid = self._timed("train monitors and simulations", self.train_and_simulate)
-        ids = self._timed("ground truth", self.ground_truth)
-        self._timed("scoring", self.score, monitors, ids)
+        self.timed("collect", self.collect)
+        monitors, grid = self.timed("train monitors and simulations", self.train_and_simulate)
+        ids = self.timed("ground truth", self.ground_truth)
+        self.timed("scoring", self.score, monitors, ids)
         if self.cfg.closed_loop:
             from selforacle.study.closed_loop import run_closed_loop
 
-            self._timed("closed loop", run_closed_loop, self, monitors, study_monitors)
-        report = self._timed("evaluation and report", self.report, monitors, grid)
+            self.timed("closed loop", run_closed_loop, self, monitors, study_monitors)
+        report = self.timed("evaluation and report", self.report, monitors, grid)
         self.log(f"study finished in {time.perf_counter() - started:.0f} s this session")
         return report
 
