@@ -47,27 +47,37 @@ def sae_monitor(seed: int = 0):
     return m.fit(np.stack([m.preprocess(f) for f in road_frames(200, seed=seed)]))
 
 
-def profile_run(model: str, track: str, condition: str, seconds: float, monitor=None) -> dict[str, float]:
-    """Per-frame CPU milliseconds of each stage of one run (with `monitor`: the closed loop, healing 'handover')."""
+def _drive(model: str, track: str, condition: str, seconds: float, monitor, out: Path, prof=None) -> int:
+    """Drive one run as a study worker does (the driving network on the study's runtime); its frame count."""
     from selforacle.oracle import OnlineOracle
     from selforacle.sdc.agent import load_agent
     from selforacle.sim.runner import run_simulation
+    from selforacle.study.config import StudyConfig
 
-    agent = load_agent(model)
+    agent = load_agent(model, runtime=StudyConfig.runtime)
     oracle = OnlineOracle(monitor, 0.05) if monitor is not None else None
-    with tempfile.TemporaryDirectory() as out:
-        prof = cProfile.Profile(timer=time.process_time)
+    if prof is not None:
         prof.enable()
-        summary = run_simulation(track, condition, 1, agent, Path(out) / "run", max_seconds=seconds, seed=0,
-                                 progress=False, oracle=oracle,
-                                 healing="handover" if oracle is not None else "none",
-                                 fallback="expert" if oracle is not None else None,
-                                 images=oracle is None)
+    summary = run_simulation(track, condition, 1, agent, out, max_seconds=seconds, seed=0, progress=False,
+                             oracle=oracle, healing="handover" if oracle is not None else "none",
+                             fallback="expert" if oracle is not None else None, images=oracle is None)
+    if prof is not None:
         prof.disable()
+    return int(summary.frames)
+
+
+def profile_run(model: str, track: str, condition: str, seconds: float, monitor=None) -> dict[str, float]:
+    """Per-frame CPU milliseconds of each stage of one run (with `monitor`: the closed loop, healing 'handover'),
+    and the run's CPU per frame without the profiler."""
+    with tempfile.TemporaryDirectory() as out:
+        start = time.process_time()
+        frames = _drive(model, track, condition, seconds, monitor, Path(out) / "plain")
+        plain = 1000 * (time.process_time() - start) / frames
+        prof = cProfile.Profile(timer=time.process_time)
+        frames = _drive(model, track, condition, seconds, monitor, Path(out) / "profiled", prof)
     stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
-    frames = int(summary.frames)
     total = 1000 * sum(v[2] for v in stats.values()) / frames
-    row = {"frames": frames, "total": total}
+    row = {"frames": frames, "without the profiler": plain, "total": total}
     for stage, (file, func) in STAGES.items():
         row[stage] = 1000 * sum(v[3] for (f, _, fn), v in stats.items() if f.endswith(file) and fn == func) / frames
     top = [row[s] for s in STAGES if not s.startswith("  ")]
@@ -86,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
     runs = {"open loop (grid run)": profile_run(args.model, args.track, args.condition, args.seconds),
             "closed loop (SAE, handover)": profile_run(args.model, args.track, args.condition, args.seconds,
                                                        sae_monitor())}
-    stages = [k for k in next(iter(runs.values())) if k not in ("frames",)]
+    stages = [k for k in next(iter(runs.values())) if k not in ("frames", "without the profiler")]
     rows = [[stage, *(f"{r[stage]:.2f}" for r in runs.values()),
              *(f"{100 * r[stage] / r['total']:.0f}%" for r in runs.values())] for stage in stages]
     head = ["stage (CPU ms per frame)", *runs, *(f"share, {k.split(' (')[0]}" for k in runs)]
@@ -94,7 +104,10 @@ def main(argv: list[str] | None = None) -> None:
     intro = (f"{args.model} on {args.track} under {args.condition}, {args.seconds:.0f} simulated seconds a run "
              f"({counts}), one process, one torch thread, "
              "cProfile with process time (its overhead inflates the Python stages; read the split). The closed "
-             "loop records the driving log only, as the study's closed loop does.")
+             "loop records the driving log only, as the study's closed loop does. The driving network runs on "
+             "the study's runtime. Without the profiler, a run's whole CPU per frame (start-up included) is "
+             + ", ".join(f"{r['without the profiler']:.2f} ms ({k.split(' (')[0]})" for k, r in runs.items())
+             + ".")
     publish("profile", "Where a study run's time goes", "python -m benchmarks.profile_study_run "
             f"--model {args.model} --track {args.track} --condition {args.condition} --seconds {args.seconds:g}",
             intro, head, rows)

@@ -192,3 +192,30 @@ def test_a_road_renders_the_same_frames_in_every_process():
     here = _road_frame_digest("road:5")
     assert other.stdout.strip().splitlines()[-1] == here
     assert _road_frame_digest("road:6") != here
+
+
+_RENDER_HASH = """
+import hashlib, sys
+from selforacle.sim import Simulator
+sim = Simulator("jungle", "daynight+rain", jpeg_quality=None, cameras=("center", "left"))
+h = hashlib.sha256()
+for i in range(6):
+    sim.advance(0.1, 0.6)
+    for image in sim.observe().values():
+        h.update(image.tobytes())
+print(hashlib.sha256(h.digest()).hexdigest())
+"""
+
+
+def test_the_rasteriser_threads_do_not_change_the_pixels():
+    import os
+    import subprocess
+    import sys
+
+    digests = set()
+    for threads in ("0", "2"):
+        env = {**os.environ, "LP_NUM_THREADS": threads}
+        out = subprocess.run([sys.executable, "-c", _RENDER_HASH], env=env, capture_output=True, text=True,
+                             check=True, timeout=120)
+        digests.add(out.stdout.strip())
+    assert len(digests) == 1 and len(next(iter(digests))) == 64

@@ -3,15 +3,22 @@
 The embedded simulator's camera delivers the same (`CameraFrame.of`): each rendered image is encoded once at
 `QUALITY` and decoded again before any model sees it, and the frame keeps its bytes, which a recording writes as
 they are. So a monitor online scores the very pixels that scoring the recording offline decodes.
+
+JPEG data is decoded by simplejpeg (libjpeg-turbo with the accurate integer DCT and smooth chroma upsampling,
+Pillow's own settings: the same pixels in about 60% of the time); anything else goes through Pillow.
 """
 
 from __future__ import annotations
 
 import io
+from pathlib import Path
 
 import numpy as np
+import simplejpeg
 from PIL import Image
 
+#: The marker every JPEG file starts with (start of image).
+SOI = b"\xff\xd8"
 #: JPEG quality of the camera and of recordings (Unity's default, which the Udacity simulator uses, is 75; 90
 #: keeps the recordings of earlier versions' quality).
 QUALITY = 90
@@ -24,11 +31,19 @@ def encode_jpeg(image: np.ndarray, quality: int = QUALITY) -> bytes:
     return buffer.getvalue()
 
 
-def decode_jpeg(data: bytes | io.BufferedIOBase | str) -> np.ndarray:
+def decode_jpeg(data: bytes | io.BufferedIOBase | str | Path) -> np.ndarray:
     """Decode an image (bytes, a file object or a path) to an RGB uint8 array (H, W, 3): the one decoder of
     recordings and of the camera."""
-    source = io.BytesIO(data) if isinstance(data, bytes | bytearray) else data
-    with Image.open(source) as img:
+    if isinstance(data, str | Path):
+        data = Path(data).read_bytes()
+    elif not isinstance(data, bytes | bytearray):
+        data = data.read()
+    if data[:2] == SOI:
+        try:
+            return simplejpeg.decode_jpeg(bytes(data), colorspace="RGB", fastdct=False, fastupsample=False)
+        except ValueError:
+            pass  # a JPEG that libjpeg-turbo's RGB output refuses (CMYK, say): Pillow converts it
+    with Image.open(io.BytesIO(data)) as img:
         img.draft("RGB", img.size)
         return np.asarray(img.convert("RGB"))
 

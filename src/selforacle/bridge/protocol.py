@@ -19,7 +19,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from selforacle.errors import DataError, SelfOracleError
-from selforacle.jpeg import QUALITY, jpeg_bytes
+from selforacle.jpeg import QUALITY, decode_jpeg, jpeg_bytes
 
 #: Frame shape the simulator's centre camera sends (height, width, channels).
 FRAME_SHAPE: tuple[int, int, int] = (160, 320, 3)
@@ -102,7 +102,7 @@ def decode_image(text: Any, shape: tuple[int, int, int] = FRAME_SHAPE) -> np.nda
         with Image.open(io.BytesIO(raw), formats=("JPEG",)) as img:
             if (img.height, img.width) != shape[:2]:
                 raise PacketError(f"image is {img.width}x{img.height}, expected {shape[1]}x{shape[0]}")
-            frame = np.asarray(img.convert("RGB"))
+        frame = decode_jpeg(raw)  # the camera's and the recordings' decoder: the pixels a monitor scored offline
     except PacketError:
         raise
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:

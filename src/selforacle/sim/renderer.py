@@ -9,6 +9,7 @@ cover and depth-dependent exponential fog are computed by one small `#version 13
 from __future__ import annotations
 
 import math
+import os
 from functools import lru_cache
 from typing import Any
 
@@ -37,6 +38,10 @@ CAMERA_HEIGHT, CAMERA_FORWARD, CAMERA_SIDE = 1.9, 0.8, 1.0
 #: Downward tilt of the cameras [deg]; horizontal and vertical field of view [deg].
 CAMERA_TILT, FOV_H, FOV_V = -9.0, 75.0, 41.0
 TILE = 96.0
+#: Mesa llvmpipe's rasteriser threads. 0 rasterises in the calling thread: the pixels are the same, and one
+#: process's frame costs 3.5 ms of CPU instead of 5.5 ms with a thread per core (benchmarks/results-profile.md);
+#: a study already keeps every core busy with one worker each. The environment variable overrides it.
+LLVMPIPE_THREADS = "0"
 PALETTES: dict[str, dict[str, tuple[float, float, float]]] = {
     "lake": {"asphalt": (0.34, 0.34, 0.35), "shoulder": (0.62, 0.56, 0.44), "grass": (0.38, 0.56, 0.22),
              "ground2": (0.5, 0.45, 0.35), "sand": (0.82, 0.75, 0.56)},
@@ -115,6 +120,7 @@ def _split_tiles(mesh: Mesh, size: float = TILE) -> list[Mesh]:
 @lru_cache(maxsize=1)
 def _panda() -> tuple[Any, Any, Any]:
     """(panda3d.core, the headless pipe, the graphics engine), configured once per process."""
+    os.environ.setdefault("LP_NUM_THREADS", LLVMPIPE_THREADS)  # read by Mesa when the GL pipe opens
     try:
         import panda3d.core as p3d
     except ImportError as exc:  # pragma: no cover

@@ -138,6 +138,8 @@ class Track:
         self.s = np.concatenate([[0.0], np.cumsum(seg)[:-1]])
         self.tangent = unit_tangents(self.xy)
         self.normal = np.stack([-self.tangent[:, 1], self.tangent[:, 0]], axis=1)
+        self._yaw = np.arctan2(self.tangent[:, 1], self.tangent[:, 0])  # read every physics substep: once here
+        self._yaw.flags.writeable = False
         self.curvature = signed_curvature(self.tangent)
         dz = np.roll(self.z, -1) - np.roll(self.z, 1)
         self.grade = dz / (2 * SPACING)
@@ -149,7 +151,7 @@ class Track:
     @property
     def yaw(self) -> np.ndarray:
         """Heading of the driving direction at each sample [rad, from +x, counter-clockwise]."""
-        return np.arctan2(self.tangent[:, 1], self.tangent[:, 0])
+        return self._yaw
 
     def directed(self, direction: str) -> Track:
         """The same road in `direction` ('normal' as built, 'reverse' driven the other way)."""
