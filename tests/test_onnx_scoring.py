@@ -76,3 +76,25 @@ def test_missing_onnxruntime_is_a_clear_error(monkeypatch):
     with pytest.raises(DataError, match=r"selforacle\[export\]"):
         with_scoring_runtime(m, "onnx")
     assert with_scoring_runtime(m, "auto") is m and m.error_graph_ is None  # auto falls back to torch
+
+
+def test_the_closed_loop_monitor_scores_online_on_the_offline_runtime():
+    """The study's closed loop watches with the networks its offline scoring ran (`on_scoring_runtime`): the
+    online oracle's losses equal the onnx-scored offline ones, and a monitor already set up is not exported
+    again."""
+    import copy
+
+    from selforacle.oracle import OnlineOracle
+    from selforacle.study.online import on_scoring_runtime
+
+    m, _ = fitted("sae", hidden=8)
+    raw = road_frames(12, seed=9)
+    offline = with_scoring_runtime(copy.deepcopy(m), "onnx").score_selected(np.stack([m.preprocess(f) for f in raw]))
+    torch_online = [OnlineOracle(m).step(f).loss for f in raw[:1]]
+    assert on_scoring_runtime(m, "onnx") is m and m.scoring_runtime_ == "onnx"
+    graph = m.error_graph_
+    assert on_scoring_runtime(m, "onnx").error_graph_ is graph  # set up once
+    oracle = OnlineOracle(m)
+    online = np.array([oracle.step(f).loss for f in raw])
+    np.testing.assert_allclose(online, offline, rtol=1e-5)
+    assert torch_online[0] == pytest.approx(online[0], rel=1e-3)

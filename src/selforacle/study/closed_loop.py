@@ -77,7 +77,7 @@ def _oracle(job: dict[str, Any]) -> Any:
     driving model (the study's monitors loaded once per worker with `job['loader']`)."""
     from selforacle.data.recordings import read_log
     from selforacle.oracle import OnlineOracle
-    from selforacle.study.online import monitor_for_run, reference_oracle
+    from selforacle.study.online import monitor_for_run, on_scoring_runtime, reference_oracle
 
     if job["kind"] in REFERENCES:
         return reference_oracle(job["kind"], read_log(job["open_dir"]), window=job["window"],
@@ -87,8 +87,8 @@ def _oracle(job: dict[str, Any]) -> Any:
     if key not in _STUDY_MONITORS:
         _STUDY_MONITORS.clear()
         _STUDY_MONITORS[key] = job["loader"](config)
-    monitor = monitor_for_run(_STUDY_MONITORS[key][job["kind"]], job["model"], job["track"],
-                              job.get("direction", "normal"))
+    monitor = on_scoring_runtime(monitor_for_run(_STUDY_MONITORS[key][job["kind"]], job["model"], job["track"],
+                                                 job.get("direction", "normal")), job["runtime"])
     return OnlineOracle(monitor, epsilon=job["epsilon"], healing_frames=job["healing_frames"])
 
 

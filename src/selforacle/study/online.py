@@ -54,6 +54,18 @@ def monitor_for_run(monitor: Any, model: str, track: str | None = None, directio
     return online
 
 
+def on_scoring_runtime(monitor: Any, runtime: str) -> Any:
+    """`monitor` with it and each member it is made of scoring on the study's `runtime`, as the study's offline
+    scoring loads them (`selforacle.monitors.onnx_scoring.with_scoring_runtime`): the closed loop's monitor runs the
+    networks whose scores set its threshold. A part already set up is left as it is."""
+    from selforacle.monitors.onnx_scoring import with_scoring_runtime
+
+    for part in _parts(monitor):
+        if getattr(part, "scoring_runtime_", None) is None and hasattr(part, "onnx_parts"):
+            with_scoring_runtime(part, runtime)
+    return monitor
+
+
 def match_offline_stride(monitor: Any) -> None:
     """`match_offline_stride()` on `monitor` and on the members it is made of (`online_parts`): a strided white-box
     member scores online every `score_stride`-th frame, as offline (`Monitor.match_offline_stride`)."""
