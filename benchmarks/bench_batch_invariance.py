@@ -2,9 +2,9 @@
 
     .venv/bin/python -m benchmarks.bench_batch_invariance [--frames 64] [--batches 2,4,8,16]
 
-For each shipped driving model (DAVE-2 and Epoch: one frame per call), `--frames` simulator-like frames (the
-synthetic road, DAVE-2's preprocessing) are steered one at a time and in batches of each size, on one torch
-thread. A driving log is identical only if every steering is bit-for-bit the same, so the table gives the share
+For each shipped driving model (DAVE-2 and Epoch: one frame per call) and each runtime (torch, and onnxruntime,
+the study's), `--frames` simulator-like frames (the synthetic road, DAVE-2's preprocessing) are steered one at a
+time and in batches of each size, on one thread. A driving log is identical only if every steering is bit-for-bit the same, so the table gives the share
 of frames whose steering differs and the largest difference, beside the per-frame time of each batch size (with
 the machine's load: the timings are only comparable within one run). Results: benchmarks/results-batch-invariance.md.
 """
@@ -22,19 +22,40 @@ import torch
 from benchmarks.common import publish
 
 MODELS = ("dave2", "epoch")
+#: One preprocessed frame, channels first.
+ROWS_SHAPE = (3, 66, 200)
 
 
-def per_frame_ms(model: torch.nn.Module, x: torch.Tensor, batch: int, repeats: int = 3) -> float:
+def per_frame_ms(network, x: np.ndarray, batch: int, repeats: int = 3) -> float:
     """Median over `repeats` of the per-frame milliseconds of steering `x` in batches of `batch`."""
     times = []
-    with torch.inference_mode():
-        model(x[:batch])  # warm-up
-        for _ in range(repeats):
-            started = time.perf_counter()
-            for i in range(0, len(x), batch):
-                model(x[i:i + batch])
-            times.append((time.perf_counter() - started) / len(x) * 1000)
+    network(x[:batch])  # warm-up
+    for _ in range(repeats):
+        started = time.perf_counter()
+        for i in range(0, len(x), batch):
+            network(x[i:i + batch])
+        times.append((time.perf_counter() - started) / len(x) * 1000)
     return float(np.median(times))
+
+
+def networks(agent) -> dict[str, object]:
+    """runtime -> the agent's network as a function of a float32 batch (N, 3, H, W) -> steering (N,)."""
+    from selforacle.sdc.agent import export_agent_network
+
+    model = agent.model.eval()
+
+    def on_torch(x: np.ndarray) -> np.ndarray:
+        with torch.inference_mode():
+            return model(torch.from_numpy(x)).numpy().ravel()
+
+    onnx = export_agent_network(model, agent.name, np.zeros((1, *ROWS_SHAPE), np.float32))
+    return {"torch": on_torch, "onnx": lambda x: onnx(x).ravel()}
+
+
+def _ort_version() -> str:
+    import onnxruntime
+
+    return onnxruntime.__version__
 
 
 def main() -> None:
@@ -52,23 +73,21 @@ def main() -> None:
     rows = []
     for name in MODELS:
         agent = load_agent(name)
-        model = agent.model.eval()
-        x = torch.from_numpy(np.stack([to_tensor_layout(agent.preprocessing(f)) for f in frames]))
-        with torch.inference_mode():
-            single = torch.cat([model(x[i:i + 1]) for i in range(len(x))]).ravel()
-        rows.append([name, 1, "0%", "0", f"{per_frame_ms(model, x, 1):.2f}"])
-        for b in batches:
-            with torch.inference_mode():
-                batched = torch.cat([model(x[i:i + b]) for i in range(0, len(x), b)]).ravel()
-            differ = (batched != single).float().mean().item()
-            rows.append([name, b, f"{100 * differ:.0f}%", f"{(batched - single).abs().max().item():.1e}",
-                         f"{per_frame_ms(model, x, b):.2f}"])
-    intro = (f"{args.frames} frames, torch {torch.__version__}, one thread; 1-minute load average "
+        x = np.stack([to_tensor_layout(agent.preprocessing(f)) for f in frames])
+        for runtime, network in networks(agent).items():
+            single = np.concatenate([network(x[i:i + 1]) for i in range(len(x))])
+            rows.append([name, runtime, 1, "0%", "0", f"{per_frame_ms(network, x, 1):.2f}"])
+            for b in batches:
+                batched = np.concatenate([network(x[i:i + b]) for i in range(0, len(x), b)])
+                differ = float((batched != single).mean())
+                rows.append([name, runtime, b, f"{100 * differ:.0f}%",
+                             f"{np.abs(batched - single).max():.1e}", f"{per_frame_ms(network, x, b):.2f}"])
+    intro = (f"{args.frames} frames, torch {torch.__version__}, onnxruntime {_ort_version()}, one thread; 1-minute load average "
              f"{os.getloadavg()[0]:.1f} at the end (the times are comparable within this table only). A batched "
              "steering that differs from the batch of one in any bit makes a different driving log.")
     command = "python -m benchmarks.bench_batch_invariance " + " ".join(sys.argv[1:])
     publish("batch-invariance", "Batched steering against one frame at a time", command.strip(), intro,
-            ["model", "batch", "frames whose steering differs", "largest difference", "ms per frame"], rows)
+            ["model", "runtime", "batch", "frames whose steering differs", "largest difference", "ms per frame"], rows)
 
 
 if __name__ == "__main__":

@@ -10,13 +10,15 @@ driving-model weights (copied into the HEAD worktree), so that a difference in t
 the weights'. The study is `study --models dave2 --tracks T --conditions C --laps 1 --monitors M --healing
 handover --healing-monitors M`: collection, monitor training and simulations, scoring, evaluation and report,
 and the closed loop, each timed by the study itself (its `time/<step>` steps) and read back through
-`ResultsStore(read_only=True)`. Absolute times on this machine vary from run to run; the ratio of the two, run
-one after the other, is the figure that counts. Results go to benchmarks/results-study-speed.md.
+`ResultsStore(read_only=True)`. Then each commit's CPU per frame of one open-loop and one closed-loop run
+(benchmarks/frame_cost.py), which a subset this small hides under its fixed costs. Absolute times on this
+machine vary from run to run; the ratio of the two, run one after the other, is the figure that counts. Results go to benchmarks/results-study-speed.md.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import shutil
 import subprocess
 import sys
@@ -33,12 +35,23 @@ from selforacle.evaluation.store import ResultsStore
 REPO = Path(__file__).resolve().parents[1]
 #: The commit the speed targets are measured against.
 BASELINE = "5a6dbe7"
+#: Since this commit the camera delivers the decoded JPEG (as the Udacity simulator does) and the driving model
+#: steers from it; before it, from the raw render: logs against an older baseline cannot be equal.
+JPEG_CAMERA = "3e33168"
+#: Rounds of the per-frame measurement, alternating baseline and HEAD; the smallest of each is kept.
+FRAME_ROUNDS = 2
 #: Columns of a driving log that the driving decides (the images' file names and timings are not compared).
 DRIVING_COLUMNS = ("steering", "throttle", "brake", "speed", "cte", "crashed", "obe", "misbehaviour")
 
 
 def git(*args: str) -> str:
     return subprocess.run(["git", "-C", str(REPO), *args], capture_output=True, text=True, check=True).stdout.strip()
+
+
+def is_ancestor(older: str, rev: str) -> bool:
+    """True when commit `older` is `rev` or one of its ancestors."""
+    return subprocess.run(["git", "-C", str(REPO), "merge-base", "--is-ancestor", older, rev],
+                          capture_output=True).returncode == 0
 
 
 def checkout(rev: str, where: Path) -> Path:
@@ -57,6 +70,14 @@ def run_study(tree: Path, out: Path, args: argparse.Namespace) -> float:
     started = time.perf_counter()
     subprocess.run(cmd, check=True, env=env, cwd=tree)
     return time.perf_counter() - started
+
+
+def frame_costs(tree: Path) -> dict[str, float]:
+    """CPU ms per frame of an open-loop and a closed-loop run with the code of `tree` (benchmarks/frame_cost.py)."""
+    env = {"PYTHONPATH": str(tree / "src"), "PATH": str(Path(sys.executable).parent) + ":/usr/bin:/bin"}
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "frame_cost.py")], check=True, env=env,
+                         cwd=tree, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def step_times(out: Path) -> dict[str, float]:
@@ -108,6 +129,11 @@ def main(argv: list[str] | None = None) -> None:
             walls[label] = run_study(tree, out, args)
             times[label] = step_times(out)
         compared, differ = equal_logs(work / "study-baseline", work / "study-HEAD")
+        frames: dict[str, dict[str, float]] = {"baseline": {}, "HEAD": {}}
+        for _ in range(FRAME_ROUNDS):
+            for label, tree in (("baseline", base), ("HEAD", head)):
+                for loop, ms in frame_costs(tree).items():
+                    frames[label][loop] = min(ms, frames[label].get(loop, float("inf")))
     finally:
         if args.work is None:
             for tree in (work / "baseline", work / "head"):
@@ -119,13 +145,27 @@ def main(argv: list[str] | None = None) -> None:
              else "n.a."] for s in steps]
     rows.append(["whole invocation (wall)", f"{walls['baseline']:.0f}", f"{walls['HEAD']:.0f}",
                  f"{walls['HEAD'] / walls['baseline']:.2f}"])
+    for loop in frames["HEAD"]:
+        rows.append([f"{loop}, CPU ms per frame", f"{frames['baseline'][loop]:.2f}", f"{frames['HEAD'][loop]:.2f}",
+                     f"{frames['HEAD'][loop] / frames['baseline'][loop]:.2f}"])
     logs = (f"The driving logs of the {compared} grid runs are equal frame for frame ({', '.join(DRIVING_COLUMNS)})."
             if not differ else f"The driving logs differ in {len(differ)} of {compared} grid runs: {', '.join(differ)}.")
     intro = (f"Baseline {base_rev}, HEAD {head_rev}, both with the baseline's driving-model weights, run one after "
              f"the other: `study --models dave2 --tracks {args.tracks} --conditions {args.conditions} --laps 1 "
              f"--monitors {args.monitors} --workers {args.workers} --healing handover --healing-monitors "
-             f"{args.monitors}`. Seconds per step as each study stored them; ratio HEAD / baseline. {logs}")
-    command = "python -m benchmarks.bench_study " + " ".join(argv if argv is not None else sys.argv[1:])
+             f"{args.monitors}`. Seconds per step as each study stored them; ratio HEAD / baseline. The last rows "
+             "are one dave2 run on lake under snow, 60 simulated seconds, open loop and closed loop (an SAE "
+             "watching, handover), CPU per frame after start-up (benchmarks/frame_cost.py; the smallest of "
+             f"{FRAME_ROUNDS} rounds each): a study subset this small is dominated by fixed costs (process "
+             f"start-up, model loading, exports), a full study by its frames. {logs}")
+    if differ and not is_ancestor(JPEG_CAMERA, args.baseline):
+        intro += (f" The baseline predates commit {JPEG_CAMERA}, after which the camera delivers the decoded "
+                  "JPEG, as the Udacity simulator does, and the driving model steers from it (at the baseline "
+                  "from the raw render): the rendered frames are the same, the steering parts in the first "
+                  "frame, so equal logs against this baseline are not to be had without undoing that fix.")
+    given = argv if argv is not None else sys.argv[1:]
+    shown = ["DIR" if i and given[i - 1] == "--work" else a for i, a in enumerate(given)]
+    command = "python -m benchmarks.bench_study " + " ".join(shown)
     publish("study-speed", "The study at a baseline commit and at HEAD", command.strip(), intro,
             ["step", "baseline s", "HEAD s", "ratio"], rows)
 

@@ -83,6 +83,7 @@ HELPERS: dict[str, str] = {
     "__init__": "the package",
     "common": "the helpers the scripts share (machine line, results files)",
     "run_all": "this runner",
+    "frame_cost": "one checkout's CPU per frame, which bench_study runs at the baseline and at HEAD",
 }
 
 

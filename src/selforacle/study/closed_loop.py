@@ -109,7 +109,7 @@ def _drive_healed(job: dict[str, Any]) -> str:
     shutil.rmtree(partial, ignore_errors=True)
     oracle = _oracle(job)
     handover = job["action"] == "handover"
-    summary = grid.drive(grid.load_agent(job["model"], runtime=job["runtime"]), job["track"], job["condition"],
+    summary = grid.drive(grid.worker_agent(job["model"], job["runtime"]), job["track"], job["condition"],
                          job["direction"], job["laps"], partial, max_seconds=job["max_seconds"], seed=job["seed"],
                          oracle=oracle, healing=job["action"], images=False,
                          **({"fallback": job["fallback"], "takeover_s": job["takeover_s"]} if handover else {}))

@@ -24,14 +24,15 @@ import numpy as np
 import pandas as pd
 from tqdm import tqdm
 
-from selforacle.control import Agent, Oracle
+from selforacle.control import Agent, Oracle, reset
 from selforacle.data.recordings import read_log
 from selforacle.fileio import atomic_write_csv, atomic_write_json, atomic_write_text
 from selforacle.report.tables import GRID_COLUMNS
 from selforacle.report.tables import grid_markdown as markdown_table
 from selforacle.runtimes import check_runtime
-from selforacle.sdc.agent import load_agent
+from selforacle.sdc.agent import ModelAgent, OnnxAgent, load_agent
 from selforacle.sdc.models import MODELS
+from selforacle.sdc.weights import default_weights_path
 from selforacle.sim.conditions import CONDITIONS, check_condition
 from selforacle.sim.tracks import TRACKS, check_direction, check_track
 
@@ -74,6 +75,33 @@ def count_episodes(log: pd.DataFrame) -> tuple[int, int]:
     return obes, crashes
 
 
+#: The driving agent a worker process drove its last run with: (spec, runtime, weights' mtime, loader) -> agent.
+_WORKER_AGENT: dict[tuple[Any, ...], Any] = {}
+
+
+def _weights_mtime(spec: str) -> float | None:
+    """The modification time of the weights file a driving-model spec loads (None for other specs)."""
+    path = Path(spec) if Path(spec).is_file() else default_weights_path(spec) if spec in MODELS else None
+    return path.stat().st_mtime if path is not None and path.is_file() else None
+
+
+def worker_agent(spec: str, runtime: str) -> Agent:
+    """The agent of `spec` on `runtime`, loaded (and exported to onnxruntime) once per worker process and reset
+    before each run: a worker drives many runs of one model, and a reset agent of a built-in model (shipped or
+    trained weights) or of an ONNX file steers as a new one does (tests/test_study_grid.py). Other agents
+    (plugins, TorchScript: their networks may keep state of their own) load anew for each run."""
+    key = (spec, runtime, _weights_mtime(spec), load_agent)
+    agent = _WORKER_AGENT.get(key)
+    if agent is None:
+        agent = load_agent(spec, runtime=runtime)
+        if not (isinstance(agent, OnnxAgent) or isinstance(agent, ModelAgent) and agent.name in MODELS):
+            return agent
+        _WORKER_AGENT.clear()  # one driving model in memory at a time
+        _WORKER_AGENT[key] = agent
+    reset(agent)
+    return agent
+
+
 def drive(agent: Agent, track: str, condition: str, direction: str, laps: int, out_dir: Path, *,
           max_seconds: float | None = None, seed: int = 0, oracle: Oracle | None = None, healing: str = "none",
           **options: Any) -> dict[str, Any]:
@@ -106,14 +134,14 @@ def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, 
              agent_factory: Callable[[str], Any] | None = None, runtime: str = "torch") -> pd.DataFrame:
     """Drive every run not yet finished, then write grid.csv / grid.md over all finished runs of `runs`.
 
-    Agents come from `agent_factory(spec)`, by default `load_agent(spec, runtime=runtime)` (`runtime`: where the
+    Agents come from `agent_factory(spec)`, by default `worker_agent(spec, runtime)` (`runtime`: where the
     driving network runs, one of `selforacle.runtimes.RUNTIMES`; ignored with an `agent_factory`).
     """
     check_runtime(runtime)
     out = Path(out)
     rec_root = out / "recordings"
     rec_root.mkdir(parents=True, exist_ok=True)
-    factory = agent_factory or (lambda spec: load_agent(spec, runtime=runtime))
+    factory = agent_factory or (lambda spec: worker_agent(spec, runtime))
     agents: dict[str, Any] = {}
     bar = tqdm(runs, desc="grid", unit="run", disable=not progress)
     for run in bar:
