@@ -12,7 +12,8 @@ handover --healing-monitors M`: collection, monitor training and simulations, sc
 and the closed loop, each timed by the study itself (its `time/<step>` steps) and read back through
 `ResultsStore(read_only=True)`. Then each commit's CPU per frame of one open-loop and one closed-loop run
 (benchmarks/frame_cost.py), which a subset this small hides under its fixed costs. Absolute times on this
-machine vary from run to run; the ratio of the two, run one after the other, is the figure that counts. Results go to benchmarks/results-study-speed.md.
+machine vary from run to run; the ratio of the two, run one after the other, is the figure that counts.
+Results go to benchmarks/results-study-speed.md, one section per baseline.
 """
 
 from __future__ import annotations
@@ -28,9 +29,10 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.common import publish
+from benchmarks.common import publish_section
 from selforacle.evaluation.step_keys import TIME
 from selforacle.evaluation.store import ResultsStore
+from selforacle.report.tables import markdown_rows
 
 REPO = Path(__file__).resolve().parents[1]
 #: The commit the speed targets are measured against.
@@ -166,8 +168,9 @@ def main(argv: list[str] | None = None) -> None:
     given = argv if argv is not None else sys.argv[1:]
     shown = ["DIR" if i and given[i - 1] == "--work" else a for i, a in enumerate(given)]
     command = "python -m benchmarks.bench_study " + " ".join(shown)
-    publish("study-speed", "The study at a baseline commit and at HEAD", command.strip(), intro,
-            ["step", "baseline s", "HEAD s", "ratio"], rows)
+    table = "\n".join(markdown_rows(["step", "baseline s", "HEAD s", "ratio"], rows))
+    publish_section("study-speed", "The study at a baseline commit and at HEAD", f"Against {base_rev}",
+                    command.strip(), intro.strip() + "\n\n" + table)
 
 
 if __name__ == "__main__":

@@ -55,6 +55,10 @@ def _drive(model: str, track: str, condition: str, seconds: float, monitor, out:
     from selforacle.study.config import StudyConfig
 
     agent = load_agent(model, runtime=StudyConfig.runtime)
+    if monitor is not None:  # the networks the study's closed loop watches with
+        from selforacle.study.online import on_scoring_runtime
+
+        monitor = on_scoring_runtime(monitor, StudyConfig.runtime)
     oracle = OnlineOracle(monitor, 0.05) if monitor is not None else None
     if prof is not None:
         prof.enable()
@@ -104,8 +108,8 @@ def main(argv: list[str] | None = None) -> None:
     intro = (f"{args.model} on {args.track} under {args.condition}, {args.seconds:.0f} simulated seconds a run "
              f"({counts}), one process, one torch thread, "
              "cProfile with process time (its overhead inflates the Python stages; read the split). The closed "
-             "loop records the driving log only, as the study's closed loop does. The driving network runs on "
-             "the study's runtime. Without the profiler, a run's whole CPU per frame (start-up included) is "
+             "loop records the driving log only, as the study's closed loop does. The driving network and the "
+             "SAE run on the study's runtime. Without the profiler, a run's whole CPU per frame (start-up included) is "
              + ", ".join(f"{r['without the profiler']:.2f} ms ({k.split(' (')[0]})" for k, r in runs.items())
              + ".")
     publish("profile", "Where a study run's time goes", "python -m benchmarks.profile_study_run "

@@ -74,6 +74,8 @@ ANALYSES: dict[str, str] = {
                             "(src/selforacle/weights)",
     "profile_study_run": "where a grid run's and a closed-loop run's time goes per frame, by stage "
                          "(results-profile.md)",
+    "study_time": "a finished study's wall time, peak memory, steps and cost per monitor from its GNU time log "
+                  "(results-paper-study.md: the paper's six monitors from scratch)",
     "bench_fresh_roads": "the driving models' nominal laps on fresh roads and the named tracks, and the "
                          "expert's laps on the road family (results-fresh-roads.md; tens of minutes)",
 }
