@@ -98,3 +98,22 @@ def test_the_closed_loop_monitor_scores_online_on_the_offline_runtime():
     online = np.array([oracle.step(f).loss for f in raw])
     np.testing.assert_allclose(online, offline, rtol=1e-5)
     assert torch_online[0] == pytest.approx(online[0], rel=1e-3)
+
+
+def test_a_monitor_made_of_parts_has_each_part_set_up():
+    from selforacle.study.online import on_scoring_runtime
+    from selforacle.study.whitebox import MadeOfParts
+
+    class Pair(MadeOfParts):  # an online monitor made of others, as a combination is
+        def __init__(self, parts):
+            self.parts = parts
+
+        def online_parts(self):
+            return self.parts
+
+    sae, _ = fitted("sae", hidden=8)
+    lstm, _ = fitted("lstm")
+    pair = Pair([sae, lstm])
+    assert on_scoring_runtime(pair, "onnx") is pair
+    assert sae.scoring_runtime_ == "onnx" and lstm.scoring_runtime_ == "onnx"
+    assert getattr(pair, "scoring_runtime_", None) is None  # nothing of its own to run on onnxruntime

@@ -61,7 +61,7 @@ def on_scoring_runtime(monitor: Any, runtime: str) -> Any:
     from selforacle.monitors.onnx_scoring import with_scoring_runtime
 
     for part in _parts(monitor):
-        if getattr(part, "scoring_runtime_", None) is None and hasattr(part, "onnx_parts"):
+        if getattr(part, "scoring_runtime_", None) is None:
             with_scoring_runtime(part, runtime)
     return monitor
 

@@ -60,6 +60,10 @@ class MadeOfParts:
         """The monitors it is made of."""
         return []
 
+    def onnx_parts(self) -> dict[str, Any]:
+        """No network of its own for onnxruntime: its parts have theirs (`online.on_scoring_runtime`)."""
+        return {}
+
     def match_offline_stride(self) -> None:
         """Nothing of its own: its parts (`online_parts`) match their offline strides."""
         return None
