@@ -4,9 +4,10 @@
 
 For each shipped driving model (DAVE-2 and Epoch: one frame per call) and each runtime (torch, and onnxruntime,
 the study's), `--frames` simulator-like frames (the synthetic road, DAVE-2's preprocessing) are steered one at a
-time and in batches of each size, on one thread. A driving log is identical only if every steering is bit-for-bit the same, so the table gives the share
-of frames whose steering differs and the largest difference, beside the per-frame time of each batch size (with
-the machine's load: the timings are only comparable within one run). Results: benchmarks/results-batch-invariance.md.
+time and in batches of each size, on one thread. A driving log is identical only if every steering is
+bit-for-bit the same, so the table gives the share of frames whose steering differs and the largest difference,
+beside the per-frame time of each batch size (with the machine's load: the timings are only comparable within
+one run). Results: benchmarks/results-batch-invariance.md.
 """
 
 from __future__ import annotations
@@ -82,12 +83,13 @@ def main() -> None:
                 differ = float((batched != single).mean())
                 rows.append([name, runtime, b, f"{100 * differ:.0f}%",
                              f"{np.abs(batched - single).max():.1e}", f"{per_frame_ms(network, x, b):.2f}"])
-    intro = (f"{args.frames} frames, torch {torch.__version__}, onnxruntime {_ort_version()}, one thread; 1-minute load average "
-             f"{os.getloadavg()[0]:.1f} at the end (the times are comparable within this table only). A batched "
+    intro = (f"{args.frames} frames, torch {torch.__version__}, onnxruntime {_ort_version()}, one thread; "
+             f"1-minute load average {os.getloadavg()[0]:.1f} at the end (the times are comparable within this table only). A batched "
              "steering that differs from the batch of one in any bit makes a different driving log.")
     command = "python -m benchmarks.bench_batch_invariance " + " ".join(sys.argv[1:])
     publish("batch-invariance", "Batched steering against one frame at a time", command.strip(), intro,
-            ["model", "runtime", "batch", "frames whose steering differs", "largest difference", "ms per frame"], rows)
+            ["model", "runtime", "batch", "frames whose steering differs", "largest difference", "ms per frame"],
+            rows)
 
 
 if __name__ == "__main__":

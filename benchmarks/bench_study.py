@@ -63,22 +63,25 @@ def checkout(rev: str, where: Path) -> Path:
     return where
 
 
+def tree_env(tree: Path) -> dict[str, str]:
+    """The environment that runs `tree`'s code with this checkout's interpreter and installed libraries."""
+    return {"PYTHONPATH": str(tree / "src"), "PATH": str(Path(sys.executable).parent) + ":/usr/bin:/bin"}
+
+
 def run_study(tree: Path, out: Path, args: argparse.Namespace) -> float:
     """Run the study subset with the code of `tree`; returns its wall time in seconds."""
-    env = {"PYTHONPATH": str(tree / "src"), "PATH": str(Path(sys.executable).parent) + ":/usr/bin:/bin"}
     cmd = [sys.executable, "-m", "selforacle.cli", "-q", "study", "--out", str(out), "--models", "dave2",
            "--tracks", args.tracks, "--conditions", args.conditions, "--laps", "1", "--monitors", args.monitors,
            "--workers", str(args.workers), "--healing", "handover", "--healing-monitors", args.monitors]
     started = time.perf_counter()
-    subprocess.run(cmd, check=True, env=env, cwd=tree)
+    subprocess.run(cmd, check=True, env=tree_env(tree), cwd=tree)
     return time.perf_counter() - started
 
 
 def frame_costs(tree: Path) -> dict[str, float]:
     """CPU ms per frame of an open-loop and a closed-loop run with the code of `tree` (benchmarks/frame_cost.py)."""
-    env = {"PYTHONPATH": str(tree / "src"), "PATH": str(Path(sys.executable).parent) + ":/usr/bin:/bin"}
-    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "frame_cost.py")], check=True, env=env,
-                         cwd=tree, capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, str(REPO / "benchmarks" / "frame_cost.py")], check=True,
+                         env=tree_env(tree), cwd=tree, capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 

@@ -20,6 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+#: Where a study runs its networks by default (`study --runtime auto`: onnxruntime where it imports).
+RUNTIME = "auto"
+
 
 class _Clock:
     """An agent wrapper that starts the clock at the first frame it is asked to drive."""
@@ -36,33 +39,47 @@ class _Clock:
         return getattr(self.agent, name)
 
 
-def _sae():
+def sae_monitor(seed: int = 0):
+    """A small SAE fitted on synthetic road frames: the online oracle's cost does not depend on what it learnt."""
     from selforacle.monitors import make
     from selforacle.sim.synthetic import road_frames
 
-    m = make("sae", epochs=1, seed=0)
-    m.fit(np.stack([m.preprocess(f) for f in road_frames(200, seed=0)]))
-    try:  # the closed loop's runtime where the checkout sets it up; torch before that
-        from selforacle.study.online import on_scoring_runtime
-    except ImportError:
-        return m
-    return on_scoring_runtime(m, "auto")
+    m = make("sae", epochs=1, seed=seed)
+    return m.fit(np.stack([m.preprocess(f) for f in road_frames(200, seed=seed)]))
+
+
+def drive_run(agent, track: str, condition: str, seconds: float, monitor, out: Path) -> int:
+    """Drive one run as a study worker does and return its frame count: with `monitor`, the closed loop
+    (healing 'handover', the driving log only), the monitor on the runtime the checkout's closed loop sets up
+    (torch before it did); without, a grid run with its images."""
+    from selforacle.oracle import OnlineOracle
+    from selforacle.sim.runner import run_simulation
+
+    oracle = None
+    if monitor is not None:
+        try:
+            from selforacle.study.online import on_scoring_runtime
+        except ImportError:
+            pass
+        else:
+            monitor = on_scoring_runtime(monitor, RUNTIME)
+        oracle = OnlineOracle(monitor, 0.05)
+    closed = oracle is not None
+    summary = run_simulation(track, condition, 1, agent, out, max_seconds=seconds, seed=0, progress=False,
+                             oracle=oracle, healing="handover" if closed else "none",
+                             fallback="expert" if closed else None, images=not closed)
+    return int(summary.frames)
 
 
 def cost(closed: bool, seconds: float) -> float:
     """CPU milliseconds per frame of one run (closed: with the SAE watching, healing 'handover')."""
-    from selforacle.oracle import OnlineOracle
     from selforacle.sdc.agent import load_agent
-    from selforacle.sim.runner import run_simulation
 
-    agent = _Clock(load_agent("dave2", runtime="auto"))
-    oracle = OnlineOracle(_sae(), 0.05) if closed else None
+    agent = _Clock(load_agent("dave2", runtime=RUNTIME))
     with tempfile.TemporaryDirectory() as out:
-        summary = run_simulation("lake", "snow", 1, agent, Path(out) / "run", max_seconds=seconds, seed=0,
-                                 progress=False, oracle=oracle, healing="handover" if closed else "none",
-                                 fallback="expert" if closed else None, images=not closed)
+        frames = drive_run(agent, "lake", "snow", seconds, sae_monitor() if closed else None, Path(out) / "run")
         spent = time.process_time() - agent.started
-    return 1000 * spent / int(summary.frames)
+    return 1000 * spent / frames
 
 
 def main() -> None:

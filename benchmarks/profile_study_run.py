@@ -21,10 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from benchmarks.common import publish
+from benchmarks.frame_cost import RUNTIME, drive_run, sae_monitor
 
 #: stage -> (file suffix, function name) whose cumulative time is the stage's.
 STAGES: dict[str, tuple[str, str]] = {
@@ -38,36 +38,19 @@ STAGES: dict[str, tuple[str, str]] = {
 }
 
 
-def sae_monitor(seed: int = 0):
-    """A small SAE fitted on synthetic road frames: the online oracle's cost does not depend on what it learnt."""
-    from selforacle.monitors import make
-    from selforacle.sim.synthetic import road_frames
-
-    m = make("sae", epochs=1, seed=seed)
-    return m.fit(np.stack([m.preprocess(f) for f in road_frames(200, seed=seed)]))
-
-
 def _drive(model: str, track: str, condition: str, seconds: float, monitor, out: Path, prof=None) -> int:
-    """Drive one run as a study worker does (the driving network on the study's runtime); its frame count."""
-    from selforacle.oracle import OnlineOracle
+    """Drive one run as a study worker does (`frame_cost.drive_run`, the networks on the study's runtime), with
+    `prof` enabled around the driving; its frame count."""
     from selforacle.sdc.agent import load_agent
-    from selforacle.sim.runner import run_simulation
-    from selforacle.study.config import StudyConfig
 
-    agent = load_agent(model, runtime=StudyConfig.runtime)
-    if monitor is not None:  # the networks the study's closed loop watches with
-        from selforacle.study.online import on_scoring_runtime
-
-        monitor = on_scoring_runtime(monitor, StudyConfig.runtime)
-    oracle = OnlineOracle(monitor, 0.05) if monitor is not None else None
+    agent = load_agent(model, runtime=RUNTIME)
     if prof is not None:
         prof.enable()
-    summary = run_simulation(track, condition, 1, agent, out, max_seconds=seconds, seed=0, progress=False,
-                             oracle=oracle, healing="handover" if oracle is not None else "none",
-                             fallback="expert" if oracle is not None else None, images=oracle is None)
-    if prof is not None:
-        prof.disable()
-    return int(summary.frames)
+    try:
+        return drive_run(agent, track, condition, seconds, monitor, out)
+    finally:
+        if prof is not None:
+            prof.disable()
 
 
 def profile_run(model: str, track: str, condition: str, seconds: float, monitor=None) -> dict[str, float]:

@@ -15,8 +15,8 @@ import re
 from pathlib import Path
 
 from benchmarks.bench_study import step_times
-from benchmarks.common import publish
-from selforacle.fileio import atomic_write_text
+from benchmarks.common import write_results
+from selforacle.report.tables import markdown_rows
 
 
 def time_log(path: Path) -> dict[str, str]:
@@ -58,13 +58,14 @@ def main(argv: list[str] | None = None) -> None:
              f"(GNU time), CPU {timing.get('Percent of CPU this job got', 'n.a.')}, the largest process's "
              f"resident set {peak_gb:.1f} GB. Seconds per step as the study stored them:")
     costs = report_section(args.study / "report" / "report.md", "Cost per monitor")
-    path = publish(args.name, "What a study from scratch costs", "python -m benchmarks.study_time DIR "
-                   f"--time-log TIME.txt --name {args.name}" + (f" --commit {args.commit}" if args.commit else ""),
-                   intro, ["step", "seconds"], rows)
+    body = intro + "\n\n" + "\n".join(markdown_rows(["step", "seconds"], rows))
     if costs:
-        atomic_write_text(path, path.read_text(encoding="utf-8").rstrip() + "\n\n## Cost per monitor\n\n"
-                          + costs + "\n")
-
+        body += "\n\n## Cost per monitor\n\n" + costs
+    print(body)
+    path = write_results(args.name, "What a study from scratch costs", "python -m benchmarks.study_time DIR "
+                         f"--time-log TIME.txt --name {args.name}" + (f" --commit {args.commit}" if args.commit else ""),
+                         body)
+    print(f"wrote {path}")
 
 if __name__ == "__main__":
     main()
