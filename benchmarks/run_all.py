@@ -51,6 +51,8 @@ BENCHMARKS: dict[str, tuple[str, list[str], list[str] | None, str | None]] = {
                  ["--frames", "8", "--online", "1", "--models", "dave2", "--kinds", "mcdropout"], None),
     # a study subset at the baseline commit and at HEAD, one after the other: tens of minutes, no quick mode
     "study-speed": ("benchmarks.bench_study", [], None, None),
+    # the evaluation and report step of a complete-size synthetic folder at the baseline commit and at HEAD
+    "report-step": ("benchmarks.bench_report_step", ["--baseline", "6a525d9"], ["--frames", "300"], None),
 }
 
 #: Scripts run by hand, not by this runner: name -> what it is for. Each needs a study folder, a real

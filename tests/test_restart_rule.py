@@ -48,6 +48,18 @@ def test_the_filter_begins_again_like_the_online_one(mis, k, seed):
         np.testing.assert_allclose(filtered(loss, k, mis), causal_mean(loss, k), equal_nan=True)
 
 
+@settings(max_examples=200, deadline=None)
+@given(flags, st.integers(1, 24), st.integers(0, 10**6))
+def test_the_streamed_filter_equals_each_stream_filtered_apart_bit_for_bit(mis, k, seed):
+    loss = np.random.default_rng(seed).gamma(2.0, 0.1, size=len(mis)) * 10.0 ** np.random.default_rng(seed).integers(
+        -6, 6, size=len(mis))
+    loss[np.random.default_rng(seed + 1).random(len(mis)) < 0.2] = np.nan
+    streams = restart_segments(mis)
+    apart = [causal_mean(loss[a:b], k) for a, b in stream_bounds(streams)]
+    expected = np.concatenate(apart) if apart else np.zeros(0)
+    assert np.array_equal(causal_mean(loss, k, streams), expected, equal_nan=True)
+
+
 @pytest.fixture(scope="module")
 def restarted_recording(tmp_path_factory):
     """A recording whose frames turn foggy three times, each time flagged and followed by a restart."""

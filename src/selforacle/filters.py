@@ -38,12 +38,14 @@ def causal_mean(errors: np.ndarray, k: int, segments: np.ndarray | None = None) 
     if k < 1:
         raise ValueError(f"filter k must be >= 1, got {k}")
     e = np.asarray(errors, dtype=np.float64)
-    if segments is not None and e.size:
-        return np.concatenate([causal_mean(e[a:b], k) for a, b in stream_bounds(segments)])
     if e.size == 0:
         return e.copy()
     padded = np.concatenate([np.full(k - 1, np.nan), np.where(np.isfinite(e), e, np.nan)])
     windows = np.lib.stride_tricks.sliding_window_view(padded, k)
+    if segments is not None:  # the values of an earlier stream leave the window, as if each stream were apart
+        streams = np.asarray(segments)
+        earlier = np.lib.stride_tricks.sliding_window_view(np.concatenate([np.full(k - 1, -1), streams]), k)
+        windows = np.where(earlier == streams[:, None], windows, np.nan)
     count = np.isfinite(windows).sum(axis=1)
     total = np.nansum(windows, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -22,6 +22,7 @@ Rules, with window a, reaction r, healing h:
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -147,21 +148,28 @@ def windows_frame(
     run: str, labels: RunLabels, window_scores: np.ndarray, frames: np.ndarray | None = None
 ) -> pd.DataFrame:
     """One run's window table (columns `WINDOW_COLUMNS`), windows without a defined score left out."""
-    frames = np.arange(labels.n_frames, dtype=np.int64) if frames is None else np.asarray(frames, np.int64)
-    keep = ~np.isnan(window_scores)
-    first, last = labels.first[keep], labels.last[keep]
-    return pd.DataFrame(
-        {
-            "run": pd.Series([run] * int(keep.sum()), dtype=object),
-            "kind": np.where(labels.anomalous[keep], ANOMALOUS, NORMAL).astype(object),
-            "first_pos": first,
-            "last_pos": last,
-            "first_frame": frames[first],
-            "last_frame": frames[last],
-            "score": window_scores[keep],
-        },
-        columns=list(WINDOW_COLUMNS),
-    )
+    return windows_table([(run, labels, window_scores, frames)])
+
+
+def windows_table(runs: Iterable[tuple[str, RunLabels, np.ndarray, np.ndarray | None]]) -> pd.DataFrame:
+    """The window table of several runs, each given as `windows_frame`'s arguments: their tables one after the
+    other, built as one frame (a study evaluates thousands of runs' tables, and a frame per run costs more than
+    its windows)."""
+    columns: dict[str, list[np.ndarray]] = {c: [] for c in WINDOW_COLUMNS}
+    for run, labels, window_scores, frames in runs:
+        frames = np.arange(labels.n_frames, dtype=np.int64) if frames is None else np.asarray(frames, np.int64)
+        keep = ~np.isnan(window_scores)
+        first, last = labels.first[keep], labels.last[keep]
+        columns["run"].append(np.full(len(first), run, dtype=object))
+        columns["kind"].append(np.where(labels.anomalous[keep], ANOMALOUS, NORMAL).astype(object))
+        columns["first_pos"].append(first.astype(np.int64))
+        columns["last_pos"].append(last.astype(np.int64))
+        columns["first_frame"].append(frames[first])
+        columns["last_frame"].append(frames[last])
+        columns["score"].append(np.asarray(window_scores, dtype=np.float64)[keep])
+    empty = {"run": object, "kind": object, "score": np.float64}
+    return pd.DataFrame({c: np.concatenate(parts) if parts else np.zeros(0, dtype=empty.get(c, np.int64))
+                         for c, parts in columns.items()}, columns=list(WINDOW_COLUMNS))
 
 
 def empty_windows() -> pd.DataFrame:

@@ -11,7 +11,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.evaluation.scores_io import split_runs
-from selforacle.labels import check_params, empty_windows, label_run, score_windows, windows_frame
+from selforacle.labels import RunLabels, check_params, label_run, score_windows, windows_table
 from selforacle.restarts import filtered
 
 __all__ = ["label_run", "label_scores", "label_windows", "score_windows"]
@@ -33,12 +33,18 @@ def label_windows(
     `errors` holds NaN for unscored frames; `frames` (default 0..n-1) are the frame numbers in the table.
     """
     check_params(window, reaction, healing, filter_k)
+    return windows_table([_run_windows(misbehaviour, errors, frames, run, window, reaction, healing, filter_k)])
+
+
+def _run_windows(misbehaviour: np.ndarray, errors: np.ndarray, frames: np.ndarray | None, run: str, window: int,
+                 reaction: int, healing: int, filter_k: int) -> tuple[str, RunLabels, np.ndarray, np.ndarray | None]:
+    """One run's labels and window scores, as `windows_table` takes them."""
     m = np.asarray(misbehaviour)
     e = np.asarray(errors, dtype=np.float64)
     if len(m) != len(e):
         raise ValueError(f"{len(m)} misbehaviour flags but {len(e)} errors")
     labels = label_run(m, window=window, reaction=reaction, healing=healing)
-    return windows_frame(run, labels, score_windows(filtered(e, filter_k, m), labels), frames)
+    return run, labels, score_windows(filtered(e, filter_k, m), labels), frames
 
 
 def label_scores(
@@ -46,11 +52,8 @@ def label_scores(
 ) -> pd.DataFrame:
     """Window table of every run of a checked scores table (see `selforacle.evaluation.scores_io.check_scores`)."""
     check_params(window, reaction, healing, filter_k)
-    parts = [
-        label_windows(
-            rows["misbehaviour"].to_numpy(), rows["loss"].to_numpy(), frames=rows["frame"].to_numpy(), run=run,
-            window=window, reaction=reaction, healing=healing, filter_k=filter_k,
-        )
+    return windows_table(
+        _run_windows(rows["misbehaviour"].to_numpy(), rows["loss"].to_numpy(), rows["frame"].to_numpy(), run,
+                     window, reaction, healing, filter_k)
         for run, rows in split_runs(df)
-    ]
-    return pd.concat(parts, ignore_index=True) if parts else empty_windows()
+    )

@@ -24,10 +24,9 @@ from selforacle.labels import (
     ANOMALOUS,
     NORMAL,
     check_params,
-    empty_windows,
     label_run,
     score_windows,
-    windows_frame,
+    windows_table,
 )
 from selforacle.restarts import filtered
 
@@ -157,9 +156,14 @@ def auc_arrays(anomalous: np.ndarray, score: np.ndarray) -> tuple[float | None, 
     s, hits = score[order], y[order]
     last = np.flatnonzero(np.concatenate([s[1:] != s[:-1], [True]]))  # the last window of each distinct score
     tps = np.cumsum(hits)[last].astype(np.float64)
-    fps = (last + 1) - tps
+    return aucs_from_cumulative(tps, (last + 1) - tps, n_pos, len(y))
+
+
+def aucs_from_cumulative(tps: np.ndarray, fps: np.ndarray, n_pos: int, n: int) -> tuple[float, float]:
+    """(AUC-ROC, AUC-PRC) from the anomalous and normal counts at or above each distinct score, highest score
+    first (`auc_arrays`, and the bootstrap's resamples: `selforacle.evaluation.resampled_aucs`)."""
     tp0, fp0 = np.concatenate([[0.0], tps[:-1]]), np.concatenate([[0.0], fps[:-1]])
-    roc = float(np.sum((fps - fp0) * (tps + tp0)) / 2 / (n_pos * (len(y) - n_pos)))
+    roc = float(np.sum((fps - fp0) * (tps + tp0)) / 2 / (n_pos * (n - n_pos)))
     prc = float(np.sum((tps - tp0) / n_pos * tps / (tps + fps)))
     return roc, prc
 
@@ -276,12 +280,8 @@ def grid_windows(
     for k in filter_ks:
         scored = {run: filtered(rows["loss"].to_numpy(), k, rows["misbehaviour"].to_numpy()) for run, rows in runs}
         for r in reactions:
-            parts = [
-                windows_frame(run, labels[run, r], score_windows(scored[run], labels[run, r]),
-                              rows["frame"].to_numpy())
-                for run, rows in runs
-            ]
-            yield k, r, pd.concat(parts, ignore_index=True) if parts else empty_windows()
+            yield k, r, windows_table((run, labels[run, r], score_windows(scored[run], labels[run, r]),
+                                       rows["frame"].to_numpy()) for run, rows in runs)
 
 
 def _nominal_alarms(df: pd.DataFrame, theta: float, filter_k: int) -> Iterator[tuple[str, int, np.ndarray, np.ndarray]]:

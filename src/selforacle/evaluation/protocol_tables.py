@@ -17,11 +17,11 @@ from selforacle.evaluation.protocols import (
     NOMINAL_PREFIX,
     PROTOCOLS,
     paper_previous_scores,
-    protocol_auc_arrays,
     protocol_metrics,
     protocol_previous,
     protocol_table,
 )
+from selforacle.evaluation.resampled_aucs import ResampledAUCs
 from selforacle.labels import ANOMALOUS, NORMAL
 
 #: Counts and rates of each protocol's Table 1, per epsilon.
@@ -41,7 +41,7 @@ def _auc_statistic(protocol: str, table: pd.DataFrame) -> Statistic:
     score = table["score"].to_numpy(dtype=np.float64)
     anomalous = (table["kind"] == ANOMALOUS).to_numpy()
     prev = protocol_previous(protocol, table) if protocol == "paper" else np.full(len(table), np.nan)
-    return lambda i: protocol_auc_arrays(protocol, score[i], anomalous[i], prev[i])
+    return ResampledAUCs(protocol, score, anomalous, prev)
 
 
 def auc_intervals(protocol: str, table: pd.DataFrame, *, seed: int = 0) -> dict[str, tuple[float, float] | None]:
@@ -55,7 +55,8 @@ def auc_intervals(protocol: str, table: pd.DataFrame, *, seed: int = 0) -> dict[
 
 def run_tracks(*scores: pd.DataFrame) -> dict[str, str]:
     """The track of each run of scores tables with run and track columns (the track from the run's setting)."""
-    return {str(r): str(t) for df in scores for r, t in zip(df["run"], df["track"], strict=True)}
+    pairs = [df[["run", "track"]].drop_duplicates() for df in scores]
+    return {str(r): str(t) for df in pairs for r, t in zip(df["run"], df["track"], strict=True)}
 
 
 def window_tracks(table: pd.DataFrame, tracks: Mapping[str, str]) -> np.ndarray:

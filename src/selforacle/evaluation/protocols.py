@@ -71,10 +71,19 @@ def _trapezoid(x: np.ndarray, y: np.ndarray) -> float:
 
 def _paper_points(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray) -> dict[str, np.ndarray]:
     t = paper_thresholds(score)
-    c = counts_sorted(score, anomalous, prev, t)
+    return paper_points(t, counts_sorted(score, anomalous, prev, t))
+
+
+def paper_points(t: np.ndarray, c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The paper sweep's points from the counts at its thresholds `t`: theta, the counts, tpr, fpr, precision."""
     return {"theta": t, **{k: c[k] for k in ("tp", "fp", "tn", "fn")},
             "tpr": _rate(c["tp"], c["tp"] + c["fn"]), "fpr": _rate(c["fp"], c["fp"] + c["tn"]),
             "precision": _rate(c["tp"], c["tp"] + c["fp"])}
+
+
+def paper_aucs_of_points(c: dict[str, np.ndarray]) -> tuple[float, float]:
+    """(AUC-ROC, AUC-PRC) of the paper sweep's points (`paper_points`)."""
+    return _trapezoid(c["fpr"], c["tpr"]), _trapezoid(c["tpr"], c["precision"])
 
 
 def paper_curve(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray) -> pd.DataFrame:
@@ -87,8 +96,7 @@ def paper_auc_arrays(score: np.ndarray, anomalous: np.ndarray, prev: np.ndarray)
     anomalous = np.asarray(anomalous, dtype=bool)
     if len(score) <= PAPER_SAMPLING or anomalous.all() or not anomalous.any():
         return None, None
-    c = _paper_points(score, anomalous, prev)
-    return _trapezoid(c["fpr"], c["tpr"]), _trapezoid(c["tpr"], c["precision"])
+    return paper_aucs_of_points(_paper_points(score, anomalous, prev))
 
 
 def paper_aucs(windows: pd.DataFrame) -> tuple[float | None, float | None]:

@@ -77,13 +77,15 @@ def _misbehaviour(col: pd.Series, lines: np.ndarray | None) -> np.ndarray:
     return values.astype(np.int8)
 
 
-def _run_order(runs: pd.Series) -> pd.Series:
-    """Sort key of the run names: numeric when every name is an integer, else the names themselves."""
-    names = pd.unique(runs.to_numpy(dtype=object))
+def _run_ranks(names: np.ndarray) -> np.ndarray:
+    """Each distinct run name's place in the sort order: numeric when every name is an integer (ties, such as
+    '1' and '01', by the names), else by the names themselves."""
     as_num = pd.to_numeric(pd.Series(names, dtype=object), errors="coerce").to_numpy(dtype=np.float64)
-    if np.isfinite(as_num).all() and (as_num == np.floor(as_num)).all():
-        return runs.map(dict(zip(names, as_num, strict=True)))
-    return runs
+    numeric = bool(np.isfinite(as_num).all() and (as_num == np.floor(as_num)).all())
+    order = sorted(range(len(names)), key=(lambda i: (as_num[i], names[i])) if numeric else names.__getitem__)
+    ranks = np.empty(len(names), dtype=np.int64)
+    ranks[order] = np.arange(len(names))
+    return ranks
 
 
 def check_scores(df: pd.DataFrame, *, lines: np.ndarray | None = None) -> pd.DataFrame:
@@ -125,15 +127,19 @@ def check_scores(df: pd.DataFrame, *, lines: np.ndarray | None = None) -> pd.Dat
             "_row": np.arange(len(df)),
         }
     )
-    out["_key"] = _run_order(out["run"])
-    out = out.sort_values(["_key", "run", "frame"], kind="stable")
-    dup = out.duplicated(["run", "frame"], keep=False).to_numpy()
-    if dup.any():
-        first = out.iloc[int(np.flatnonzero(dup)[0])]
+    codes, names = pd.factorize(out["run"].to_numpy(dtype=object))
+    rank = _run_ranks(np.asarray(names, dtype=object))[codes]
+    frames = out["frame"].to_numpy()
+    order = np.lexsort((frames, rank))  # by run, then frame
+    out = out.iloc[order]
+    rank, frames = rank[order], frames[order]
+    dup = np.flatnonzero((rank[1:] == rank[:-1]) & (frames[1:] == frames[:-1]))
+    if len(dup):
+        first = out.iloc[int(dup[0])]
         same = (out["run"] == first["run"]) & (out["frame"] == first["frame"])
         where = " and ".join(_where(int(i), lines) for i in sorted(out.loc[same, "_row"])[:2])
         raise DataError(f"{where}: duplicate frame {first['frame']} in run {first['run']!r}")
-    return out.drop(columns=["_row", "_key"]).reset_index(drop=True)
+    return out.drop(columns=["_row"]).reset_index(drop=True)
 
 
 def read_scores(path: str | os.PathLike) -> pd.DataFrame:

@@ -143,9 +143,13 @@ def _in_settings(column: str, setting_ids: Sequence[int] | None) -> tuple[str, l
     return (f" AND {column} IN ({','.join('?' * len(ids))})" if ids else " AND 0"), ids
 
 
-def _run_labels(df: pd.DataFrame) -> list[str]:
-    """The run label of each row of a query result with model, track, condition, run columns."""
-    return [run_label(*r) for r in df[["model", "track", "condition", "run"]].itertuples(index=False)]
+def _run_labels(df: pd.DataFrame) -> pd.Series:
+    """The run label (object dtype) of each row of a query result with model, track, condition, run columns:
+    formatted once per distinct run, as a table holds thousands of rows of each."""
+    keys = df[["model", "track", "condition", "run"]]
+    codes, distinct = pd.factorize(pd.MultiIndex.from_frame(keys)) if len(keys) else (np.zeros(0, np.int64), [])
+    labels = np.array([run_label(*r) for r in distinct] + [""], dtype=object)
+    return pd.Series(labels[codes] if len(codes) else [], dtype=object)
 
 
 def run_label(model: str, track: str, condition: str, run: str) -> str:
@@ -364,20 +368,28 @@ class ResultsStore:
         """A scores table (run, frame, misbehaviour, loss; NaN = unscored) of one monitor, ready for
         `evaluate_scores`; run = model/track/condition/run. Frames without ground truth are left out."""
         sql = (
-            "SELECT s.model, s.track, s.condition, s.run, d.frame, f.misbehaviour, d.loss, s.id AS setting_id "
-            "FROM distances d JOIN frames f ON f.setting_id = d.setting_id AND f.frame = d.frame "
-            "JOIN settings s ON s.id = d.setting_id WHERE d.monitor = ?"
+            "SELECT d.setting_id, d.frame, f.misbehaviour, d.loss "
+            "FROM distances d JOIN frames f ON f.setting_id = d.setting_id AND f.frame = d.frame WHERE d.monitor = ?"
         )
-        where, params = _in_settings("d.setting_id", setting_ids)
-        df = self._query(sql + where + " ORDER BY d.setting_id, d.frame", [monitor, *params])
-        labels = _run_labels(df)
+        # a setting id condition lets SQLite read the monitor's rows by primary key instead of scanning the table
+        where, params = _in_settings("d.setting_id", setting_ids) if setting_ids is not None else \
+            (" AND d.setting_id IN (SELECT id FROM settings)", [])
+        rows = self._db.execute(sql + where + " ORDER BY d.setting_id, d.frame", [monitor, *params]).fetchall()
+        values = np.array(rows, dtype=np.float64).reshape(-1, 4)  # NULL (unscored) becomes NaN
+        ids = values[:, 0].astype(np.int64)
+        labels = self._labels()
         return pd.DataFrame({
-            "run": pd.Series(labels, dtype=object),
-            "frame": df["frame"].astype(np.int64),
-            "misbehaviour": df["misbehaviour"].astype(np.int8),
-            "loss": pd.to_numeric(df["loss"], errors="coerce").astype(np.float64),
-            "setting_id": df["setting_id"].astype(np.int64),
+            "run": pd.Series(ids).map(labels).astype(object),
+            "frame": values[:, 1].astype(np.int64),
+            "misbehaviour": values[:, 2].astype(np.int8),
+            "loss": values[:, 3],
+            "setting_id": ids,
         })
+
+    def _labels(self) -> dict[int, str]:
+        """The run label of each setting id (`run_label`)."""
+        rows = self._db.execute("SELECT id, model, track, condition, run FROM settings").fetchall()
+        return {int(r[0]): run_label(*r[1:]) for r in rows}
 
     # -- windows and metrics --------------------------------------------------------------------------------
     def put_windows(
@@ -416,9 +428,8 @@ class ResultsStore:
         where, params = _in_settings("w.setting_id", setting_ids)
         df = self._query(sql + where + " ORDER BY w.setting_id, w.first_pos",
                          [monitor, int(window), int(reaction), int(healing), int(filter_k), *params])
-        labels = _run_labels(df)
         out = df.drop(columns=["model", "track", "condition", "run"])
-        out.insert(0, "run", pd.Series(labels, dtype=object))
+        out.insert(0, "run", _run_labels(df))
         return out.astype({"score": np.float64})
 
     def put_metrics(
