@@ -13,6 +13,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 log = logging.getLogger(__name__)
@@ -114,7 +115,36 @@ def atomic_write_json(path: str | os.PathLike, data: Any) -> None:
 
 
 def atomic_write_csv(path: str | os.PathLike, frame: pd.DataFrame) -> None:
-    atomic_write_text(path, frame.to_csv(index=False))
+    """`csv_text(frame)` written atomically."""
+    atomic_write_text(path, csv_text(frame))
+
+
+#: Characters that make the csv module quote a cell.
+_QUOTED = re.compile(r'[,"\r\n]')
+
+
+def _cells(column: pd.Series) -> list[str] | None:
+    """A column's cells as `DataFrame.to_csv` writes them, where a plain conversion gives exactly that (integers,
+    booleans, float64 by repr with NaN empty, text needing no quotes); None otherwise."""
+    values = column.to_numpy()
+    if values.dtype.kind in "iub":
+        return [str(v) for v in values.tolist()]
+    if values.dtype == np.float64:
+        return ["" if v != v else repr(v) for v in values.tolist()]
+    if values.dtype == object and all(type(v) is str and v and not _QUOTED.search(v) for v in values.tolist()):
+        return values.tolist()
+    return None
+
+
+def csv_text(frame: pd.DataFrame) -> str:
+    """`frame.to_csv(index=False)`: the same text, formatted by plain string conversion when every column allows it
+    (a study writes tables of millions of cells, where pandas' writer is the slower by about half)."""
+    header = [str(c) for c in frame.columns]
+    columns = [_cells(frame.iloc[:, i]) for i in range(frame.shape[1])] if frame.shape[1] >= 2 else [None]
+    if any(c is None for c in columns) or any(not h or _QUOTED.search(h) for h in header):
+        return frame.to_csv(index=False)
+    lines = [",".join(header), *(",".join(row) for row in zip(*columns, strict=True))]
+    return os.linesep.join(lines) + os.linesep
 
 
 def load_tagged(path: str | os.PathLike, fmt: str, what: str) -> dict[str, Any]:
