@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import inspect
 import pstats
 import shutil
 import tempfile
@@ -117,11 +118,13 @@ def evaluate_and_report(out: Path, infos, curve, grid: pd.DataFrame) -> dict[str
     from selforacle.evaluation.study_results import Labelling, compute_results
     from selforacle.report import render_report
 
+    # the study's default of two worker processes, where the code takes them
+    workers = {"workers": 2} if "workers" in inspect.signature(compute_results).parameters else {}
     started = time.perf_counter()
     with ResultsStore(out / "results.sqlite") as store:
         compute_results(store, out, infos, Labelling(), models=list(MODELS), seed=0, grid=grid,
                         config={"models": list(MODELS), "tracks": list(TRACKS), "conditions": list(CONDITIONS),
-                                "laps": 2, "quick": False}, curve_thetas=curve)
+                                "laps": 2, "quick": False}, curve_thetas=curve, **workers)
     evaluated = time.perf_counter()
     render_report(out)
     return {"evaluation": evaluated - started, "report": time.perf_counter() - evaluated,

@@ -164,7 +164,7 @@ def _fmt(value: float | None) -> str:
                    "a seeded random VGG19).")
 @click.option("--laps", type=click.IntRange(min=1), default=None, help="Laps per simulation (default 2; --quick: 1).")
 @click.option("--workers", type=click.IntRange(min=1), default=2, show_default=True,
-              help="Local worker processes for the simulations.")
+              help="Local worker processes for the simulations and the evaluation's bootstrap intervals.")
 @click.option("--executor", type=click.Choice(["local", "ray"]), default="local", show_default=True,
               help="Run collection and simulation jobs on local worker processes or a Ray cluster.")
 @click.option("--address", default=None,

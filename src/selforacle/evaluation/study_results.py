@@ -25,13 +25,12 @@ from selforacle.evaluation.labelling import label_scores
 from selforacle.evaluation.metrics import (
     annotate,
     curves,
-    evaluate_grid,
     false_alarms_per_minute,
     frame_alarm_rate,
-    grid_windows,
     metrics_at,
 )
-from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol_cells, rq2_rows, run_tracks
+from selforacle.evaluation.parallel import Mapper, cells_job, job_mapper, k_sweep_job, rq2_job, serial
+from selforacle.evaluation.protocol_tables import paper_left_out_share, protocol_cells, run_tracks
 from selforacle.evaluation.scores_io import check_scores
 from selforacle.evaluation.store import ResultsStore
 from selforacle.fileio import atomic_write_csv
@@ -110,18 +109,24 @@ class Evaluation:
 
     def __init__(self, store: ResultsStore, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
                  models: Sequence[str] = (), seed: int = 0, tracks: Collection[str] | None = None,
-                 store_prefix: str = "") -> None:
+                 store_prefix: str = "", mapper: Mapper = serial,
+                 scores: Mapping[str, pd.DataFrame] | None = None) -> None:
         """`tracks`: evaluate only the runs of these tracks (None: every run); `store_prefix`: before the scope of
-        the metrics this evaluation stores (the fresh roads' apart from the training tracks')."""
+        the metrics this evaluation stores (the fresh roads' apart from the training tracks'); `mapper`: runs the
+        independent pieces (`selforacle.evaluation.parallel`); `scores`: every run's scores per kind, as another
+        evaluation of the store holds them (read from the store when None)."""
         self.store, self.monitors, self.labelling = store, dict(monitors), labelling
-        self.models, self.seed, self.store_prefix = tuple(models), seed, store_prefix
+        self.models, self.seed, self.store_prefix, self.map = tuple(models), seed, store_prefix, mapper
         self.names = {kind: m.name for kind, m in self.monitors.items()}
         settings = store.settings()
+        meta = settings.rename(columns={"id": "setting_id"})[["setting_id", "model", "track", "condition"]]
+        self.all_scores = dict(scores) if scores is not None else {
+            kind: store.scores(m.name).merge(meta, on="setting_id", how="inner") for kind, m in self.monitors.items()}
         if tracks is not None:
             settings = settings[settings["track"].isin(list(tracks))]
-        meta = settings.rename(columns={"id": "setting_id"})[["setting_id", "model", "track", "condition"]]
-        self.scores = {kind: store.scores(m.name).merge(meta, on="setting_id", how="inner")
-                       for kind, m in self.monitors.items()}
+        kept = settings["id"].to_numpy()
+        self.scores = {kind: df if tracks is None else df[df["setting_id"].isin(kept)].reset_index(drop=True)
+                       for kind, df in self.all_scores.items()}
         self.windows: dict[str, pd.DataFrame] = {}  # total unexpected windows at epsilon 0.05, per monitor name
         self.stressor_windows: dict[str, pd.DataFrame] = {}  # the same over the stressor runs
         self.fps = float(np.median([s.get("fps", 12.0) for s in settings["info"]])) if len(settings) else 12.0
@@ -164,7 +169,7 @@ class Evaluation:
         """One row per (scope, monitor): AUCs with run- and road-level intervals and, per epsilon, the counts and
         the nominal FPR; stored too. The scopes are each driving model, the total (weather and light), and
         `STRESSOR_SCOPE` (every model's stressor runs) when there are any."""
-        rows = []
+        rows, cell_jobs = [], []
         scopes: list[tuple[str | None, bool]] = [(m, False) for m in self.models] + [(None, False)]
         if self.has_stressor_runs():
             scopes.append((None, True))
@@ -203,9 +208,11 @@ class Evaluation:
                         else:
                             self.windows[name] = windows
                             self.left_out[name] = paper_left_out_share(unexpected_windows)
-                row.update(protocol_cells(unexpected_windows, nominal_windows, monitor.thetas, seed=self.seed,
-                                          tracks=run_tracks(unexpected, nominal)))
+                cell_jobs.append((unexpected_windows, nominal_windows, monitor.thetas, self.seed,
+                                  run_tracks(unexpected, nominal)))
                 rows.append(row)
+        for row, cells in zip(rows, self.map(cells_job, cell_jobs), strict=True):
+            row.update(cells)
         return rows
 
     def _store_windows(self, name: str, scores: pd.DataFrame, windows: pd.DataFrame, params: dict) -> None:
@@ -215,29 +222,25 @@ class Evaluation:
 
     def rq2(self) -> pd.DataFrame:
         """AUC-PRC of every monitor against reaction periods of 1..10 s under each protocol (total)."""
-        rows = []
+        jobs = []
         reactions = sorted({max(1, round(s * self.fps)) for s in range(1, 11)})
         for kind, monitor in self.monitors.items():
             df = self.subset(kind, model=None, nominal=False)
             if not len(df):
                 continue
-            nominal = self.subset(kind, model=None, nominal=True)
             grid = {"reactions": reactions, "filter_ks": [monitor.filter_k], "window": self.labelling.window,
                     "healing": self.labelling.healing}
-            unexpected = [(r, w) for _, r, w in grid_windows(df, **grid)]
-            nominal_windows = {r: w for _, r, w in grid_windows(nominal, **grid)} if len(nominal) else {}
-            rows += rq2_rows(self.names[kind], unexpected, nominal_windows, monitor.threshold(0.05), self.fps)
-        return pd.DataFrame(rows)
+            jobs.append((self.names[kind], df, self.subset(kind, model=None, nominal=True), grid,
+                         monitor.threshold(0.05), self.fps))
+        return pd.DataFrame([row for rows in self.map(rq2_job, jobs) for row in rows])
 
     def k_sweep(self) -> pd.DataFrame:
         """AUCs, F1, TPR and FPR (strict, epsilon 0.05) of every monitor for the filter lengths `K_SWEEP`."""
+        kinds = [k for k in self.monitors if len(self.subset(k, model=None, nominal=False))]
+        jobs = [(self.subset(k, model=None, nominal=False), self.monitors[k].threshold(0.05),
+                 self.labelling.reaction, K_SWEEP, self.labelling.window, self.labelling.healing) for k in kinds]
         rows = []
-        for kind, monitor in self.monitors.items():
-            df = self.subset(kind, model=None, nominal=False)
-            if not len(df):
-                continue
-            grid = evaluate_grid(df, [monitor.threshold(0.05)], reactions=[self.labelling.reaction],
-                                 filter_ks=K_SWEEP, window=self.labelling.window, healing=self.labelling.healing)
+        for kind, grid in zip(kinds, self.map(k_sweep_job, jobs), strict=True):
             for r in grid.itertuples(index=False):
                 rows.append({"monitor": self.names[kind], "filter_k": r.filter_k, "auc_prc": r.auc_prc,
                              "auc_roc": r.auc_roc, "f1": r.f1, "fpr": r.fpr, "tpr": r.tpr})
@@ -334,7 +337,8 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
                     models: Sequence[str], seed: int, grid: pd.DataFrame,
                     config: Mapping[str, Any] | None = None,
                     curve_thetas: Mapping[str, Mapping[float, float]] | None = None,
-                    takeover_s: float = TAKEOVER_S, fresh_tracks: Sequence[str] = ()) -> dict[str, Any]:
+                    takeover_s: float = TAKEOVER_S, fresh_tracks: Sequence[str] = (),
+                    workers: int = 1) -> dict[str, Any]:
     """Evaluate every monitor, write the CSVs (scores/<kind>.csv, report/*.csv) and store the results.
 
     `curve_thetas` (kind -> {epsilon: theta}, the epsilons of the safety-cost curve) adds the estimated curve of
@@ -342,14 +346,24 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
     as the closed loop drives them, fresh roads included. The runs of `fresh_tracks` are evaluated apart
     (`fresh_results`, report/fresh_*.csv); everything else reads the other runs.
 
-    Returns the stored results (what `ResultsStore.results` gives back).
+    `workers` processes share the independent pieces (`selforacle.evaluation.parallel`; the same values with any
+    number). Returns the stored results (what `ResultsStore.results` gives back).
     """
-    out = Path(out)
+    with job_mapper(workers) as mapper:
+        return _compute_results(store, Path(out), monitors, labelling, models=models, seed=seed, grid=grid,
+                                config=config, curve_thetas=curve_thetas, takeover_s=takeover_s,
+                                fresh_tracks=fresh_tracks, mapper=mapper)
+
+
+def _compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, MonitorInfo], labelling: Labelling, *,
+                     models: Sequence[str], seed: int, grid: pd.DataFrame, config: Mapping[str, Any] | None,
+                     curve_thetas: Mapping[str, Mapping[float, float]] | None, takeover_s: float,
+                     fresh_tracks: Sequence[str], mapper: Mapper) -> dict[str, Any]:
     report_dir = out / "report"
     trained = None
     if fresh_tracks:
         trained = sorted(set(store.settings()["track"].astype(str)) - set(fresh_tracks))
-    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=trained)
+    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=trained, mapper=mapper)
     for kind, df in ev.scores.items():
         atomic_write_csv(out / "scores" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
     rows = ev.table_rows()
@@ -371,7 +385,8 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
                  "takeover_s": takeover_s}
         # over every run, fresh roads included: the closed loop drives them all, so estimate and driven compare
         # like for like
-        every = ev if trained is None else Evaluation(store, monitors, labelling, models=models, seed=seed)
+        every = ev if trained is None else Evaluation(store, monitors, labelling, models=models, seed=seed,
+                                                      mapper=mapper, scores=ev.all_scores)
         safety = estimate_curve(every.scores, curve_monitors, truth, **setup)
         atomic_write_csv(report_dir / "safety_cost.csv", safety)
         if not driven.empty:
@@ -394,18 +409,20 @@ def compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Monit
     }
     if fresh_tracks:
         results["fresh"] = fresh_results(store, out, monitors, labelling, models=models, seed=seed,
-                                         tracks=fresh_tracks)
+                                         tracks=fresh_tracks, mapper=mapper, scores=ev.all_scores)
     store.put_results(results)
     return store.results()
 
 
 def fresh_results(store: ResultsStore, out: Path, monitors: Mapping[str, MonitorInfo], labelling: Labelling,
-                  *, models: Sequence[str], seed: int, tracks: Sequence[str]) -> dict[str, Any]:
+                  *, models: Sequence[str], seed: int, tracks: Sequence[str], mapper: Mapper = serial,
+                  scores: Mapping[str, pd.DataFrame] | None = None) -> dict[str, Any]:
     """The fresh roads' results with the thresholds and filter k fitted on the training tracks: Table 1's rows,
     per condition, and each nominal run's per-frame alarm rate at each epsilon (report/fresh_*.csv; the values
     in scores/fresh/<kind>.csv)."""
     report_dir = Path(out) / "report"
-    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=tracks, store_prefix="fresh/")
+    ev = Evaluation(store, monitors, labelling, models=models, seed=seed, tracks=tracks, store_prefix="fresh/",
+                    mapper=mapper, scores=scores)
     for kind, df in ev.scores.items():
         atomic_write_csv(Path(out) / "scores" / "fresh" / f"{kind}.csv", df[["run", "frame", "misbehaviour", "loss"]])
     rows = ev.table_rows()

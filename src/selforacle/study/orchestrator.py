@@ -275,7 +275,8 @@ class Study:
         curve = {kind: monitor_info(kind, m, CURVE_EPSILONS).thetas for kind, m in monitors.items()}
         compute_results(self.store, self.out, infos, self.labelling, models=self.cfg.models, seed=self.cfg.seed,
                         grid=grid, config=self.config_summary(), curve_thetas=curve,
-                        takeover_s=self.cfg.closed_loop_takeover_s, fresh_tracks=self.cfg.test_tracks)
+                        takeover_s=self.cfg.closed_loop_takeover_s, fresh_tracks=self.cfg.test_tracks,
+                        workers=self.cfg.workers)
         return render_report(self.out)["md"]
 
     def run(self) -> Path:
