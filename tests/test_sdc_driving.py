@@ -58,9 +58,16 @@ def test_grid_runs_are_resumable_and_tabulated(tmp_path) -> None:
         def reset(self) -> None:
             pass
 
+    made = []
+
+    def factory(spec: str) -> Straight:
+        made.append(spec)
+        return Straight()
+
     runs = plan(["dave2"], ["lake"], ["nominal", "fog"])
-    table = run_grid(tmp_path, runs, laps=1, max_seconds=1.0, progress=False, agent_factory=lambda _: Straight())
+    table = run_grid(tmp_path, runs, laps=1, max_seconds=1.0, progress=False, agent_factory=factory)
     assert list(table["condition"]) == ["nominal", "fog"] and (table["frames"] > 5).all()
+    assert made == ["dave2", "dave2"]  # each run starts from its own agent, whatever ran before it
     first = len(calls)
     again = run_grid(tmp_path, runs, laps=1, max_seconds=1.0, progress=False, agent_factory=lambda _: Straight())
     assert len(calls) == first and again.equals(table)  # finished runs are skipped

@@ -134,15 +134,15 @@ def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, 
              agent_factory: Callable[[str], Any] | None = None, runtime: str = "torch") -> pd.DataFrame:
     """Drive every run not yet finished, then write grid.csv / grid.md over all finished runs of `runs`.
 
-    Agents come from `agent_factory(spec)`, by default `worker_agent(spec, runtime)` (`runtime`: where the
-    driving network runs, one of `selforacle.runtimes.RUNTIMES`; ignored with an `agent_factory`).
+    Each run's agent comes from `agent_factory(spec)`, by default `worker_agent(spec, runtime)` (`runtime`: where
+    the driving network runs, one of `selforacle.runtimes.RUNTIMES`; ignored with an `agent_factory`): every run
+    starts from a new or reset agent, so its log does not depend on the runs driven before it.
     """
     check_runtime(runtime)
     out = Path(out)
     rec_root = out / "recordings"
     rec_root.mkdir(parents=True, exist_ok=True)
     factory = agent_factory or (lambda spec: worker_agent(spec, runtime))
-    agents: dict[str, Any] = {}
     bar = tqdm(runs, desc="grid", unit="run", disable=not progress)
     for run in bar:
         target = rec_root / run.name
@@ -150,13 +150,11 @@ def run_grid(out: str | os.PathLike, runs: Sequence[GridRun], *, laps: int = 2, 
         if marker.is_file():
             continue
         bar.set_postfix_str(run.name)
-        if run.model not in agents:
-            agents.clear()  # one model in memory at a time
-            agents[run.model] = factory(run.model)
+        agent = factory(run.model)
         partial = rec_root / f".{run.name}.partial"
         shutil.rmtree(partial, ignore_errors=True)
         started = time.perf_counter()
-        result = drive(agents[run.model], run.track, run.condition, run.direction, laps, partial,
+        result = drive(agent, run.track, run.condition, run.direction, laps, partial,
                        max_seconds=max_seconds, seed=seed)
         shutil.rmtree(target, ignore_errors=True)
         os.replace(partial, target)
