@@ -194,15 +194,17 @@ def compare(baseline: str, args: argparse.Namespace) -> None:
         if args.work is None:
             shutil.rmtree(work, ignore_errors=True)
     b, h = times["baseline"], times["HEAD"]
-    rows = [[part, f"{b[part]:.1f}", f"{h[part]:.1f}", f"{h[part] / b[part]:.2f}"]
-            for part in ("evaluation", "report", "total", "cpu")]
+    rows = [[label, f"{b[part]:.1f}", f"{h[part]:.1f}", f"{h[part] / b[part]:.2f}"]
+            for part, label in (("evaluation", "evaluation"), ("report", "report"), ("total", "total"),
+                                ("cpu", "CPU of the main process"))]
     command = f"python -m benchmarks.bench_report_step --baseline {baseline}" + (
         f" --runs-per-cell {args.runs_per_cell}" if args.runs_per_cell != 1 else "")
     intro = (f"The study's evaluation and report step (`compute_results` with the safety-cost curve, then "
              f"`render_report`, Markdown and HTML) on a synthetic folder of {h['runs']} runs of {args.frames} "
              f"frames and {h['monitors']} monitors, with {len(DRIVEN)} driven handover points on every run (the "
              f"folder's shape: this script's docstring), at {git('rev-parse', '--short', baseline)} and at "
-             f"{commit()}, one after the other on the same machine. Outputs compared (report/*.csv, "
+             f"{commit()}, one after the other on the same machine; two worker processes where the code takes "
+             f"them (the study's default `--workers 2`), whose CPU the last row leaves out. Outputs compared (report/*.csv, "
              f"scores/*.csv, the stored results): {compared - len(differ)} of {compared} equal"
              + (f"; differing: {', '.join(differ)}" if differ else "") + ".")
     publish("report-step", "Evaluation and report of a complete-size study folder", command, intro,
