@@ -322,3 +322,33 @@ def test_a_study_of_fifteen_monitors_and_nine_conditions_still_fits_1400_px(tmp_
         assert max(_estimated_widths(page)) <= 1200
         return
     _assert_no_table_wider_than_the_page(browser, page, tmp_path)
+
+
+def test_a_saved_store_renders_the_same_report(study, tmp_path):
+    kept = tmp_path / "kept"
+    (kept / "report").mkdir(parents=True)
+    saved = _run_report(study, "--format", "md", "--save-store", str(kept / "results.sqlite"))
+    assert saved.exit_code == 0, saved.output
+    for table in (study / "report").glob("*.csv"):
+        shutil.copy(table, kept / "report" / table.name)
+    again = _run_report(kept, "--format", "md")
+    assert again.exit_code == 0, again.output
+    assert (kept / "report" / "report.md").read_text() == (study / "report" / "report.md").read_text()
+    refused = _run_report(study, "--format", "md", "--save-store", str(kept / "results.sqlite"))
+    assert refused.exit_code != 0 and "exists" in refused.output
+
+
+def test_the_saved_store_keeps_the_per_frame_rows_of_the_given_runs_only(study, tmp_path):
+    with ResultsStore(study / "results.sqlite", read_only=True) as store:
+        ids = [int(i) for i in store.settings()["id"]]
+        store.save_for_report(tmp_path / "slim.sqlite", ids[:1])
+        with pytest.raises(Exception, match="the store itself"):
+            store.save_for_report(study / "other" / ".." / "results.sqlite", ids)
+        full = {i: len(store.frames(i)) for i in ids}
+        results, steps = store.results(), len(store.steps())
+    assert not (tmp_path / "slim.sqlite-wal").exists()
+    with ResultsStore(tmp_path / "slim.sqlite", read_only=True) as slim:
+        assert {i: len(slim.frames(i)) for i in ids} == {i: (n if i == ids[0] else 0) for i, n in full.items()}
+        assert set(slim.scores("SAE")["setting_id"]) == {ids[0]}
+        assert slim.results() == results and len(slim.steps()) == steps
+    assert (tmp_path / "slim.sqlite").stat().st_size < (study / "results.sqlite").stat().st_size

@@ -199,6 +199,34 @@ class ResultsStore:
             self._db.close()
             raise
 
+    def save_for_report(self, dest: str | os.PathLike, setting_ids: Sequence[int]) -> None:
+        """Write a compacted copy of this store to `dest` (a new file, written atomically) that keeps every table
+        but the per-frame rows (frames, distances, windows) of the settings outside `setting_ids`: what a report
+        renders from (its timelines read the per-frame rows of a few runs), at a fraction of the size, in one
+        file without a write-ahead log."""
+        dest = Path(dest)
+        if dest.exists():
+            raise DataError(f"{dest} exists: give a new file")
+        if dest.resolve() == self.path.resolve():
+            raise DataError(f"{dest} is the store itself")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
+        copy = sqlite3.connect(tmp, isolation_level=None)
+        try:
+            self._db.backup(copy)
+            keep, ids = _in_settings("setting_id", setting_ids)
+            for table in ("windows", "distances", "frames"):
+                # `keep` is " AND setting_id IN (...)": every row outside it goes
+                copy.execute(f"DELETE FROM {table} WHERE NOT (1{keep})", ids)
+            copy.execute("PRAGMA journal_mode=DELETE")
+            copy.execute("VACUUM")
+            copy.close()
+            os.replace(tmp, dest)
+        except BaseException:
+            copy.close()
+            tmp.unlink(missing_ok=True)
+            raise
+
     def _open_read_only(self, timeout: float) -> None:
         """Open an existing store read-only (sqlite refuses writes) and check its schema version."""
         if not self.path.is_file():

@@ -46,3 +46,18 @@ def render_report(out: str | os.PathLike, formats: Sequence[str] = tuple(FORMATS
         written["html"] = report_dir / FORMATS["html"]
         atomic_write_text(written["html"], render_html(text, report_dir))
     return written
+
+
+def save_report_store(out: str | os.PathLike, dest: str | os.PathLike) -> Path:
+    """Write `dest`: the compacted copy of OUT/results.sqlite that renders OUT's report again
+    (`ResultsStore.save_for_report` keeping the timeline runs' frames and scores). A folder holding it as
+    results.sqlite, with OUT/report/*.csv, renders the same report; returns `dest`."""
+    database = Path(out) / "results.sqlite"
+    if not database.is_file():
+        raise DataError(f"{out}: no results.sqlite: not a study folder")
+    with ResultsStore(database, read_only=True) as store:
+        results = store.results()
+        if results is None:
+            raise DataError(f"{out}: no stored results to keep; run `selforacle study --out {out}` first")
+        store.save_for_report(dest, [int(t["setting_id"]) for t in results["timelines"]])
+    return Path(dest)
