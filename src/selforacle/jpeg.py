@@ -56,9 +56,13 @@ class CameraFrame(np.ndarray):
     @classmethod
     def of(cls, image: np.ndarray, quality: int = QUALITY) -> CameraFrame:
         """The frame a JPEG camera delivers of a rendered `image`: encoded once, decoded, the bytes kept."""
-        data = encode_jpeg(image, quality)
+        return cls.from_jpeg(encode_jpeg(image, quality))
+
+    @classmethod
+    def from_jpeg(cls, data: bytes) -> CameraFrame:
+        """The frame of JPEG bytes a camera delivered (a recording's image): decoded, the bytes kept."""
         frame = decode_jpeg(data).view(cls)
-        frame.jpeg = data
+        frame.jpeg = bytes(data)
         return frame
 
     def __array_finalize__(self, obj: object) -> None:

@@ -27,6 +27,7 @@ from selforacle.healing import (  # noqa: F401  (SLOW_MPH, HealingPolicy, limit_
 )
 from selforacle.sim.agent_specs import make_agent
 from selforacle.sim.recorder import SimRecorder
+from selforacle.sim.replay import RecordedFrames
 from selforacle.sim.simulator import CAMERAS, Simulator
 from selforacle.sim.tracks import DIRECTIONS, lap_seconds
 
@@ -69,15 +70,18 @@ def _progress_bar(enabled: bool, total: float, desc: str) -> Any:
 def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | None = None,
           oracle: Oracle | None = None, healing: str = "none", speed_limit: float | None = 30.0,
           max_seconds: float | None = None, progress: Any = None, fallback: Agent | None = None,
-          takeover_s: float = TAKEOVER_S) -> dict[str, int]:
+          takeover_s: float = TAKEOVER_S, replay: RecordedFrames | None = None) -> dict[str, int]:
     """Drive `sim` with `agent` from its current state, one `Controller.step` per frame (the control step the
     bridge serves too); returns counts of frames, misbehaviour frames, alarm frames, frames in an alarm episode
     (`healing_frames`), episodes started and frames the `fallback` drove (`fallback_frames`, healing 'handover'
-    after `takeover_s`). A restart of the car resets the agents, the oracle and the handover."""
+    after `takeover_s`). A restart of the car resets the agents, the oracle and the handover. `replay` (the
+    open-loop recording of this run, `selforacle.sim.replay`) gives the frames until the healing policy first
+    acts, instead of rendering them."""
     controller = Controller(agent, oracle, healing=healing, speed_limit=speed_limit, fallback=fallback,
                             takeover_frames=takeover_frames(takeover_s, sim.fps))
     if isinstance(oracle, Attaching):  # a look-ahead reference rolls the driving model out on this simulator
         oracle.attach(sim, controller)
+        replay = None  # its rollouts step the simulator between the run's frames
     limit_s = max_seconds if max_seconds is not None else 3 * laps * lap_seconds(sim.track)
     start_frame, start_progress = sim.frame, sim.progress
     frames, tel = sim.observe(), sim.telemetry
@@ -95,7 +99,11 @@ def drive(sim: Simulator, agent: Agent, laps: int, *, recorder: SimRecorder | No
             recorder.write(frames, tel, control.steering, control.throttle, control.brake, control.step, **extra)
         counts["frames"] += 1
         counts["misbehaviour_frames"] += int(tel["misbehaviour"])
-        frames, tel = sim.step(control.steering, control.throttle, control.brake, direct=control.fallback)
+        if replay is not None and (control.healing or control.fallback):
+            replay.stop()  # from the next frame on the run may leave the recording's
+        tel = sim.advance(control.steering, control.throttle, control.brake, direct=control.fallback)
+        served = replay.frames(counts["frames"], tel) if replay is not None else None
+        frames = served if served is not None else sim.observe()
         if tel["restarted"]:
             controller.reset()  # ends the alarm episode, forgets the agent's frame history
         done_laps = (sim.progress - start_progress) / sim.track.length
@@ -113,7 +121,8 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                    cameras: tuple[str, ...] = ("center",), progress: bool = True, render: bool = True,
                    fps: float = 12.0, period_s: float = 60.0, restart_pause_s: float = 1.0,
                    model_runtime: str = "torch", fallback: str | Agent | None = None,
-                   takeover_s: float = TAKEOVER_S, images: bool = True) -> RunSummary:
+                   takeover_s: float = TAKEOVER_S, images: bool = True,
+                   replay_from: str | os.PathLike | None = None) -> RunSummary:
     """Autonomous mode: drive `laps` laps of `track` under `condition`, recording every frame to `out_dir`.
 
     `agent` is a callable or a spec ('expert', 'constant:S', a driving-model name or file); `oracle` an
@@ -122,7 +131,9 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
     or 'auto', see `selforacle.sdc.agent.load_agent`; a callable agent runs as it is). With healing 'handover',
     `fallback` (an agent or a spec like `agent`, default 'expert': the simulator's driver standing in for a human
     safety driver) drives from `takeover_s` after an episode's start to its end. `images` False records the
-    driving log only. Returns a RunSummary.
+    driving log only. `replay_from`: the open-loop recording of this very run (same track, condition, direction,
+    seed and agent, recorded by this function without an oracle), whose frames the run takes until its healing
+    policy first acts (`selforacle.sim.replay`: the same frames, not rendered again). Returns a RunSummary.
     """
     check_action(healing)
     if fallback is not None and healing != "handover":
@@ -147,9 +158,10 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                 if out_dir is not None and render else None)
     bar = _progress_bar(progress, laps, f"{track}/{condition}/{direction}")
     try:
+        replay = RecordedFrames(replay_from) if replay_from is not None and render else None
         counts = drive(sim, pilot, laps, recorder=recorder, oracle=oracle, healing=healing,
                        speed_limit=speed_limit, max_seconds=max_seconds, progress=bar, fallback=backup,
-                       takeover_s=takeover_s)
+                       takeover_s=takeover_s, replay=replay)
     finally:
         if recorder is not None:
             recorder.close()
@@ -162,6 +174,7 @@ def run_simulation(track: str, condition: str, laps: int, agent: str | Agent, ou
                       {"healing": healing, "seed": seed, "agent": repr(pilot),
                        "healing_frames": counts["healing_frames"], "episodes": counts["episodes"],
                        "fallback_frames": counts["fallback_frames"], "distance_m": sim.progress,
+                       "replayed_frames": replay.served if replay is not None else 0,
                        **({"fallback": repr(backup), "takeover_s": takeover_s} if backup is not None else {})})
 
 

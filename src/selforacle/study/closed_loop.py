@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from selforacle.data.recordings import LOG_NAME
 from selforacle.errors import SelfOracleError
 from selforacle.evaluation.closed_loop_results import STEP, results
 from selforacle.healing import TAKEOVER_S, check_action
@@ -109,9 +110,12 @@ def _drive_healed(job: dict[str, Any]) -> str:
     shutil.rmtree(partial, ignore_errors=True)
     oracle = _oracle(job)
     handover = job["action"] == "handover"
+    # until the policy first acts the run is its open-loop run: its frames come from that recording
+    open_dir = Path(job["open_dir"])
     summary = grid.drive(grid.worker_agent(job["model"], job["runtime"]), job["track"], job["condition"],
                          job["direction"], job["laps"], partial, max_seconds=job["max_seconds"], seed=job["seed"],
                          oracle=oracle, healing=job["action"], images=False,
+                         replay_from=open_dir if (open_dir / LOG_NAME).is_file() else None,
                          **({"fallback": job["fallback"], "takeover_s": job["takeover_s"]} if handover else {}))
     shutil.rmtree(final, ignore_errors=True)
     os.replace(partial, final)
@@ -120,6 +124,7 @@ def _drive_healed(job: dict[str, Any]) -> str:
         "frames": summary["frames"], "alarm_frames": summary["alarms"], "sim_seconds": summary["sim_seconds"],
         "healing_frames": extra.get("healing_frames", 0), "episodes": extra.get("episodes", 0),
         "fallback_frames": extra.get("fallback_frames", 0), "wall_seconds": time.perf_counter() - started,
+        "replayed_frames": extra.get("replayed_frames", 0),
         **({"fallback": job["fallback"], "takeover_s": job["takeover_s"]} if handover else {})})
     return final.name
 
