@@ -133,10 +133,11 @@ class _Page(HTMLParser):
             self.heads[-1][-1] += data
 
 
-#: Headless Chromium at 1,400 px wide, with a fresh profile and nothing fetched from outside.
+#: Headless Chromium with a fresh profile and nothing fetched from outside (the window size is added per check).
 BROWSER_FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--window-size=1400,1000")
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync")
+#: The window widths the report must fit: a desktop window and a narrow one.
+WIDTHS = (1400, 800)
 #: Appended to a copy of the page: opens every collapsible section, then writes the page's and each table's
 #: scroll width beside the width it has into the DOM, for --dump-dom to carry out.
 MEASURE = """<script>
@@ -160,7 +161,7 @@ def _rendered_dom(page: Path) -> str:
         warnings.warn("no headless browser (chromium) on PATH: the HTML report is checked with html.parser only",
                       stacklevel=2)
         return page.read_text()
-    done = subprocess.run([browser, *BROWSER_FLAGS, "--dump-dom", page.as_uri()],
+    done = subprocess.run([browser, *BROWSER_FLAGS, f"--window-size={WIDTHS[0]},1000", "--dump-dom", page.as_uri()],
                           capture_output=True, text=True, timeout=120, check=True)
     print(f"HTML report rendered by {browser}")
     return done.stdout
@@ -194,6 +195,9 @@ def test_report_renders_html_with_every_table_plot_and_interval_of_the_markdown(
     shown = "".join(dom.text)
     assert len(CI.findall(shown)) == len(CI.findall(text)) > 0  # the confidence intervals
     assert "src=\"http" not in page.read_text() and "href=\"http" not in page.read_text()  # self-contained
+    targets = re.findall(r'href="#([^"]+)"', page.read_text())
+    ids = set(re.findall(r'\bid="([^"]+)"', page.read_text()))
+    assert targets and set(targets) <= ids  # no link of the page leads nowhere
 
 
 def test_report_does_not_recompute_nor_load_monitors(study):
@@ -260,7 +264,7 @@ def _estimated_widths(page: str) -> list[float]:
     return widths
 
 
-def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_1400_px(study, tmp_path):
+def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_1400_and_800_px(study, tmp_path):
     assert _run_report(study).exit_code == 0
     text = (study / "report" / "report.md").read_text()
     lines = text.splitlines()
@@ -285,19 +289,23 @@ def test_report_opens_with_the_summary_and_no_table_is_wider_than_the_page_at_14
 
 
 def _assert_no_table_wider_than_the_page(browser: str, page: str, tmp_path: Path) -> None:
-    """Render `page` at 1,400 px with every collapsible section open: no horizontal scroll on the page or a table."""
+    """Render `page` at each of `WIDTHS` with every collapsible section open: no horizontal scroll on the page or
+    a table."""
     probe = tmp_path / "report.html"
     probe.write_text(page.replace("</body>", MEASURE + "</body>"))
-    done = subprocess.run([browser, *BROWSER_FLAGS, f"--user-data-dir={tmp_path / 'profile'}", "--dump-dom",
-                           probe.as_uri()], capture_output=True, text=True, timeout=120, check=True)
-    widths = json.loads(html.unescape(re.search(r'<pre id="widths">(.*?)</pre>', done.stdout, flags=re.S).group(1)))
-    assert widths["viewport"] == 1400 and widths["tables"], widths
-    assert widths["page"]["scroll"] <= widths["page"]["client"], widths  # no horizontal scroll bar on the page
-    for table in widths["tables"]:
-        assert table["scroll"] <= table["client"], widths  # nor on any table
+    for width in WIDTHS:
+        done = subprocess.run([browser, *BROWSER_FLAGS, f"--window-size={width},1000",
+                               f"--user-data-dir={tmp_path / f'profile-{width}'}", "--dump-dom", probe.as_uri()],
+                              capture_output=True, text=True, timeout=120, check=True)
+        found = re.search(r'<pre id="widths">(.*?)</pre>', done.stdout, flags=re.S)
+        widths = json.loads(html.unescape(found.group(1)))
+        assert widths["viewport"] == width and widths["tables"], widths
+        assert widths["page"]["scroll"] <= widths["page"]["client"], widths  # no horizontal scroll bar on the page
+        for table in widths["tables"]:
+            assert table["scroll"] <= table["client"], widths  # nor on any table
 
 
-def test_a_study_of_fifteen_monitors_and_nine_conditions_still_fits_1400_px(tmp_path):
+def test_a_study_of_fifteen_monitors_and_nine_conditions_still_fits_1400_and_800_px(tmp_path):
     """The widest tables of a full study (a column per condition, long monitor names, long gamma fits)."""
     from selforacle.report.html import render_html
     from selforacle.report.tables import monitors_lines, per_condition_lines, protocol_counts_markdown
