@@ -32,7 +32,8 @@ class RecordedFrames:
     def __init__(self, root: str | os.PathLike) -> None:
         self.root = Path(root)
         log = read_log(self.root)
-        self.images = [None if p is None else Path(p) for p in log["center_path"]] if "center_path" in log else []
+        self.images = [Path(p) if isinstance(p, str | os.PathLike) else None for p in log["center_path"]] \
+            if "center_path" in log else []
         self.telemetry = [[_logged(c, v) for c, v in zip(CHECKED, row, strict=True)]
                           for row in zip(*(log[c] for c in CHECKED), strict=True)] \
             if all(c in log for c in CHECKED) else []
