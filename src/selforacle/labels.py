@@ -144,15 +144,9 @@ def score_windows(scores: np.ndarray, labels: RunLabels) -> np.ndarray:
     return np.fmax.reduceat(padded, idx)[0::2]
 
 
-def windows_frame(
-    run: str, labels: RunLabels, window_scores: np.ndarray, frames: np.ndarray | None = None
-) -> pd.DataFrame:
-    """One run's window table (columns `WINDOW_COLUMNS`), windows without a defined score left out."""
-    return windows_table([(run, labels, window_scores, frames)])
-
-
 def windows_table(runs: Iterable[tuple[str, RunLabels, np.ndarray, np.ndarray | None]]) -> pd.DataFrame:
-    """The window table of several runs, each given as `windows_frame`'s arguments: their tables one after the
+    """The window table (columns `WINDOW_COLUMNS`) of several runs, each given as (run, labels, window scores,
+    frame numbers or None for 0..n-1), windows without a defined score left out: their tables one after the
     other, built as one frame (a study evaluates thousands of runs' tables, and a frame per run costs more than
     its windows)."""
     columns: dict[str, list[np.ndarray]] = {c: [] for c in WINDOW_COLUMNS}
@@ -171,7 +165,3 @@ def windows_table(runs: Iterable[tuple[str, RunLabels, np.ndarray, np.ndarray | 
     return pd.DataFrame({c: np.concatenate(parts) if parts else np.zeros(0, dtype=empty.get(c, np.int64))
                          for c, parts in columns.items()}, columns=list(WINDOW_COLUMNS))
 
-
-def empty_windows() -> pd.DataFrame:
-    """A window table with no rows (and the right columns and dtypes)."""
-    return windows_frame("", label_run(np.zeros(0, bool)), np.zeros(0))
