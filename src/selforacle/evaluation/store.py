@@ -23,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from selforacle.errors import DataError
+from selforacle.fileio import replacing
 from selforacle.provenance import UNKNOWN, stamp
 
 SCHEMA_VERSION = 1
@@ -143,15 +144,6 @@ def _in_settings(column: str, setting_ids: Sequence[int] | None) -> tuple[str, l
     return (f" AND {column} IN ({','.join('?' * len(ids))})" if ids else " AND 0"), ids
 
 
-def _run_labels(df: pd.DataFrame) -> pd.Series:
-    """The run label (object dtype) of each row of a query result with model, track, condition, run columns:
-    formatted once per distinct run, as a table holds thousands of rows of each."""
-    keys = df[["model", "track", "condition", "run"]]
-    codes, distinct = pd.factorize(pd.MultiIndex.from_frame(keys)) if len(keys) else (np.zeros(0, np.int64), [])
-    labels = np.array([run_label(*r) for r in distinct] + [""], dtype=object)
-    return pd.Series(labels[codes] if len(codes) else [], dtype=object)
-
-
 def run_label(model: str, track: str, condition: str, run: str) -> str:
     """The `run` column of score and window tables read from the store: model/track/condition/run."""
     return f"{model}/{track}/{condition}/{run}"
@@ -209,23 +201,18 @@ class ResultsStore:
             raise DataError(f"{dest} exists: give a new file")
         if dest.resolve() == self.path.resolve():
             raise DataError(f"{dest} is the store itself")
-        dest.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dest.with_name(f".{dest.name}.{os.getpid()}.tmp")
-        copy = sqlite3.connect(tmp, isolation_level=None)
-        try:
-            self._db.backup(copy)
-            keep, ids = _in_settings("setting_id", setting_ids)
-            for table in ("windows", "distances", "frames"):
-                # `keep` is " AND setting_id IN (...)": every row outside it goes
-                copy.execute(f"DELETE FROM {table} WHERE NOT (1{keep})", ids)
-            copy.execute("PRAGMA journal_mode=DELETE")
-            copy.execute("VACUUM")
-            copy.close()
-            os.replace(tmp, dest)
-        except BaseException:
-            copy.close()
-            tmp.unlink(missing_ok=True)
-            raise
+        with replacing(dest, ".sqlite") as tmp:
+            copy = sqlite3.connect(tmp, isolation_level=None)
+            try:
+                self._db.backup(copy)
+                keep, ids = _in_settings("setting_id", setting_ids)
+                for table in ("windows", "distances", "frames"):
+                    # `keep` is " AND setting_id IN (...)": every row outside it goes
+                    copy.execute(f"DELETE FROM {table} WHERE NOT (1{keep})", ids)
+                copy.execute("PRAGMA journal_mode=DELETE")
+                copy.execute("VACUUM")
+            finally:
+                copy.close()
 
     def _open_read_only(self, timeout: float) -> None:
         """Open an existing store read-only (sqlite refuses writes) and check its schema version."""
@@ -415,9 +402,9 @@ class ResultsStore:
         })
 
     def _labels(self) -> dict[int, str]:
-        """The run label of each setting id (`run_label`)."""
-        rows = self._db.execute("SELECT id, model, track, condition, run FROM settings").fetchall()
-        return {int(r[0]): run_label(*r[1:]) for r in rows}
+        """The run label of each setting id (the `label` of `settings`)."""
+        settings = self.settings()
+        return dict(zip(settings["id"].astype(int), settings["label"], strict=True))
 
     # -- windows and metrics --------------------------------------------------------------------------------
     def put_windows(
@@ -449,16 +436,15 @@ class ResultsStore:
         """A window table (run = model/track/condition/run, kind, positions, frames, score, setting_id) in run,
         then position order, ready for `selforacle.evaluation.metrics`."""
         sql = (
-            "SELECT s.model, s.track, s.condition, s.run, w.kind, w.first_pos, w.last_pos, w.first_frame, "
-            "w.last_frame, w.score, w.setting_id FROM windows w JOIN settings s ON s.id = w.setting_id "
+            "SELECT w.kind, w.first_pos, w.last_pos, w.first_frame, w.last_frame, w.score, w.setting_id "
+            "FROM windows w JOIN settings s ON s.id = w.setting_id "
             "WHERE w.monitor=? AND w.window=? AND w.reaction=? AND w.healing=? AND w.filter_k=?"
         )
         where, params = _in_settings("w.setting_id", setting_ids)
         df = self._query(sql + where + " ORDER BY w.setting_id, w.first_pos",
                          [monitor, int(window), int(reaction), int(healing), int(filter_k), *params])
-        out = df.drop(columns=["model", "track", "condition", "run"])
-        out.insert(0, "run", _run_labels(df))
-        return out.astype({"score": np.float64})
+        df.insert(0, "run", df["setting_id"].map(self._labels()).astype(object))
+        return df.astype({"score": np.float64})
 
     def put_metrics(
         self, monitor: str, scope: str, metrics: Mapping[str, Any], *, theta: float, window: int, reaction: int,
