@@ -21,6 +21,7 @@ from click.testing import CliRunner
 from hypothesis import given
 from hypothesis import strategies as st
 
+import selforacle
 from selforacle.cli import main
 from selforacle.evaluation.closed_loop_results import STEP
 from selforacle.evaluation.store import ResultsStore
@@ -69,6 +70,7 @@ def study(tmp_path_factory) -> Path:
         for key, seconds in (("time/simulations", 12.0), ("time/scoring", 3.0), ("cost/train/SAE", 5.0),
                              ("cost/score/SAE", 1.0), ("cost/train/VAE", 6.0)):
             store.add_seconds(key, seconds)
+        store.add_invocation("selforacle study --out DIR --quick")
         config = {"models": ["dave2"], "tracks": ["lake"], "conditions": list(RUNS), "laps": 1,
                   "max_seconds": None, "quick": True}
         compute_results(store, out, infos, Labelling(), models=["dave2"], seed=0, grid=pd.DataFrame(grid),
@@ -78,6 +80,13 @@ def study(tmp_path_factory) -> Path:
 
 def _run_report(study: Path, *args: str):
     return CliRunner().invoke(main, ["report", str(study), *args])
+
+
+def test_the_report_names_the_invocation_that_made_the_folder(study):
+    assert _run_report(study, "--format", "md").exit_code == 0
+    text = (study / "report" / "report.md").read_text()
+    head = text.split("## Study", 1)[1].split("Labelling:", 1)[0]
+    assert "`selforacle study --out DIR --quick` |" in head and f"| {selforacle.__version__} |" in head
 
 
 def test_stored_results_hold_the_rows_the_report_needs(study):

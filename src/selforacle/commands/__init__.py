@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import shlex
 import sys
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -31,6 +32,24 @@ def exits_cleanly(func: Callable[..., Any]) -> Callable[..., Any]:
             sys.exit(2)
 
     return wrapper
+
+
+def given_command(ctx: click.Context, folder: str = "out") -> str:
+    """The command line as given, rebuilt from `ctx` (the options set on the command line or the environment,
+    defaults left out) with the value of the option `folder` written DIR and the program named selforacle (the
+    console script), whatever ran it: what a results store records of the invocation that made it, without the
+    machine's paths."""
+    words = ["selforacle", *ctx.command_path.split()[1:]]
+    for param in ctx.command.params:
+        source = ctx.get_parameter_source(param.name)
+        if source not in (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT):
+            continue
+        value, name = ctx.params[param.name], max(param.opts, key=len)
+        if getattr(param, "is_flag", False):
+            words += [name] if value else []
+        else:
+            words += [name, "DIR" if param.name == folder else str(value)]
+    return shlex.join(words)
 
 
 class Names(click.Choice):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from selforacle.commands import exits_cleanly
+from selforacle.commands import exits_cleanly, given_command
 from selforacle.outputs import check_outputs
 
 
@@ -34,5 +34,6 @@ def demo(out: str, workers: int, monitor_only: bool) -> None:
 
     from selforacle.study import StudyConfig, run_study
 
-    report = run_study(StudyConfig.quick_config(Path(out), workers=workers))
+    report = run_study(StudyConfig.quick_config(Path(out), workers=workers),
+                       command=given_command(click.get_current_context()))
     click.echo(f"report: {report}")

@@ -15,6 +15,7 @@ import click
 
 from selforacle.commands import (
     exits_cleanly,
+    given_command,
     handover_options,
     json_destination,
     json_or_file_option,
@@ -227,7 +228,7 @@ def study(out, models, tracks, test_tracks, conditions, stressors, monitors, vgg
             options["closed_loop_models"] = parse_list(healing_models, study_models, "driving model")
     check_outputs({}, inputs={"--vgg-weights": vgg_weights}, folders={"--out": out})
     config = StudyConfig.quick_config(out, **options) if quick else StudyConfig(out=Path(out), **options)
-    report = run_study(config)
+    report = run_study(config, command=given_command(click.get_current_context()))
     click.echo(f"report: {report}")
 
 

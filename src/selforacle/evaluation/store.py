@@ -320,6 +320,18 @@ class ResultsStore:
         row = self._db.execute("SELECT value FROM meta WHERE key = 'created_with'").fetchone()
         return json.loads(row[0]) if row else dict(UNKNOWN)
 
+    def add_invocation(self, command: str) -> None:
+        """Record that `command` starts working on this store now, with what runs it (`stamp`: version, commit,
+        time): a folder made over several invocations names each one and its code."""
+        with self.transaction():
+            entries = self.invocations() + [{"command": command, **stamp()}]
+            self._db.execute("INSERT OR REPLACE INTO meta VALUES ('invocations', ?)", (json.dumps(entries),))
+
+    def invocations(self) -> list[dict[str, Any]]:
+        """The recorded invocations, oldest first (none in a store made before they were kept)."""
+        row = self._db.execute("SELECT value FROM meta WHERE key = 'invocations'").fetchone()
+        return list(json.loads(row[0])) if row else []
+
     def monitors(self) -> pd.DataFrame:
         """All monitor records: name, kind, info (a dict)."""
         df = self._query("SELECT name, kind, info FROM monitors ORDER BY name")

@@ -107,10 +107,27 @@ RESTART_RULE = ("A restart of the car begins a new stream for every monitor, onl
                 "alarm episode start again at the restart frame; the route's odometer carries on.")
 
 
-def header_lines(results: dict[str, Any], steps: pd.DataFrame) -> list[str]:
+def provenance_lines(invocations: list[dict[str, Any]], created: dict[str, Any]) -> list[str]:
+    """What made the folder: each invocation of the study on it, oldest first, with the version and commit of the
+    code that ran it (the store's creation only, for a store made before invocations were kept)."""
+    if not invocations:
+        return [f"Made by: not recorded (a store made before invocations were kept), created with selforacle "
+                f"{created.get('selforacle_version', 'unknown')} at {created.get('created_utc', 'an unknown time')}.",
+                ""]
+    lines = ["Made by these invocations of the study on its folder (DIR), oldest first:", "",
+             "| started (UTC) | selforacle | commit | command |", "|---|---|---|---|"]
+    for inv in invocations:
+        lines.append(f"| {inv.get('created_utc', 'n.a.')} | {inv.get('selforacle_version', 'n.a.')} | "
+                     f"{inv.get('commit', 'not a git checkout')} | `{inv.get('command', 'n.a.')}` |")
+    return lines + [""]
+
+
+def header_lines(results: dict[str, Any], steps: pd.DataFrame, invocations: list[dict[str, Any]],
+                 created: dict[str, Any]) -> list[str]:
+    """The study's section: what made it, its grid and labelling, the time per step and the cost per monitor."""
     cfg, lab = results.get("config", {}), results["labelling"]
     times = step_seconds(steps, TIME)
-    lines = ["## Study", ""]
+    lines = ["## Study", "", *provenance_lines(invocations, created)]
     if cfg:
         lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
                      f"{', '.join(cfg['conditions'])}; {cfg['laps']} lap(s) per run"
@@ -150,7 +167,7 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     fig = figures(results, store, report_dir)
     steps = store.steps()
     lines = ["# SelfOracle study report", "", *summary_lines(results, steps, PROTOCOLS), ""]
-    lines += header_lines(results, steps)
+    lines += header_lines(results, steps, store.invocations(), store.provenance())
     lines += monitors_lines(results["monitors"])
     lines += ["", "## Misbehaviours per run (OBEs/crashes)", "", grid_markdown(stored_grid(results)).strip(), ""]
     lines += table1_lines(rows)

@@ -50,11 +50,15 @@ from selforacle.study.jobs import (
     train_group,
 )
 
+#: What a study's store records of an invocation made from Python.
+API_COMMAND = "selforacle.study.run_study (Python)"
+
 
 class Study:
     """Runs the steps of a `StudyConfig`, skipping those the store says are done."""
 
-    def __init__(self, config: StudyConfig, *, log: Callable[[str], Any] | None = None) -> None:
+    def __init__(self, config: StudyConfig, *, log: Callable[[str], Any] | None = None,
+                 command: str | None = None) -> None:
         self.cfg = config
         from selforacle.study.kinds import check_study_monitors
 
@@ -66,6 +70,7 @@ class Study:
         self.store = ResultsStore(self.out / "results.sqlite")
         self.log = log or logging.getLogger(__name__).info  # the CLI shows info lines on stderr (-q: none)
         self.timings: dict[str, float] = {}
+        self.command = command or API_COMMAND
         self.check_fresh_tracks()
 
     # -- helpers ----------------------------------------------------------------------------------------
@@ -282,6 +287,7 @@ class Study:
     def run(self) -> Path:
         """All steps, then the report; returns the report's path."""
         started = time.perf_counter()
+        self.store.add_invocation(self.command)
         self.timed("collect", self.collect)
         monitors, grid = self.timed("train monitors and simulations", self.train_and_simulate)
         ids = self.timed("ground truth", self.ground_truth)
@@ -314,6 +320,7 @@ def study_monitors(config: StudyConfig) -> dict[str, Any]:
         study.store.close()
 
 
-def run_study(config: StudyConfig, log: Callable[[str], Any] | None = None) -> Path:
-    """Run (or resume) a study; returns the path of its report."""
-    return Study(config, log=log).run()
+def run_study(config: StudyConfig, log: Callable[[str], Any] | None = None, command: str | None = None) -> Path:
+    """Run (or resume) a study; returns the path of its report. `command`: what the store records of this
+    invocation (the CLI's command line; `API_COMMAND` by default)."""
+    return Study(config, log=log, command=command).run()
