@@ -7,7 +7,8 @@ import pytest
 
 import selforacle.study.grid as grid
 from selforacle.data.recordings import frame_rate, read_log
-from selforacle.evaluation.closed_loop_results import results, summarise
+from selforacle.evaluation.closed_loop_results import DRIVEN_COUNTS, results, summarise
+from selforacle.evaluation.estimate_split import driven_counts
 from selforacle.evaluation.store import ResultsStore
 from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, run_study
@@ -147,6 +148,7 @@ def test_handover_closed_loop_drives_monitors_and_references_resumes_and_reports
     for row in df.itertuples(index=False):
         log = read_log(run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}"))
         assert int(log["fallback"].sum()) == row.fallback_frames and row.wall_seconds > 0
+        assert {c: getattr(row, c) for c in DRIVEN_COUNTS} == driven_counts(log)
         assert not (run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}") / "IMG").exists() or not any(
             (run_dir(out, label, row.kind, 0.05, f"dave2-lake-{row.condition}") / "IMG").iterdir())
     cond = df[df["kind"] == "condition"].set_index("condition")
@@ -155,6 +157,9 @@ def test_handover_closed_loop_drives_monitors_and_references_resumes_and_reports
     assert "## Safety-cost curve" in text and "CONDITION ORACLE" in text and "FORESIGHT ORACLE" in text
     assert "| " + label + " | SAE | 0.05 |" in text  # the time per setting, monitor and epsilon
     assert {r["kind"] for r in stored["safety_cost"]} == {"sae", "foresight", "condition", "intensity"}
+    assert {r["kind"] for r in stored["estimate_split"]} == {"sae", "foresight", "condition"}
+    assert "### Where the estimate parts from the driven loop, measured" in text
+    assert (out / "report" / "estimate_split.csv").is_file()
 
     def refuse(*args, **kwargs):
         raise AssertionError("drove a finished run again")

@@ -16,9 +16,15 @@ import pandas as pd
 #: Prefix of the closed-loop steps in the results store.
 STEP = "closed-loop"
 
+#: What the closed loop stores of each driven run's log for `selforacle.evaluation.estimate_split`: the frame of its
+#: first alarm episode, its misbehaviours before it, and those after it while slowing, handed over or driving
+#: (None in runs stored before they were kept).
+DRIVEN_COUNTS = ("first_episode", "driven_before", "driven_after_slowing", "driven_after_handed_over",
+                 "driven_after_driving")
 RESULT_COLUMNS = ("action", "monitor", "kind", "epsilon", "model", "track", "condition", "direction", "frames",
                   "misbehaviours", "open_misbehaviours", "healing_frames", "episodes", "minutes", "distance_m",
-                  "open_frames", "open_distance_m", "fps", "fallback_frames", "wall_seconds", "lead_s")
+                  "open_frames", "open_distance_m", "fps", "fallback_frames", "wall_seconds", "lead_s",
+                  *DRIVEN_COUNTS)
 
 
 def results(store: Any, actions: Sequence[str] | None = None) -> pd.DataFrame:

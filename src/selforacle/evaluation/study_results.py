@@ -373,9 +373,10 @@ def _compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Moni
     for name, table in tables.items():
         atomic_write_csv(report_dir / f"{name}.csv", table)
     atomic_write_csv(report_dir / "curves.csv", points)
-    safety = same_runs = pd.DataFrame()
+    safety = same_runs = split = pd.DataFrame()
     driven = closed_loop_rows(store)
     if curve_thetas:
+        from selforacle.evaluation.estimate_split import estimate_split
         from selforacle.evaluation.safety_cost import estimate_curve, estimate_on_driven_runs, study_truth
 
         curve_monitors = {k: (monitors[k].name, monitors[k].filter_k, t) for k, t in curve_thetas.items()
@@ -393,6 +394,10 @@ def _compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Moni
             settings = store.settings()
             run_models = dict(zip(settings["id"].astype(int), settings["model"].astype(str), strict=True))
             same_runs = estimate_on_driven_runs(every.scores, curve_monitors, truth, run_models, driven, **setup)
+            ids = {(m, t, c, d): int(i) for i, m, t, c, d in
+                   settings[["id", "model", "track", "condition", "run"]].itertuples(index=False)}
+            split = estimate_split(every.scores, curve_monitors, truth, driven, ids, **setup)
+            atomic_write_csv(report_dir / "estimate_split.csv", split)
     timelines = []
     for model, track, condition, direction in timeline_runs(grid):
         sid = store.setting_id(model, track, condition, direction)
@@ -406,6 +411,7 @@ def _compute_results(store: ResultsStore, out: Path, monitors: Mapping[str, Moni
         "left_out": list(ev.left_out.items()), "chance": chance, "timelines": timelines, "grid": _records(grid),
         "closed_loop": closed_loop_tables(driven),
         "safety_cost": _records(safety), "safety_cost_driven_runs": _records(same_runs), "takeover_s": takeover_s,
+        "estimate_split": _records(split),
     }
     if fresh_tracks:
         results["fresh"] = fresh_results(store, out, monitors, labelling, models=models, seed=seed,

@@ -20,6 +20,7 @@ from typing import Any
 import pandas as pd
 
 from selforacle.healing import TAKEOVER_S
+from selforacle.report.estimate_split import split_lines
 from selforacle.report.plots import SAFETY_COST_MONITORS, safety_cost_plot, tradeoff_plot
 
 
@@ -121,9 +122,10 @@ def driven_handover(tables: list[dict]) -> pd.DataFrame:
 
 
 def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path, takeover_s: float = TAKEOVER_S,
-                         same_runs: list[dict] | None = None) -> list[str]:
+                         same_runs: list[dict] | None = None, split: list[dict] | None = None) -> list[str]:
     """The safety-cost section: the estimated curve per monitor and epsilon with the driven figures beside it, the
-    estimate over the driven runs where a point was driven on some driving models only (`same_runs`), the plot, and
+    estimate over the driven runs where a point was driven on some driving models only (`same_runs`), where and
+    why the estimate parts from the driven loop (`split`, `selforacle.evaluation.estimate_split`), the plot, and
     one sentence on the monitors that beat the condition oracle (empty without a curve)."""
     if not curve:
         return []
@@ -163,6 +165,19 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
                      f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
                      f"{_num(r['median_lead_s'])} | {_num(d.get('median_lead_s'))} |")
     lines += same_runs_lines(same_runs or [], driven_of)
+    like_for_like = pd.DataFrame(same_runs or [], columns=list(est.columns))
+
+    def estimated_of(monitor: str, eps: float) -> dict:
+        """The estimate over the point's driven runs: its own row where it was driven on some models only."""
+        for table in (like_for_like, est):
+            part = table[table["monitor"] == monitor]
+            exact = part[part["epsilon"].astype(float).round(6) == round(eps, 6)]
+            part = exact if len(exact) else part[part["epsilon"].astype(float).isna()]  # a reference's one row
+            if len(part):
+                return part.iloc[0].to_dict()
+        return {}
+
+    lines += split_lines(split or [], estimated_of, driven_of)
     figure = safety_cost_plot(est, driven, report_dir / "safety_cost.png")
     lines += ["", f"![prevented vs handed over]({figure})", "",
               "Read: a monitor is worth its alarms where its line lies above and left of the condition oracle's "

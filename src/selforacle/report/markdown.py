@@ -205,7 +205,8 @@ def render_markdown(results: dict[str, Any], store: ResultsStore, report_dir: Pa
     lines += [""] + closed_loop_markdown(results["closed_loop"], report_dir)
     lines += [""] + safety_cost_markdown(results.get("safety_cost") or [], results["closed_loop"], report_dir,
                                          float(results.get("takeover_s", 1.5)),
-                                         results.get("safety_cost_driven_runs") or [])
+                                         results.get("safety_cost_driven_runs") or [],
+                                         results.get("estimate_split") or [])
     lines += [""] + why_they_differ(rows, dict(results["left_out"])) + comparison_markdown(rows, rq2)
     lines += ["", "Data: `results.sqlite` (schema in docs/evaluation.md; these results under its step "
               "`report/results`), `scores/<kind>.csv` (for `selforacle evaluate`), `report/table1.csv`, "

@@ -34,6 +34,7 @@ import pandas as pd
 from selforacle.data.recordings import LOG_NAME
 from selforacle.errors import SelfOracleError
 from selforacle.evaluation.closed_loop_results import STEP, results
+from selforacle.evaluation.estimate_split import driven_counts
 from selforacle.healing import TAKEOVER_S, check_action
 from selforacle.study.context import StudyContext
 from selforacle.study.online import REFERENCES
@@ -209,7 +210,7 @@ def run_closed_loop(study: StudyContext, monitors: dict[str, Any], loader: Monit
                     "obes": obes, "crashes": crashes, "distance_m": distance_m(log, fps),
                     "open_misbehaviours": int(open_info["obes"]) + int(open_info["crashes"]),
                     "open_frames": len(open_log), "open_distance_m": distance_m(open_log, frame_rate(open_log)),
-                    "fps": fps, "lead_s": lead_times(log, open_log, fps),
+                    "fps": fps, "lead_s": lead_times(log, open_log, fps), **driven_counts(log),
                 })
             study.log(f"closed loop ({label}): {kind} at epsilon {eps:g}, {len(todo)} runs in "
                       f"{time.perf_counter() - started:.0f} s")
