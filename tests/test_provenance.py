@@ -58,7 +58,7 @@ def _cmd(out: str, workers: int, monitors: str | None, quick: bool) -> None:
 
 
 def test_the_given_command_names_the_options_set_and_hides_the_folder():
-    result = CliRunner().invoke(_cmd, ["--out", "/home/someone/study", "--monitors", "sae,lstm", "--quick"], prog_name="cmd")
+    result = CliRunner().invoke(_cmd, ["--out", "studies/today", "--monitors", "sae,lstm", "--quick"], prog_name="cmd")
     assert result.output.strip() == "selforacle --out DIR --monitors sae,lstm --quick"
     result = CliRunner().invoke(_cmd, ["--workers", "3", "--out", "x y"], prog_name="cmd")
     assert result.output.strip() == "selforacle --out DIR --workers 3"
