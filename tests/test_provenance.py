@@ -71,9 +71,12 @@ def test_the_study_command_records_its_command_line(tmp_path, monkeypatch):
     seen = {}
     monkeypatch.setattr(study_package, "run_study", lambda config, command=None: seen.setdefault("command", command)
                         or tmp_path / "report.md")
-    result = CliRunner().invoke(main, ["study", "--out", str(tmp_path / "s"), "--monitors", "sae", "--laps", "1"])
-    assert result.exit_code == 0, result.output
-    assert seen["command"] == "selforacle study --out DIR --monitors sae --laps 1"
+    for program in ("selforacle", "python -m selforacle.cli"):
+        seen.clear()
+        result = CliRunner().invoke(main, ["study", "--out", str(tmp_path / "s"), "--monitors", "sae", "--laps", "1"],
+                                    prog_name=program)
+        assert result.exit_code == 0, result.output
+        assert seen["command"] == "selforacle study --out DIR --monitors sae --laps 1"
 
 
 def test_the_report_names_each_invocation_and_says_when_none_was_kept():

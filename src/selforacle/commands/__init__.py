@@ -39,7 +39,11 @@ def given_command(ctx: click.Context, folder: str = "out") -> str:
     defaults left out) with the value of the option `folder` written DIR and the program named selforacle (the
     console script), whatever ran it: what a results store records of the invocation that made it, without the
     machine's paths."""
-    words = ["selforacle", *ctx.command_path.split()[1:]]
+    names, level = [], ctx
+    while level.parent is not None:  # the subcommands' names; the program's name (any words) is not one
+        names.append(level.info_name or "")
+        level = level.parent
+    words = ["selforacle", *reversed(names)]
     for param in ctx.command.params:
         source = ctx.get_parameter_source(param.name)
         if source not in (click.core.ParameterSource.COMMANDLINE, click.core.ParameterSource.ENVIRONMENT):
