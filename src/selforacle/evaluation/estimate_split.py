@@ -31,7 +31,8 @@ SPLIT_COLUMNS = ("monitor", "kind", "epsilon", "runs", "open", "before", "driven
                  "driven_gain")
 
 
-def _flags(log: pd.DataFrame, column: str) -> np.ndarray:
+def log_flags(log: pd.DataFrame, column: str) -> np.ndarray:
+    """A 0/1 column of a driving log as booleans (all False where the log lacks it; unreadable cells False)."""
     values = log[column] if column in log else pd.Series(0, index=log.index)
     return pd.to_numeric(values, errors="coerce").fillna(0).to_numpy() > 0
 
@@ -50,8 +51,8 @@ def first_episode(healing: np.ndarray) -> int:
 def driven_counts(log: pd.DataFrame) -> dict[str, int]:
     """`DRIVEN_COUNTS` of one driven run's log (healing, fallback and misbehaviour per frame): the frame of its
     first episode, its misbehaviours before it, and those after it while slowing, handed over or driving."""
-    healing, fallback = _flags(log, "healing"), _flags(log, "fallback")
-    at = starts(_flags(log, "misbehaviour"))
+    healing, fallback = log_flags(log, "healing"), log_flags(log, "fallback")
+    at = starts(log_flags(log, "misbehaviour"))
     first = first_episode(healing)
     after = at[at >= first]
     return {"first_episode": first, "driven_before": int((at < first).sum()),

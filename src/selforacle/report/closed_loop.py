@@ -22,15 +22,7 @@ import pandas as pd
 from selforacle.healing import TAKEOVER_S
 from selforacle.report.estimate_split import split_lines
 from selforacle.report.plots import SAFETY_COST_MONITORS, safety_cost_plot, tradeoff_plot
-
-
-def _pct(value: float | None) -> str:
-    return "n.a." if value is None or not math.isfinite(value) else f"{value:.0%}"
-
-
-def _num(value: float | None, digits: int = 1) -> str:
-    return "n.a." if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
-
+from selforacle.report.tables import num, pct
 
 HEAD = ("| model | track | condition | misbehaviours open loop | with healing | prevented | frames under healing "
         "| m/min open loop | m/min with healing | false healing per 10 min |")
@@ -39,9 +31,9 @@ HEAD = ("| model | track | condition | misbehaviours open loop | with healing | 
 def _line(label: tuple[str, str, str], s: dict[str, float], nominal: bool) -> str:
     cells = list(label)
     cells += ["", "", ""] if nominal else [f"{s['open_misbehaviours']:.0f}", f"{s['misbehaviours']:.0f}",
-                                           _pct(s["prevented"])]
-    cells += [_pct(s["healing_share"]), _num(s["open_distance_per_min"], 0), _num(s["distance_per_min"], 0),
-              _num(s["false_per_10min"], 2) if s["nominal_minutes"] > 0 else ""]
+                                           pct(s["prevented"])]
+    cells += [pct(s["healing_share"]), num(s["open_distance_per_min"], 0), num(s["distance_per_min"], 0),
+              num(s["false_per_10min"], 2) if s["nominal_minutes"] > 0 else ""]
     return "| " + " | ".join(cells) + " |"
 
 
@@ -81,8 +73,8 @@ def closed_loop_markdown(tables: list[dict], report_dir: Path) -> list[str]:
     for t in tables:
         runs, wall = t["total"].get("runs", math.nan), t["total"].get("wall_seconds", math.nan)
         per_run = wall / runs if runs and math.isfinite(wall) else math.nan
-        lines.append(f"| {t['action']} | {t['monitor']} | {t['epsilon']:g} | {_num(runs, 0)} | {_num(wall / 60)} | "
-                     f"{_num(per_run)} |")
+        lines.append(f"| {t['action']} | {t['monitor']} | {t['epsilon']:g} | {num(runs, 0)} | {num(wall / 60)} | "
+                     f"{num(per_run)} |")
     return lines
 
 
@@ -105,10 +97,20 @@ def headline(tables: list[dict]) -> str | None:
     table, total = max(scored, key=rank)
     false = total.get("false_per_10min")
     return (f"{table['monitor']} at epsilon {table['epsilon']:g} with healing '{table['action']}' prevented "
-            f"{_pct(total['prevented'])} of the misbehaviours ({total['open_misbehaviours']:.0f} open loop -> "
+            f"{pct(total['prevented'])} of the misbehaviours ({total['open_misbehaviours']:.0f} open loop -> "
             f"{total['misbehaviours']:.0f}), with "
-            + (f"{_num(false, 2)} false healing episodes per 10 min of nominal driving."
+            + (f"{num(false, 2)} false healing episodes per 10 min of nominal driving."
                if false is not None and math.isfinite(false) else "no nominal run driven with healing."))
+
+
+def point_row(table: pd.DataFrame, monitor: str, eps: float) -> dict:
+    """A monitor's row of an estimated or driven table at epsilon `eps` (to 6 places), else its row without an
+    epsilon (a reference's); any of its rows for a non-finite `eps`; {} without one."""
+    part = table[table["monitor"] == monitor]
+    if math.isfinite(eps):
+        exact = part[part["epsilon"].astype(float).round(6) == round(eps, 6)]
+        part = exact if len(exact) else part[part["epsilon"].astype(float).isna()]
+    return part.iloc[0].to_dict() if len(part) else {}
 
 
 def driven_handover(tables: list[dict]) -> pd.DataFrame:
@@ -151,31 +153,22 @@ def safety_cost_markdown(curve: list[dict], tables: list[dict], report_dir: Path
              "| driven |", "|" + "---|" * 11]
 
     def driven_of(monitor: str, eps: float) -> dict:
-        part = driven[driven["monitor"] == monitor]
-        if math.isfinite(eps):
-            part = part[part["epsilon"].round(6) == round(eps, 6)]
-        return part.iloc[0].to_dict() if len(part) else {}
+        return point_row(driven, monitor, eps)
 
     for r in est.to_dict("records"):
         d = driven_of(r["monitor"], r["epsilon"])
         eps = (f"{r['epsilon']:g}" if math.isfinite(r["epsilon"]) else
                f"intensity > {r['level']:g}" if math.isfinite(r["level"]) else "reference")
-        lines.append(f"| {r['monitor']} | {eps} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
-                     f"{_pct(1.0 - d['prevented'] if 'prevented' in d else None)} | {_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
-                     f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} | "
-                     f"{_num(r['median_lead_s'])} | {_num(d.get('median_lead_s'))} |")
+        lines.append(f"| {r['monitor']} | {eps} | {pct(r['prevented'])} | {pct(d.get('prevented'))} | "
+                     f"{pct(1.0 - d['prevented'] if 'prevented' in d else None)} | {pct(r['handover_share'])} | {pct(d.get('handover_share'))} | "
+                     f"{num(r['false_per_10min'], 2)} | {num(d.get('false_per_10min'), 2)} | "
+                     f"{num(r['median_lead_s'])} | {num(d.get('median_lead_s'))} |")
     lines += same_runs_lines(same_runs or [], driven_of)
     like_for_like = pd.DataFrame(same_runs or [], columns=list(est.columns))
 
     def estimated_of(monitor: str, eps: float) -> dict:
         """The estimate over the point's driven runs: its own row where it was driven on some models only."""
-        for table in (like_for_like, est):
-            part = table[table["monitor"] == monitor]
-            exact = part[part["epsilon"].astype(float).round(6) == round(eps, 6)]
-            part = exact if len(exact) else part[part["epsilon"].astype(float).isna()]  # a reference's one row
-            if len(part):
-                return part.iloc[0].to_dict()
-        return {}
+        return point_row(like_for_like, monitor, eps) or point_row(est, monitor, eps)
 
     lines += split_lines(split or [], estimated_of, driven_of)
     figure = safety_cost_plot(est, driven, report_dir / "safety_cost.png")
@@ -201,9 +194,9 @@ def same_runs_lines(same_runs: list[dict], driven_of: Any) -> list[str]:
         eps = float(r["epsilon"]) if r.get("epsilon") is not None else math.nan
         d = driven_of(r["monitor"], eps)
         lines.append(f"| {r['monitor']} | {'reference' if not math.isfinite(eps) else f'{eps:g}'} | "
-                     f"{r['models'].replace(',', ', ')} | {_pct(r['prevented'])} | {_pct(d.get('prevented'))} | "
-                     f"{_pct(r['handover_share'])} | {_pct(d.get('handover_share'))} | "
-                     f"{_num(r['false_per_10min'], 2)} | {_num(d.get('false_per_10min'), 2)} |")
+                     f"{r['models'].replace(',', ', ')} | {pct(r['prevented'])} | {pct(d.get('prevented'))} | "
+                     f"{pct(r['handover_share'])} | {pct(d.get('handover_share'))} | "
+                     f"{num(r['false_per_10min'], 2)} | {num(d.get('false_per_10min'), 2)} |")
     return lines
 
 
@@ -235,8 +228,8 @@ def target_sentence(driven: pd.DataFrame) -> str | None:
     meets = "meets the target" if best["met"] == len(best["meets"]) else f"meets {best['met']} of {len(best['meets'])}"
     return (f"Best driven point against the target (>= {T.prevented:.0%} prevented, <= {T.handover_share:.0%} "
             f"handed over, <= {T.false_per_10min:g} {false} per 10 min): {best['monitor']} at epsilon "
-            f"{best['epsilon']:g}: {_pct(best['prevented'])} prevented, {_pct(best['handover_share'])} handed over, "
-            f"{_num(best['false_per_10min'], 2)} per 10 min; {meets}.")
+            f"{best['epsilon']:g}: {pct(best['prevented'])} prevented, {pct(best['handover_share'])} handed over, "
+            f"{num(best['false_per_10min'], 2)} per 10 min; {meets}.")
 
 
 def beats_sentence(curve: pd.DataFrame) -> str:
@@ -247,11 +240,11 @@ def beats_sentence(curve: pd.DataFrame) -> str:
     if cond.empty:
         return "The condition oracle was not estimated."
     winners = beats_condition(curve)
-    ref = (f"the condition oracle ({_pct(float(cond['prevented'].iloc[0]))} prevented with "
-           f"{_pct(float(cond['handover_share'].iloc[0]))} handed over)")
+    ref = (f"the condition oracle ({pct(float(cond['prevented'].iloc[0]))} prevented with "
+           f"{pct(float(cond['handover_share'].iloc[0]))} handed over)")
     if not winners:
         return f"No monitor beats {ref}: none prevents as many misbehaviours with less driving handed over."
-    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])}, "
+    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({pct(w['prevented'])} with {pct(w['handover_share'])}, "
              f"{w['saved_pp']:.0f} points less)" for w in winners]
     return f"Beating {ref}, estimated: " + "; ".join(parts) + "."
 
@@ -268,8 +261,8 @@ def beats_intensity_sentence(curve: pd.DataFrame) -> str:
         return ("At equal prevented share no monitor hands over less than the condition oracle graded by "
                 "intensity: within the prevented shares its levels reach, every monitor point hands over at least "
                 "as much as the oracle's line.")
-    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({_pct(w['prevented'])} with {_pct(w['handover_share'])} "
-             f"against the oracle's {_pct(w['oracle_handover_share'])}, {w['saved_pp']:.1f} points less)"
+    parts = [f"{w['monitor']} at epsilon {w['epsilon']:g} ({pct(w['prevented'])} with {pct(w['handover_share'])} "
+             f"against the oracle's {pct(w['oracle_handover_share'])}, {w['saved_pp']:.1f} points less)"
              for w in winners]
     return "Handing over less than the condition oracle graded by intensity at equal prevented share, estimated: " \
            + "; ".join(parts) + "."

@@ -7,6 +7,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+from selforacle.report.tables import num, pct
+
 #: The estimate holds for a driven point when its safety gain is within this many points of the driven one ...
 GAIN_POINTS = 0.05
 #: ... and its false handovers per 10 minutes within this factor of the driven ones (both zero: within).
@@ -21,14 +23,6 @@ def false_within(estimated: float, driven: float, factor: float = FALSE_FACTOR) 
     if estimated == 0 or driven == 0:
         return estimated == driven
     return max(estimated, driven) / min(estimated, driven) <= factor
-
-
-def _pct(value: float) -> str:
-    return f"{value:.0%}" if math.isfinite(value) else "n.a."
-
-
-def _rate(value: float) -> str:
-    return f"{value:.2f}" if math.isfinite(value) else "n.a."
 
 
 def _float(row: dict[str, Any], key: str) -> float:
@@ -67,15 +61,15 @@ def split_lines(split: list[dict], estimated: Callable[[str, float], dict], driv
         lines.append(f"| {r['monitor']} | {eps_text} | {r['runs']} | {r['open']} | {r['before']} "
                      f"({r['driven_before']}) | {r['estimate_prevents']} / {r['estimate_too_late']} / "
                      f"{r['estimate_no_episode']} | {r['driven_after_slowing']} / {r['driven_after_handed_over']} / "
-                     f"{r['driven_after_driving']} | {_pct(gains[0])} / {_pct(gains[1])} | {_rate(est_false)} / "
-                     f"{_rate(drv_false)} | {'yes' if holds else 'no'} |")
+                     f"{r['driven_after_driving']} | {pct(gains[0])} / {pct(gains[1])} | {num(est_false, 2)} / "
+                     f"{num(drv_false, 2)} | {'yes' if holds else 'no'} |")
         if not holds:
             misses.append(f"{r['monitor']} at {eps_text}: of the {r['after']} open-loop misbehaviours after the "
                           f"first episode the estimate leaves {r['estimate_too_late']} too late and "
                           f"{r['estimate_no_episode']} outside every episode, and the driven runs had "
                           f"{r['driven_after']} there ({r['driven_after_driving']} while driving outside an "
-                          f"episode), so the estimate says {_pct(gains[0])} and the loop {_pct(gains[1])}; false "
-                          f"handovers {_rate(est_false)} estimated against {_rate(drv_false)} driven")
+                          f"episode), so the estimate says {pct(gains[0])} and the loop {pct(gains[1])}; false "
+                          f"handovers {num(est_false, 2)} estimated against {num(drv_false, 2)} driven")
     if misses:
         lines += ["", "Where the estimate does not hold: " + "; ".join(misses) + ". A handover moves the car off "
                   "its open-loop run, so a misbehaviour the estimate leaves may not happen and another may; the "

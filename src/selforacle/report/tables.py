@@ -36,6 +36,16 @@ def fmt(value: Any) -> str:
     return f"{int(value):,}"
 
 
+def pct(value: float | None) -> str:
+    """A share as a whole percentage ('48%'), n.a. for None or a non-finite value."""
+    return "n.a." if value is None or not math.isfinite(value) else f"{value:.0%}"
+
+
+def num(value: float | None, digits: int = 1) -> str:
+    """A number with `digits` decimals, n.a. for None or a non-finite value."""
+    return "n.a." if value is None or not math.isfinite(value) else f"{value:.{digits}f}"
+
+
 def with_ci(row: Mapping[str, Any], protocol: str, key: str) -> str:
     """'0.312 [0.25, 0.37]' (the AUC and its run-level 95% bootstrap interval) or n.a."""
     value, lo, hi = (row.get(f"{protocol}/{key}{s}") for s in ("", "_lo", "_hi"))

@@ -34,7 +34,7 @@ import pandas as pd
 from selforacle.data.recordings import LOG_NAME
 from selforacle.errors import SelfOracleError
 from selforacle.evaluation.closed_loop_results import STEP, results
-from selforacle.evaluation.estimate_split import driven_counts
+from selforacle.evaluation.estimate_split import driven_counts, log_flags
 from selforacle.healing import TAKEOVER_S, check_action
 from selforacle.study.context import StudyContext
 from selforacle.study.online import REFERENCES
@@ -229,8 +229,7 @@ def lead_times(log: pd.DataFrame, open_log: pd.DataFrame, fps: float) -> list[fl
 
     if "fallback" not in log or "healing" not in log:
         return []
-    fallback = pd.to_numeric(log["fallback"], errors="coerce").fillna(0).to_numpy() > 0
-    healing = pd.to_numeric(log["healing"], errors="coerce").fillna(0).to_numpy() > 0
+    fallback, healing = log_flags(log, "fallback"), log_flags(log, "healing")
     starts, _ = episodes(healing)
     leads = []
     for t in episodes(pd.to_numeric(open_log["misbehaviour"], errors="coerce").fillna(0).to_numpy() > 0)[0]:
