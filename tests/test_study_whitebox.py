@@ -7,7 +7,7 @@ import selforacle.study.grid as grid
 from selforacle.errors import DataError
 from selforacle.sim.synthetic import road_frames, write_recording
 from selforacle.study import StudyConfig, run_study
-from selforacle.study.kinds import check_study_monitors
+from selforacle.study.kinds import COMBO_PARTS, check_study_monitors
 from selforacle.study.whitebox import ByDrivingModel
 
 
@@ -59,3 +59,46 @@ def test_combination_sums_standardised_trends_on_paired_calibration_frames():
     np.testing.assert_allclose(values, z_wb + (t_ae - combo.ae_scale_[0]) / combo.ae_scale_[1], equal_nan=True)
     with pytest.raises(DataError, match="needs mcdropout-trend and lstm-trend"):
         check_study_monitors(("mcdropout", "combo"))
+
+
+@pytest.mark.parametrize("kinds", [("combo",), ("lstm-trend",), ("sae",), ("forecaster", "combo"), ("mcdropout-trend",)])
+def test_kinds_for_names_every_part_before_what_is_derived_from_it(kinds):
+    from selforacle.study.kinds import kinds_for
+
+    needed = kinds_for(kinds)
+    check_study_monitors(needed)  # a study naming only these loads them
+    assert set(kinds) <= set(needed) and len(set(needed)) == len(needed)
+    for kind in needed:  # a part comes before the kind made of it
+        parts = (*(COMBO_PARTS if kind == "combo" else ()), *((kind[:-6],) if kind.endswith("-trend") else ()))
+        assert all(needed.index(p) < needed.index(kind) for p in parts)
+    assert kinds_for(("combo",)) == ("mcdropout", "mcdropout-trend", "lstm", "lstm-trend", "combo")
+    assert kinds_for(("sae",)) == ("sae",)
+
+
+def test_a_closed_loop_worker_loads_only_the_kinds_its_monitor_is_made_of(tmp_path, monkeypatch):
+    from dataclasses import replace
+
+    from selforacle.study import closed_loop
+
+    loaded = []
+
+    class Loaded:
+        def for_run(self, model, track, direction):
+            return self
+
+    def loader(config):
+        loaded.append(config.monitors)
+        return {k: Loaded() for k in config.monitors}
+
+    monkeypatch.setattr("selforacle.study.online.monitor_for_run", lambda m, *a: m)
+    monkeypatch.setattr("selforacle.study.online.on_scoring_runtime", lambda m, runtime: m)
+    monkeypatch.setattr("selforacle.oracle.OnlineOracle", lambda m, **kw: ("oracle", m))
+    monkeypatch.setattr(closed_loop, "_STUDY_MONITORS", {})
+    config = replace(StudyConfig(out=tmp_path), monitors=("sae", "lstm", "mcdropout", "lstm-trend",
+                                                          "mcdropout-trend", "combo", "forecaster"))
+    job = {"kind": "lstm-trend", "config": config, "loader": loader, "model": "dave2", "track": "lake",
+           "runtime": "torch", "epsilon": 0.05, "healing_frames": 60}
+    closed_loop._oracle(job)
+    closed_loop._oracle(job)  # the same kind again: loaded once
+    closed_loop._oracle({**job, "kind": "combo"})
+    assert loaded == [("lstm", "lstm-trend"), ("mcdropout", "mcdropout-trend", "lstm", "lstm-trend", "combo")]

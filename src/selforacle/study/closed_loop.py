@@ -70,26 +70,30 @@ def distance_m(log: pd.DataFrame, fps: float) -> float:
     return float(np.clip(speed, 0, None).sum() * MPH_TO_MS / fps)
 
 
-#: Monitors a worker has loaded, by study folder: a worker drives many runs.
-_STUDY_MONITORS: dict[str, dict[str, Any]] = {}
+#: Monitors a worker has loaded, by study folder and kind: a worker drives many runs.
+_STUDY_MONITORS: dict[tuple[str, str], dict[str, Any]] = {}
 
 
 def _oracle(job: dict[str, Any]) -> Any:
     """The online oracle of one closed-loop job: a reference's schedule, or the study kind's monitor of the run's
-    driving model (the study's monitors loaded once per worker with `job['loader']`)."""
+    driving model (loaded once per worker with `job['loader']`, with only the kinds it is made of: every kind of a
+    full study held in each worker takes several GB more)."""
+    from dataclasses import replace
+
     from selforacle.data.recordings import read_log
     from selforacle.oracle import OnlineOracle
+    from selforacle.study.kinds import kinds_for
     from selforacle.study.online import monitor_for_run, on_scoring_runtime, reference_oracle
 
     if job["kind"] in REFERENCES:
         return reference_oracle(job["kind"], read_log(job["open_dir"]), window=job["window"],
                                 reaction=job["reaction"], healing_frames=job["healing_frames"])
-    config = job["config"]
-    key = str(config.out)
+    config, kind = job["config"], job["kind"]
+    key = (str(config.out), kind)
     if key not in _STUDY_MONITORS:
         _STUDY_MONITORS.clear()
-        _STUDY_MONITORS[key] = job["loader"](config)
-    monitor = on_scoring_runtime(monitor_for_run(_STUDY_MONITORS[key][job["kind"]], job["model"], job["track"],
+        _STUDY_MONITORS[key] = job["loader"](replace(config, monitors=kinds_for((kind,))))
+    monitor = on_scoring_runtime(monitor_for_run(_STUDY_MONITORS[key][kind], job["model"], job["track"],
                                                  job.get("direction", "normal")), job["runtime"])
     return OnlineOracle(monitor, epsilon=job["epsilon"], healing_frames=job["healing_frames"])
 

@@ -109,6 +109,22 @@ def check_study_monitors(monitors: tuple[str, ...]) -> None:
             raise DataError(f"--monitors {kind} needs {base} too (its trend is derived from it)")
 
 
+def kinds_for(kinds: tuple[str, ...]) -> tuple[str, ...]:
+    """`kinds` and every kind they are derived from (a trend's base, combo's parts and theirs), lower stages first
+    where one is derived from another: what must be loaded to run them."""
+    needed: list[str] = []
+
+    def add(kind: str) -> None:
+        for part in (COMBO_PARTS if kind == COMBO else ()) + ((trend_base(kind),) if trend_base(kind) else ()):
+            add(part)
+        if kind not in needed:
+            needed.append(kind)
+
+    for kind in kinds:
+        add(kind)
+    return tuple(needed)
+
+
 #: The combination kind: the standardised sum of these two trend kinds' values (both must be in --monitors).
 COMBO = "combo"
 COMBO_PARTS = ("mcdropout-trend", "lstm-trend")
