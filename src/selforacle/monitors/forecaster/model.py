@@ -54,7 +54,8 @@ LEARNERS: tuple[str, ...] = ("hgb", "fusion")
 #: strict) late fusion gave AUC-PRC 0.210 [0.155, 0.279] against boosting's 0.178 [0.128, 0.247], and fewer
 #: nominal alarms (benchmarks/results-forecaster.md).
 DEFAULT_LEARNER = "fusion"
-#: The default learner once the route map is an input (benchmarks/results-forecaster-variants.md).
+#: The default learner once the route map is an input: on the same runs boosting gave AUC-PRC 0.367 [0.297, 0.441]
+#: against late fusion's 0.301 [0.245, 0.367] (benchmarks/results-forecaster-route-only.md).
 ROUTE_LEARNER = "hgb"
 
 
@@ -310,9 +311,10 @@ class Forecaster(Monitor):
     def _calibration_values(self, run: RunData, runs: list[RunData], by_track: dict[str, Learner]) -> np.ndarray:
         """A nominal run's values for the threshold: the fitted learner's. With `cross_track_calibration` (off by
         default), when the labelled runs hold another track than the run's, they come from a learner fitted on the
-        labelled runs of the other tracks only, on a track it never learnt. Measured in the 2026-12-18-d study
-        folder it raised the held-out nominal alarm rate at epsilon 0.05 from 7.3% to 10.3%: that learner, fitted
-        on fewer runs, gives values on another scale than the forecaster's own."""
+        labelled runs of the other tracks only, on a track it never learnt. Measured on the 90 runs of the
+        2026-12-18-d study (recorded by commit fa38450) it raised the held-out nominal alarm rate at epsilon 0.05
+        from 7.3% to 10.3%: that learner, fitted on fewer runs, gives values on another scale than the forecaster's
+        own."""
         if self.cross_track_calibration and run.track:
             others = [r for r in runs if r.track and r.track != run.track]
             if others and any(r.misbehaviour.any() for r in others):
