@@ -99,6 +99,14 @@ def __getattr__(name: str) -> Any:
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
+def parts_of(kind: str) -> tuple[str, ...]:
+    """The kinds `kind` is derived from directly: combo's two trends, a trend's base; none for a kind scored itself."""
+    if kind == COMBO:
+        return COMBO_PARTS
+    base = trend_base(kind)
+    return (base,) if base is not None else ()
+
+
 def check_study_monitors(monitors: tuple[str, ...]) -> None:
     """A trend variant needs its base kind in the same study (its scores are derived from the base's); combo its parts."""
     if COMBO in monitors and not set(COMBO_PARTS) <= set(monitors):
@@ -115,7 +123,7 @@ def kinds_for(kinds: tuple[str, ...]) -> tuple[str, ...]:
     needed: list[str] = []
 
     def add(kind: str) -> None:
-        for part in (COMBO_PARTS if kind == COMBO else ()) + ((trend_base(kind),) if trend_base(kind) else ()):
+        for part in parts_of(kind):
             add(part)
         if kind not in needed:
             needed.append(kind)
