@@ -369,3 +369,17 @@ def test_the_saved_store_keeps_the_per_frame_rows_of_the_given_runs_only(study, 
         assert set(slim.scores("SAE")["setting_id"]) == {ids[0]}
         assert slim.results() == results and len(slim.steps()) == steps
     assert (tmp_path / "slim.sqlite").stat().st_size < (study / "results.sqlite").stat().st_size
+
+
+@given(st.text(max_size=40))
+def test_a_timeline_file_name_holds_only_characters_every_file_system_and_link_accepts(label: str) -> None:
+    from selforacle.report.markdown import timeline_file
+
+    assert re.fullmatch(r"timeline-[A-Za-z0-9._+-]*\.png", timeline_file(label))
+
+
+def test_a_generated_road_s_timeline_loses_its_colon_and_a_named_track_s_keeps_its_name() -> None:
+    from selforacle.report.markdown import timeline_file
+
+    assert timeline_file("epoch-road:2-fog") == "timeline-epoch-road-2-fog.png"
+    assert timeline_file("dave2-lake-daynight+rain") == "timeline-dave2-lake-daynight+rain.png"

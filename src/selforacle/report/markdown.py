@@ -6,6 +6,7 @@ plots only draw them (a timeline filters the stored per-frame errors as the moni
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -80,6 +81,12 @@ def figures(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> d
     return out
 
 
+def timeline_file(run_label: str) -> str:
+    """The timeline plot's file name for a run label: characters that a file name or a relative link cannot hold on
+    every system (the colon of `road:SEED`, a path separator) become '-'."""
+    return "timeline-" + re.sub(r"[^A-Za-z0-9._+-]", "-", run_label) + ".png"
+
+
 def timelines(results: dict[str, Any], store: ResultsStore, report_dir: Path) -> list[str]:
     """Figure 1 of the paper for the runs the results chose: each monitor's stored errors against its theta."""
     names = []
@@ -92,7 +99,7 @@ def timelines(results: dict[str, Any], store: ResultsStore, report_dir: Path) ->
                 series[m["name"]] = (loss, float(m["thetas"]["0.05"]), int(m["filter_k"]))
         if series:
             names.append(plots.timeline_plot(item["run"], truth, series, results["fps"],
-                                             report_dir / f"timeline-{item['run']}.png"))
+                                             report_dir / timeline_file(item["run"])))
     return names
 
 
