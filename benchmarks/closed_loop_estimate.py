@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             "(before + estimate leaves) / open, the driven gain 1 - (driven before + driven after) / open.\n\n"
             + "\n".join(lines))
     print(body)
-    command = f"PYTHONPATH=src .venv/bin/python -m benchmarks.closed_loop_estimate --study {args.study}" \
+    command = f"PYTHONPATH=src .venv/bin/python -m benchmarks.closed_loop_estimate --study {args.study.name}" \
               + (f" --kinds {args.kinds}" if args.kinds else "")
     print(f"wrote {write_results('closed-loop-estimate', 'Estimated against driven safety gain', command, body)}")
     return 0

@@ -80,6 +80,10 @@ ANALYSES: dict[str, str] = {
                   "(results-paper-study.md: the paper's six monitors from scratch)",
     "bench_fresh_roads": "the driving models' nominal laps on fresh roads and the named tracks, and the "
                          "expert's laps on the road family (results-fresh-roads.md; tens of minutes)",
+    "closed_loop_split": "a finished study's driven points split by training tracks, fresh roads and model "
+                         "(results-closed-loop-*.md)",
+    "bench_worker_memory": "one process's resident memory while it drives rendered runs track after track "
+                           "(results-worker-memory.md; minutes)",
 }
 
 #: Modules of benchmarks/ that are not scripts: name -> what it is.

@@ -1,0 +1,82 @@
+"""The driven closed loop of a study folder split into its training tracks and its fresh roads, and per model.
+
+    .venv/bin/python -m benchmarks.closed_loop_split --study DIR [--name closed-loop-generalisation]
+
+Reads the driven runs each closed-loop point stored (`closed-loop/<action>/<kind>/<epsilon>/<run>`) and the
+study's fresh roads (`--test-tracks`, kept as the step `config/test-tracks`), read only; a compacted store
+(`selforacle report --save-store`) keeps both. Per point and split: misbehaviours open loop and driven, the
+prevented share over the unexpected-condition runs, the share of their frames the fallback drove, and the
+healing episodes per 10 minutes of nominal driving, as the study's report counts them over every run. Writes
+benchmarks/results-<name>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pandas as pd
+
+from benchmarks.common import publish
+
+PREFIX = "closed-loop/"
+HEAD = ["monitor", "action", "epsilon", "split", "runs", "misbehaviours open loop -> driven", "safety gain (prevented)",
+        "availability cost (handed over)", "false handovers per 10 min", "nominal runs with a false handover"]
+
+
+def driven_runs(store_path: Path) -> tuple[pd.DataFrame, set[str]]:
+    """Every stored closed-loop run (one row each) and the study's fresh roads."""
+    from selforacle.evaluation.store import ResultsStore
+
+    with ResultsStore(store_path, read_only=True) as store:
+        steps = store.steps()
+        fresh = store.step_info("config/test-tracks") or {}
+    rows = [{**info, "key": key} for key, info in zip(steps["key"], steps["info"], strict=True)
+            if key.startswith(PREFIX) and key.count("/") == 4]
+    return pd.DataFrame(rows), set(fresh.get("tracks", []))
+
+
+def figures(runs: pd.DataFrame) -> list[str]:
+    """The split's figures, in HEAD's order after its first four columns."""
+    unexpected, nominal = runs[runs["condition"] != "nominal"], runs[runs["condition"] == "nominal"]
+    opened = int(unexpected["open_misbehaviours"].sum())
+    driven = int((unexpected["obes"] + unexpected["crashes"]).sum())
+    minutes = float(nominal["sim_seconds"].sum()) / 60
+    return [str(len(runs)), f"{opened} -> {driven}", f"{1 - driven / opened:.0%}" if opened else "n.a.",
+            f"{unexpected['fallback_frames'].sum() / max(int(unexpected['frames'].sum()), 1):.0%}",
+            f"{nominal['episodes'].sum() / minutes * 10:.2f}" if minutes else "n.a.",
+            f"{int((nominal['episodes'] > 0).sum())} of {len(nominal)}"]
+
+
+def split_rows(runs: pd.DataFrame, fresh: set[str]) -> list[list[str]]:
+    """One row per driven point and split: every run, the training tracks, the fresh roads, each model."""
+    runs = runs.assign(split=["fresh roads" if t in fresh else "training tracks" for t in runs["track"]])
+    rows = []
+    for (monitor, action, eps), point in runs.groupby(["monitor", "action", "epsilon"], sort=False):
+        parts = [("all runs", point)] + [(s, point[point["split"] == s]) for s in ("training tracks", "fresh roads")]
+        parts += [(m, point[point["model"] == m]) for m in sorted(point["model"].unique())]
+        parts += [(f"{m}, fresh roads", point[(point["model"] == m) & (point["split"] == "fresh roads")])
+                  for m in sorted(point["model"].unique())]
+        rows += [[monitor, action, f"{eps:g}", name, *figures(part)] for name, part in parts if len(part)]
+    return rows
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--study", required=True, type=Path, help="a study folder (or a kept part) with results.sqlite")
+    ap.add_argument("--name", default="closed-loop-split")
+    args = ap.parse_args(argv)
+    runs, fresh = driven_runs(args.study / "results.sqlite")
+    if runs.empty:
+        raise SystemExit(f"{args.study}: no driven closed-loop runs stored")
+    intro = (f"Driven closed-loop points of the study folder `{args.study}`, split into its training tracks and "
+             f"its fresh roads ({', '.join(sorted(fresh)) or 'none'}). Prevented and handed over: the "
+             "unexpected-condition runs; false handovers: healing episodes of the nominal runs per 10 minutes of "
+             "their driving.")
+    publish(args.name, "The closed loop on training tracks and fresh roads",
+            f"python -m benchmarks.closed_loop_split --study {args.study} --name {args.name}", intro,
+            HEAD, split_rows(runs, fresh))
+
+
+if __name__ == "__main__":
+    main()
