@@ -84,6 +84,8 @@ ANALYSES: dict[str, str] = {
                          "(results-closed-loop-*.md)",
     "bench_worker_memory": "one process's resident memory while it drives rendered runs track after track "
                            "(results-worker-memory.md; minutes)",
+    "bench_training_memory": "peak memory of decoding a study's training frames and fitting a monitor on them "
+                             "(results-training-memory.md)",
 }
 
 #: Modules of benchmarks/ that are not scripts: name -> what it is.

@@ -1,0 +1,49 @@
+"""Peak memory of fitting an image monitor on recordings: after decoding its training frames and after its fit.
+
+    .venv/bin/python -m benchmarks.bench_training_memory --recordings DIR [DIR ...] [--kind sae] [--epochs 1]
+
+Decodes and prepares the centre frames of every recording as the study's training step does
+(`monitors.pipeline.load_training_frames`), then fits `--kind` on them for `--epochs`; after each it reads the
+process's resident memory (VmRSS) and its peak (VmHWM). Use a finished study's collections (`DIR/data/collect-*`)
+as the recordings. Results go to benchmarks/results-training-memory.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from benchmarks.bench_worker_memory import memory_mb
+from benchmarks.common import publish
+
+
+def main(argv: list[str] | None = None) -> None:
+    from selforacle.monitors import make
+    from selforacle.monitors.pipeline import load_training_frames
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--recordings", nargs="+", type=Path, required=True)
+    ap.add_argument("--kind", default="sae")
+    ap.add_argument("--epochs", type=int, default=1)
+    args = ap.parse_args(argv)
+    rows = [["start", "", "", *(f"{v:.0f}" for v in memory_mb()), ""]]
+    started = time.perf_counter()
+    monitor = make(args.kind, epochs=args.epochs)
+    data = load_training_frames(monitor, args.recordings)
+    rows.append(["training frames decoded", str(len(data.frames)), f"{data.frames.nbytes / 1e6:.0f}",
+                 *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+    started = time.perf_counter()
+    monitor.fit(data.frames, data.groups)
+    rows.append([f"{args.kind} fitted ({args.epochs} epoch(s))", str(len(data.frames)), "",
+                 *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+    intro = (f"{len(args.recordings)} recordings, {len(data.frames):,} prepared centre frames of "
+             f"{tuple(data.frames.shape[1:])} ({data.frames.dtype}); one process, read from /proc/self/status.")
+    command = (f"python -m benchmarks.bench_training_memory --recordings DIR/data/collect-* --kind {args.kind} "
+               f"--epochs {args.epochs}")
+    publish("training-memory", "Peak memory of fitting a monitor", command, intro,
+            ["stage", "frames", "frames MB", "rss MB", "peak MB", "wall s"], rows)
+
+
+if __name__ == "__main__":
+    main()
