@@ -120,3 +120,30 @@ def test_corruption_criterion(monkeypatch):
     assert not meets(aucs | {("fog", 3): 0.949}, 0.05)
     assert not meets(aucs | {("pixelate", 1): 0.79}, 0.05)
     assert meets(aucs | {("pixelate", 2): 0.79}, 0.05)
+
+
+@given(st.lists(st.booleans(), min_size=1, max_size=60))
+def test_the_in_place_split_gives_each_part_in_order_and_puts_every_row_back(mask: list[bool]) -> None:
+    from selforacle.monitors.calibration import split_in_place
+
+    calibration = np.array(mask)
+    frames = np.arange(len(mask) * 6, dtype=np.uint8).reshape(len(mask), 1, 2, 3)
+    before = frames.copy()
+    with split_in_place(frames, calibration) as (train, cal):
+        np.testing.assert_array_equal(train, before[~calibration])
+        np.testing.assert_array_equal(cal, before[calibration])
+        assert train.base is not None and cal.base is not None  # views, not copies
+    np.testing.assert_array_equal(frames, before)
+
+
+def test_the_in_place_split_puts_the_rows_back_when_the_fit_fails() -> None:
+    from selforacle.monitors.calibration import split_in_place
+
+    frames = np.arange(24, dtype=np.uint8).reshape(4, 1, 2, 3)
+    before = frames.copy()
+    with pytest.raises(RuntimeError), split_in_place(frames, np.array([True, False, True, False])):
+        raise RuntimeError("fit failed")
+    np.testing.assert_array_equal(frames, before)
+    frames.flags.writeable = False  # a read-only array is split into copies and never written
+    with split_in_place(frames, np.array([True, False, True, False])) as (train, cal):
+        np.testing.assert_array_equal(train, before[[1, 3]])

@@ -442,3 +442,23 @@ def test_other_commands_check_their_outputs_up_front(rec, tmp_path):
     assert_refused(run("sim", "preview", "--track", "lake", "--out", afile / "p.png"), "is a file")
     assert_refused(run("sim", "run", "--track", "lake", "--agent", "expert", "--out", afile / "r"), "is a file")
     assert digest(rec) == before and afile.read_text() == "x"
+
+
+def test_training_frames_of_several_recordings_equal_their_frames_loaded_one_by_one(tmp_path):
+    from selforacle.data.recordings import load_frames, read_recording
+    from selforacle.errors import DataError
+    from selforacle.monitors import make
+    from selforacle.monitors.pipeline import load_training_frames
+
+    roots = [tmp_path / f"r{i}" for i in range(3)]
+    for i, root in enumerate(roots):
+        write_recording(root, road_frames(4 + i, seed=20 + i))
+    sae = make("sae")
+    loaded = load_training_frames(sae, roots)
+    parts = [load_frames(read_recording(r), transform=sae.preprocess)[0] for r in roots]
+    np.testing.assert_array_equal(loaded.frames, np.concatenate(parts))
+    assert loaded.groups.tolist() == [0] * 4 + [1] * 5 + [2] * 6
+    first_half = load_training_frames(sae, roots, fraction=(0.0, 0.5))
+    assert first_half.groups.tolist() == [0] * 2 + [1] * 2 + [2] * 3
+    with pytest.raises(DataError, match="no recordings"):
+        load_training_frames(sae, [])

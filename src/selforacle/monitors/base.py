@@ -27,7 +27,7 @@ from selforacle.data.preprocessing import Preprocessing, check_camera_frame, che
 from selforacle.errors import DataError, NotFittedError
 from selforacle.fileio import load_tagged, replacing
 from selforacle.filters import TREND_HORIZON, TREND_WINDOW, Trend
-from selforacle.monitors.calibration import Calibrated, calibration_mask
+from selforacle.monitors.calibration import Calibrated, calibration_mask, split_in_place
 from selforacle.monitors.streams import FrameStream, TrendStream
 from selforacle.provenance import of_payload, stamp
 from selforacle.threshold import (
@@ -254,25 +254,28 @@ class Monitor(Calibrated, ABC):
         if len(groups) != len(frames):
             raise DataError(f"{len(groups)} group labels for {len(frames)} frames")
         cal = calibration_mask(groups, self.calibration_split, int(self.calibration_blocks))
-        train_idx = np.flatnonzero(~cal)
-        if len(train_idx) < 2:
-            raise DataError(f"too few training frames ({len(train_idx)}) after the calibration split")
-        train_frames, train_groups = frames[train_idx], groups[train_idx]
-        n_extra = 0
-        if extra_training is not None and len(extra_training):
-            n_extra = len(extra_training)
-            train_frames = np.concatenate([train_frames, extra_training])
-            train_groups = np.concatenate([train_groups, np.full(n_extra, int(groups.max()) + 1)])
-        with torch.random.fork_rng(devices=[]):  # seeded for this fit only: the caller's torch RNG is left as it was
-            torch.manual_seed(self.seed)
-            summary = self._fit(train_frames, train_groups, progress) if pretrained is None else self._adopt(pretrained)
-        cal_idx = np.flatnonzero(cal) if cal.any() else train_idx
-        self._fit_score(train_frames, train_groups, frames[cal_idx], groups[cal_idx])
-        errors = self._score(frames[cal_idx], groups[cal_idx])
-        finite = self._calibrate(errors, groups[cal_idx], epsilons)
+        n_train = int((~cal).sum())
+        if n_train < 2:
+            raise DataError(f"too few training frames ({n_train}) after the calibration split")
+        train_groups, cal_groups = groups[~cal], groups[cal]
+        with split_in_place(frames, cal) as (train_frames, cal_frames):  # no copy of a large set of frames
+            n_extra = 0
+            if extra_training is not None and len(extra_training):
+                n_extra = len(extra_training)
+                train_frames = np.concatenate([train_frames, extra_training])
+                train_groups = np.concatenate([train_groups, np.full(n_extra, int(groups.max()) + 1)])
+            with torch.random.fork_rng(devices=[]):  # seeded for this fit only: the caller's torch RNG is kept
+                torch.manual_seed(self.seed)
+                summary = (self._fit(train_frames, train_groups, progress) if pretrained is None
+                           else self._adopt(pretrained))
+            if not cal.any():  # the paper's way: the gamma on the training errors
+                cal_frames, cal_groups = train_frames[:n_train], train_groups[:n_train]
+            self._fit_score(train_frames, train_groups, cal_frames, cal_groups)
+            errors = self._score(cal_frames, cal_groups)
+        finite = self._calibrate(errors, cal_groups, epsilons)
         self.provenance_ = stamp(self.seed)
         self.training_ = {
-            "frames": int(len(frames)), "runs": int(len(np.unique(groups))), "training_frames": int(len(train_idx)),
+            "frames": int(len(frames)), "runs": int(len(np.unique(groups))), "training_frames": n_train,
             "calibration_frames": int(cal.sum()), "extra_training_frames": n_extra,
             "gamma_fitted_on": "calibration split" if cal.any() else "training errors (paper)",
             "calibration_error_mean": float(finite.mean()), **summary,

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import copy
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Self
 
 import numpy as np
@@ -186,3 +188,39 @@ class Calibrated:
             if math.isclose(eps, epsilon, rel_tol=1e-12):
                 return theta
         return self._theta(epsilon)
+
+
+def permute_rows(array: np.ndarray, order: np.ndarray) -> None:
+    """Reorder `array`'s rows in place so that row i holds what row order[i] held (`order` a permutation), one
+    row of extra memory: cycle by cycle instead of `array[order]`, which copies the whole array."""
+    done = np.zeros(len(order), dtype=bool)
+    for start in range(len(order)):
+        if done[start] or order[start] == start:
+            continue
+        held = array[start].copy()
+        j = start
+        while True:
+            done[j] = True
+            k = int(order[j])
+            if k == start:
+                array[j] = held
+                break
+            array[j] = array[k]
+            j = k
+
+
+@contextmanager
+def split_in_place(frames: np.ndarray, calibration: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+    """(training rows, calibration rows) of `frames` as views, each part in its original order: the rows are
+    partitioned in place while the block runs and put back after it, so a fit on a large set of frames holds no
+    copy of them. A read-only array gives copies instead."""
+    train_idx, cal_idx = np.flatnonzero(~calibration), np.flatnonzero(calibration)
+    if not frames.flags.writeable:
+        yield frames[train_idx], frames[cal_idx]
+        return
+    order = np.concatenate([train_idx, cal_idx])
+    permute_rows(frames, order)
+    try:
+        yield frames[:len(train_idx)], frames[len(train_idx):]
+    finally:
+        permute_rows(frames, np.argsort(order))

@@ -41,26 +41,39 @@ def load_training_frames(
 
     `fraction` selects a contiguous part of every recording, e.g. (0, 0.7) for its first 70%.
     """
-    frames, groups, side = [], [], []
-    reports: dict[str, LoadReport] = {}
-    for g, d in enumerate(dirs):
-        rec = read_recording(d)
+    recordings = [read_recording(d) for d in dirs]
+    if not recordings:
+        raise DataError("no recordings to train on")
+    selections = []
+    for rec in recordings:
         lo, hi = (int(round(len(rec) * f)) for f in fraction)
-        rows = unique_rows(rec, range(lo, hi))
+        selections.append((unique_rows(rec, range(lo, hi)), hi - lo))
+    # one array for every recording's frames, filled as each is decoded: the peak is the result and one
+    # recording, not the parts and their concatenation
+    total = sum(len(rows) for rows, _ in selections)
+    frames: np.ndarray | None = None
+    groups = np.empty(total, dtype=np.int64)
+    filled, side = 0, []
+    reports: dict[str, LoadReport] = {}
+    for g, (d, rec, (rows, selected)) in enumerate(zip(dirs, recordings, selections, strict=True)):
         f, _, report = load_frames(rec, transform=monitor.preprocess, skip_bad=skip_bad, rows=rows)
-        if len(rows) < hi - lo:
-            report.notes.append(f"{hi - lo - len(rows)} duplicated row(s) (same centre image) left out of training")
+        if len(rows) < selected:
+            report.notes.append(f"{selected - len(rows)} duplicated row(s) (same centre image) left out of training")
         reports[str(d)] = report
-        frames.append(f)
-        groups.append(np.full(len(f), g, dtype=np.int64))
+        if frames is None:
+            frames = np.empty((total, *f.shape[1:]), dtype=f.dtype)
+        frames[filled:filled + len(f)] = f  # a frame of another shape raises here, as concatenation did
+        groups[filled:filled + len(f)] = g
+        filled += len(f)
+        del f
         if side_cameras:
             for cam in ("left", "right"):
                 available = [i for i in rows if rec.log[f"{cam}_path"].iloc[i] is not None]
                 if available:
                     s, _, _ = load_frames(rec, camera=cam, transform=monitor.preprocess, skip_bad=True, rows=available)
                     side.append(s)
-    return TrainingFrames(np.concatenate(frames), np.concatenate(groups), np.concatenate(side) if side else None,
-                          reports)
+    assert frames is not None  # load_frames gives each recording at least one frame or raises
+    return TrainingFrames(frames[:filled], groups[:filled], np.concatenate(side) if side else None, reports)
 
 
 def unique_rows(rec: Recording, rows: Sequence[int]) -> list[int]:
