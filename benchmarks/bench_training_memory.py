@@ -11,6 +11,7 @@ as the recordings. Results go to benchmarks/results-training-memory.md.
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from pathlib import Path
 
@@ -26,7 +27,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--recordings", nargs="+", type=Path, required=True)
     ap.add_argument("--kind", default="sae")
     ap.add_argument("--epochs", type=int, default=1)
+    ap.add_argument("--group", default="", help="kinds fitted as the study's training step fits them "
+                    "(`study.jobs.train_group`: one decode, then each fit), e.g. sae,lstm; instead of --kind")
     args = ap.parse_args(argv)
+    if args.group:
+        return group(args)
     rows = [["start", "", "", *(f"{v:.0f}" for v in memory_mb()), ""]]
     started = time.perf_counter()
     monitor = make(args.kind, epochs=args.epochs)
@@ -43,6 +48,28 @@ def main(argv: list[str] | None = None) -> None:
                f"--epochs {args.epochs}")
     publish("training-memory", "Peak memory of fitting a monitor", command, intro,
             ["stage", "frames", "frames MB", "rss MB", "peak MB", "wall s"], rows)
+
+
+def group(args: argparse.Namespace) -> None:
+    """The study's training step on the recordings: resident memory as each fit begins and after the last."""
+    from selforacle.evaluation.store import ResultsStore
+    from selforacle.study.jobs import train_group
+
+    kinds = [k for k in args.group.split(",") if k]
+    started = time.perf_counter()
+    rows = [["start", *(f"{v:.0f}" for v in memory_mb()), ""]]
+
+    def log(message: str) -> None:
+        rows.append([message.split(" on ")[0] + " begins", *(f"{v:.0f}" for v in memory_mb()),
+                     f"{time.perf_counter() - started:.0f}"])
+
+    with tempfile.TemporaryDirectory() as tmp, ResultsStore(Path(tmp) / "results.sqlite") as store:
+        train_group(store, Path(tmp), [(k, {"epochs": args.epochs}) for k in kinds], args.recordings, False, log)
+    rows.append(["every fit done", *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+    publish("training-memory", "Peak memory of the study's training step",
+            f"python -m benchmarks.bench_training_memory --recordings DIR/data/collect-* --group {args.group} "
+            f"--epochs {args.epochs}", f"{len(args.recordings)} recordings; one process, read from /proc/self/status.",
+            ["stage", "rss MB", "peak MB", "wall s"], rows)
 
 
 if __name__ == "__main__":
