@@ -19,6 +19,11 @@ from benchmarks.bench_worker_memory import memory_mb
 from benchmarks.common import publish
 
 
+def memory_cells() -> list[str]:
+    """The rss and peak MB table cells of this process now."""
+    return [f"{v:.0f}" for v in memory_mb()]
+
+
 def main(argv: list[str] | None = None) -> None:
     from selforacle.monitors import make
     from selforacle.monitors.pipeline import load_training_frames
@@ -32,16 +37,16 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     if args.group:
         return group(args)
-    rows = [["start", "", "", *(f"{v:.0f}" for v in memory_mb()), ""]]
+    rows = [["start", "", "", *memory_cells(), ""]]
     started = time.perf_counter()
     monitor = make(args.kind, epochs=args.epochs)
     data = load_training_frames(monitor, args.recordings)
     rows.append(["training frames decoded", str(len(data.frames)), f"{data.frames.nbytes / 1e6:.0f}",
-                 *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+                 *memory_cells(), f"{time.perf_counter() - started:.0f}"])
     started = time.perf_counter()
     monitor.fit(data.frames, data.groups)
     rows.append([f"{args.kind} fitted ({args.epochs} epoch(s))", str(len(data.frames)), "",
-                 *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+                 *memory_cells(), f"{time.perf_counter() - started:.0f}"])
     intro = (f"{len(args.recordings)} recordings, {len(data.frames):,} prepared centre frames of "
              f"{tuple(data.frames.shape[1:])} ({data.frames.dtype}); one process, read from /proc/self/status.")
     command = (f"python -m benchmarks.bench_training_memory --recordings DIR/data/collect-* --kind {args.kind} "
@@ -57,15 +62,15 @@ def group(args: argparse.Namespace) -> None:
 
     kinds = [k for k in args.group.split(",") if k]
     started = time.perf_counter()
-    rows = [["start", *(f"{v:.0f}" for v in memory_mb()), ""]]
+    rows = [["start", *memory_cells(), ""]]
 
     def log(message: str) -> None:
-        rows.append([message.split(" on ")[0] + " begins", *(f"{v:.0f}" for v in memory_mb()),
+        rows.append([message.split(" on ")[0] + " begins", *memory_cells(),
                      f"{time.perf_counter() - started:.0f}"])
 
     with tempfile.TemporaryDirectory() as tmp, ResultsStore(Path(tmp) / "results.sqlite") as store:
         train_group(store, Path(tmp), [(k, {"epochs": args.epochs}) for k in kinds], args.recordings, False, log)
-    rows.append(["every fit done", *(f"{v:.0f}" for v in memory_mb()), f"{time.perf_counter() - started:.0f}"])
+    rows.append(["every fit done", *memory_cells(), f"{time.perf_counter() - started:.0f}"])
     publish("training-memory", "Peak memory of the study's training step",
             f"python -m benchmarks.bench_training_memory --recordings DIR/data/collect-* --group {args.group} "
             f"--epochs {args.epochs}", f"{len(args.recordings)} recordings; one process, read from /proc/self/status.",

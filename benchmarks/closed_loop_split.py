@@ -13,38 +13,37 @@ benchmarks/results-<name>.md.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 import pandas as pd
 
 from benchmarks.common import publish
 
-PREFIX = "closed-loop/"
 HEAD = ["monitor", "action", "epsilon", "split", "runs", "misbehaviours open loop -> driven", "safety gain (prevented)",
         "availability cost (handed over)", "false handovers per 10 min", "nominal runs with a false handover"]
 
 
 def driven_runs(store_path: Path) -> tuple[pd.DataFrame, set[str]]:
-    """Every stored closed-loop run (one row each) and the study's fresh roads."""
+    """Every stored closed-loop run (one row each, as the report reads them) and the study's fresh roads."""
+    from selforacle.evaluation.closed_loop_results import results
     from selforacle.evaluation.store import ResultsStore
 
     with ResultsStore(store_path, read_only=True) as store:
-        steps = store.steps()
+        runs = results(store)
         fresh = store.step_info("config/test-tracks") or {}
-    rows = [{**info, "key": key} for key, info in zip(steps["key"], steps["info"], strict=True)
-            if key.startswith(PREFIX) and key.count("/") == 4]
-    return pd.DataFrame(rows), set(fresh.get("tracks", []))
+    return runs, set(fresh.get("tracks", []))
 
 
 def figures(runs: pd.DataFrame) -> list[str]:
-    """The split's figures, in HEAD's order after its first four columns."""
-    unexpected, nominal = runs[runs["condition"] != "nominal"], runs[runs["condition"] == "nominal"]
-    opened = int(unexpected["open_misbehaviours"].sum())
-    driven = int((unexpected["obes"] + unexpected["crashes"]).sum())
-    minutes = float(nominal["sim_seconds"].sum()) / 60
-    return [str(len(runs)), f"{opened} -> {driven}", f"{1 - driven / opened:.0%}" if opened else "n.a.",
-            f"{unexpected['fallback_frames'].sum() / max(int(unexpected['frames'].sum()), 1):.0%}",
-            f"{nominal['episodes'].sum() / minutes * 10:.2f}" if minutes else "n.a.",
+    """The split's figures, in HEAD's order after its first four columns: the report's `summarise` of its runs."""
+    from selforacle.evaluation.closed_loop_results import summarise
+
+    total, nominal = summarise(runs), runs[runs["condition"] == "nominal"]
+    return [str(len(runs)), f"{total['open_misbehaviours']:.0f} -> {total['misbehaviours']:.0f}",
+            "n.a." if math.isnan(total["prevented"]) else f"{total['prevented']:.0%}",
+            "n.a." if math.isnan(total["handover_share"]) else f"{total['handover_share']:.0%}",
+            "n.a." if math.isnan(total["false_per_10min"]) else f"{total['false_per_10min']:.2f}",
             f"{int((nominal['episodes'] > 0).sum())} of {len(nominal)}"]
 
 
