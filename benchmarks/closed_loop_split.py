@@ -48,11 +48,15 @@ def figures(runs: pd.DataFrame) -> list[str]:
 
 
 def split_rows(runs: pd.DataFrame, fresh: set[str]) -> list[list[str]]:
-    """One row per driven point and split: every run, the training tracks, the fresh roads, each model."""
+    """One row per driven point and split: every run, the training tracks (and their named tracks, when generated
+    roads are among them), the fresh roads, each model."""
     runs = runs.assign(split=["fresh roads" if t in fresh else "training tracks" for t in runs["track"]])
     rows = []
     for (monitor, action, eps), point in runs.groupby(["monitor", "action", "epsilon"], sort=False):
         parts = [("all runs", point)] + [(s, point[point["split"] == s]) for s in ("training tracks", "fresh roads")]
+        named = point[(point["split"] == "training tracks") & ~point["track"].str.startswith("road:")]
+        if len(named) < (point["split"] == "training tracks").sum():
+            parts.append(("training tracks, named (lake, jungle, mountain)", named))
         parts += [(m, point[point["model"] == m]) for m in sorted(point["model"].unique())]
         parts += [(f"{m}, fresh roads", point[(point["model"] == m) & (point["split"] == "fresh roads")])
                   for m in sorted(point["model"].unique())]
