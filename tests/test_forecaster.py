@@ -225,7 +225,8 @@ def test_the_study_cross_fits_by_track_and_stores_every_run_once(runs, tmp_path)
             store.put_frames(sid, np.arange(len(mis)), mis)
             ids[name] = sid
         study = SimpleNamespace(
-            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=(), **LABELS),
+            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=(),
+                                forecaster_data=(), **LABELS),
             out=out, store=store, log=lambda *_: None,
             monitor_file=lambda n: monitor_file(tmp_path, n), is_trained=lambda n: is_trained(store, tmp_path, n))
         kind = study_forecaster(study, ids)
@@ -285,7 +286,7 @@ def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, 
             mis = read_recording(out / name).log["misbehaviour"].to_numpy()
             store.put_frames(ids[name], np.arange(len(mis)), mis)
         study = SimpleNamespace(
-            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=("road:9",),
+            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=("road:9",), forecaster_data=(),
                                 **LABELS),
             out=out, store=store, log=lambda *_: None,
             monitor_file=lambda n: monitor_file(tmp_path, n), is_trained=lambda n: is_trained(store, tmp_path, n))
@@ -322,6 +323,79 @@ def test_a_fresh_road_is_scored_by_the_forecaster_of_every_training_track(runs, 
         curve = learning_curve_rows(ev)
         assert list(curve["training_tracks"]) == [1, 2] and curve["auc_prc"].between(0, 1).all()
         assert curve["roads"].tolist() == [1, 1] and curve["auc_prc_road_lo"].isna().all()  # one fresh road
+
+
+def _stored_study(root, runs, cells, fresh_tracks=()):
+    """A study folder at `root`: the fixture's recordings as its runs, a results store naming their cells."""
+    import shutil
+
+    from selforacle.evaluation.step_keys import FRESH_TRACKS
+    from selforacle.evaluation.store import ResultsStore
+
+    ids = {}
+    with ResultsStore(root / "results.sqlite") as store:
+        for name, (track, condition) in cells.items():
+            shutil.copytree(runs[name.split(".")[0]], root / name)
+            ids[name] = store.put_setting("dave2", track, condition, "normal", recording=name)
+            mis = read_recording(root / name).log["misbehaviour"].to_numpy()
+            store.put_frames(ids[name], np.arange(len(mis)), mis)
+        store.mark_done(FRESH_TRACKS, tracks=list(fresh_tracks))
+    return ids
+
+
+def test_another_study_s_runs_train_every_fold_that_scores_none_of_their_tracks(runs, tmp_path):
+    from types import SimpleNamespace
+
+    from selforacle.evaluation.store import ResultsStore
+    from selforacle.study.forecasting import study_forecaster
+    from selforacle.study.orchestrator import is_trained, monitor_file
+
+    own, other = tmp_path / "own", tmp_path / "other"
+    own.mkdir(), other.mkdir()
+    ids = _stored_study(own, runs, {"train-a": ("lake", "rain"), "train-c": ("lake", "snow"),
+                                    "nominal-a": ("lake", "nominal"), "train-b": ("jungle", "rain"),
+                                    "test-a": ("jungle", "snow"), "nominal-b": ("jungle", "nominal")})
+    _stored_study(other, runs, {"train-c.o": ("road:3", "snow"), "nominal-b.o": ("road:3", "nominal"),
+                                "test-a.o": ("lake", "snow"), "train-a.fresh": ("road:7", "rain")},
+                  fresh_tracks=("road:7",))
+    def listing():  # every file but SQLite's shared-memory and log files of a read-only connection
+        return sorted((p.relative_to(other), p.stat().st_mtime_ns) for p in other.rglob("*")
+                      if not p.name.endswith(("-shm", "-wal")))
+
+    before = listing()
+    with ResultsStore(own / "results.sqlite") as store:
+        study = SimpleNamespace(
+            cfg=SimpleNamespace(models=("dave2",), seed=0, tracks=("lake", "jungle"), test_tracks=(),
+                                forecaster_data=(other,), **LABELS),
+            out=own, store=store, log=lambda *_: None,
+            monitor_file=lambda n: monitor_file(own, n), is_trained=lambda n: is_trained(store, own, n))
+        study_forecaster(study, ids)
+        prov = {f["forecaster"]: f for f in
+                json.loads((own / "monitors" / "forecaster-provenance.json").read_text())["folds"]}
+        without_lake, without_jungle = prov["forecaster-dave2-without-lake"], prov["forecaster-dave2-without-jungle"]
+        # the other study's lake run never trains the fold that scores lake; its fresh road trains none
+        assert sorted(without_lake["train"]) == ["1-other/train-c.o", "test-a", "train-b"]
+        assert sorted(without_lake["nominal"]) == ["1-other/nominal-b.o", "nominal-b"]
+        assert sorted(without_jungle["train"]) == ["1-other/test-a.o", "1-other/train-c.o", "train-a", "train-c"]
+        assert all(not n.startswith("1-other/") for f in prov.values() for n in f["test"])
+        assert sorted(store.scores("FORECASTER")["setting_id"].unique()) == sorted(ids.values())
+        assert listing() == before  # read only
+        first = store.scores("FORECASTER")["loss"].to_numpy()
+        trained = store.step_info("monitor/forecaster-dave2-without-lake")
+        study_forecaster(study, ids)  # resumed with the same data: nothing trained again
+        assert store.step_info("monitor/forecaster-dave2-without-lake") == trained
+        study.cfg.forecaster_data = ()  # without the other study: trained again on the study's own runs
+        study_forecaster(study, ids)
+        assert store.step_info("monitor/forecaster-dave2-without-lake")["runs"] == ["nominal-b", "test-a", "train-b"]
+        assert not np.array_equal(store.scores("FORECASTER")["loss"].to_numpy(), first)
+        dave2_only = tmp_path / "dave2-only"
+        dave2_only.mkdir()
+        _stored_study(dave2_only, runs, {"train-c": ("road:3", "snow")})
+        study.cfg.models = ("epoch",)
+        for bad, match in ((own, "own folder"), (tmp_path, "no study folder"), (dave2_only, "no training-track")):
+            study.cfg.forecaster_data = (bad,)
+            with pytest.raises(DataError, match=match):
+                study_forecaster(study, ids)
 
 
 def test_cli_trains_scores_and_describes_a_forecaster(runs, tmp_path):

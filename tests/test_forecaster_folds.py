@@ -75,6 +75,31 @@ def test_fresh_roads_are_never_fitted_on_and_many_tracks_give_k_folds(n_train, n
     assert sorted(t for g in groups for t in g) == sorted(train)  # the groups partition the training tracks
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.sampled_from(["lake", "jungle", "mountain", "road:1", "road:2"]), min_size=1, max_size=5,
+                unique=True),
+       st.booleans(), st.lists(st.sampled_from(CONDITIONS[1:]), min_size=1, max_size=3, unique=True))
+def test_another_study_s_runs_train_only_folds_that_score_none_of_their_tracks(theirs, with_fresh, conditions):
+    own = grid(["dave2", "epoch"], ["lake", "jungle", "mountain"], ("nominal", *conditions))
+    fresh = ["road:9"] if with_fresh else []
+    own += grid(["dave2"], fresh, ("nominal", *conditions))
+    extra = [StudyRun(f"other/{r.name}", 1000 + r.setting_id, r.model, r.track, r.condition, r.recording)
+             for r in grid(["dave2", "chauffeur"], [*theirs, *fresh], ("nominal", *conditions))]
+    made = folds(own, "track", ["dave2", "epoch"], fresh=fresh, extra=extra)
+    by_name = {r.name: r for r in (*own, *extra)}
+    assert sorted(n for f in made for n in f.test) == sorted(r.name for r in own)  # only own runs are scored
+    for f in made:
+        seen = [by_name[n] for n in (*f.train, *f.nominal)]
+        assert {r.track for r in seen}.isdisjoint({by_name[n].track for n in f.test})
+        assert {r.track for r in seen}.isdisjoint(fresh)  # a fresh road trains nothing, in either study
+        assert {r.model for r in seen} == {f.model}
+        scored = {by_name[n].track for n in f.test}
+        wanted = {r.name for r in extra if r.model == f.model and r.track not in scored and r.track not in fresh}
+        assert wanted == {r.name for r in seen if r.name.startswith("other/")}  # every other run it may learn from
+    with pytest.raises(DataError, match="leave-one-track-out"):
+        folds(own, "condition", extra=extra)
+
+
 def test_an_overlapping_fold_is_refused():
     runs = grid(["dave2"], ["lake", "jungle"], ("nominal", "rain"))
     leaky = Fold("dave2", "track", "lake", ["dave2-lake-rain"], ["dave2-jungle-nominal"], ["dave2-lake-rain"])

@@ -114,3 +114,17 @@ def test_the_safety_cost_estimate_covers_the_fresh_roads_as_the_closed_loop_does
     assert set(nominal["track"]) == {"lake", "road:3"}
     rows = [r for r in results["safety_cost"] if r["kind"] == "sae"]
     assert rows and all(r["nominal_minutes"] == pytest.approx(minutes) for r in rows)
+
+
+def test_a_wrong_forecaster_data_folder_fails_before_any_simulation(fresh_study, tmp_path):
+    out, _ = fresh_study
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    new = tmp_path / "new"
+    result = CliRunner().invoke(main, ["study", "--out", str(new), "--tracks", "lake", "--monitors", "forecaster",
+                                       "--forecaster-data", str(empty)])
+    assert result.exit_code == 2 and "no study folder" in result.output
+    assert not (new / "grid").exists()
+    with pytest.raises(DataError, match="no training-track runs of epoch"):
+        Study(config(tmp_path / "other", models=("epoch",), test_tracks=(), forecaster_data=(out,)))
+    Study(config(tmp_path / "third", test_tracks=(), forecaster_data=(out,)))  # its lake runs of dave2: accepted

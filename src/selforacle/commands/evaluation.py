@@ -146,6 +146,11 @@ def _fmt(value: float | None) -> str:
 @click.option("--test-tracks", default=None,
               help="Fresh roads (same forms as --tracks), driven and scored like the training tracks but never "
                    "fitted on; reported apart. A folder keeps the set it was started with.")
+@click.option("--forecaster-data", "forecaster_data", multiple=True,
+              type=click.Path(exists=True, file_okay=False, path_type=Path),
+              help="Another study folder (repeatable) whose training-track runs of these driving models the "
+                   "forecaster also learns from and calibrates on, read only and never scored here; a fold skips "
+                   "their runs of the tracks it scores.")
 @click.option("--conditions", default=None,
               help="Conditions, comma-separated: nominal, daynight, rain, snow, fog, daynight+rain, daynight+snow, "
                    "daynight+fog (the paper's eight, the default) and the stressors speed, delay.")
@@ -188,7 +193,7 @@ def _fmt(value: float | None) -> str:
               help="Driving models whose runs the closed loop drives again, comma-separated, among the study's "
                    "--models (default: every model of the study).")
 @exits_cleanly
-def study(out, models, tracks, test_tracks, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers,
+def study(out, models, tracks, test_tracks, forecaster_data, conditions, stressors, monitors, vgg_weights, deeproad_standin, laps, workers,
           executor, address, quick, seed, runtime, healing_action, fallback, takeover_s, healing_monitors,
           healing_epsilons, healing_models) -> None:
     """The whole study: data, driving models, monitors, 72 simulations, scoring, evaluation, report (resumable)."""
@@ -205,6 +210,8 @@ def study(out, models, tracks, test_tracks, conditions, stressors, monitors, vgg
         options["tracks"] = parse_tracks(tracks)
     if test_tracks:
         options["test_tracks"] = parse_tracks(test_tracks)
+    if forecaster_data:
+        options["forecaster_data"] = tuple(forecaster_data)
     if conditions:
         options["conditions"] = parse_list(conditions, ALL_CONDITIONS, "condition")
     if stressors:

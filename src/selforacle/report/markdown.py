@@ -141,7 +141,10 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame, invocations: list
                      + (f" (at most {cfg['max_seconds']:.0f} s)" if cfg.get("max_seconds") else "")
                      + f"; quick: {cfg['quick']}."
                      + (f" Fresh roads (never fitted on): {', '.join(cfg['test_tracks'])}."
-                        if cfg.get("test_tracks") else ""))
+                        if cfg.get("test_tracks") else "")
+                     + (" The forecaster also learnt from the training-track runs of the study folders "
+                        f"{', '.join(cfg['forecaster_data'])} (never scored here)."
+                        if cfg.get("forecaster_data") else ""))
     lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
               f"{results['fps']:.1f} fps; each monitor's own filter k. {RESTART_RULE}", "",
               "Wall time per step (summed over the study's invocations): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())

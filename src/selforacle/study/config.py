@@ -29,6 +29,9 @@ class StudyConfig:
     #: Fresh roads: driven by the same models under the same conditions and scored by every kind, but nothing is
     #: fitted on them (no learner, filter k or threshold); their results stand apart in the report.
     test_tracks: tuple[str, ...] = ()
+    #: Other study folders whose training-track runs (of these driving models) the forecaster also learns from and
+    #: calibrates on, never scores; a fold skips their runs of the tracks it scores.
+    forecaster_data: tuple[Path, ...] = ()
     conditions: tuple[str, ...] | None = None  # None: the paper's eight
     #: Stressor conditions (`selforacle.sim.conditions.STRESSORS`) whose runs are added to `conditions`.
     stressors: tuple[str, ...] = ()

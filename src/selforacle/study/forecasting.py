@@ -8,6 +8,8 @@ The folds, their checks and the cross-fit itself are `selforacle.monitors.foreca
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +21,7 @@ from selforacle.monitors.forecaster import (
     MAX_FOLDS,
     Forecaster,
     StudyData,
+    StudyRun,
     default_learner,
     fold_name,
     folds,
@@ -46,15 +49,55 @@ def study_params(cfg: Any, model: str) -> dict[str, Any]:
             "healing": cfg.healing, "sources": STUDY_SOURCES, "learner": default_learner(STUDY_SOURCES)}
 
 
-def is_current(study: StudyContext, name: str, wanted: Forecaster) -> bool:
-    """Whether the study's trained forecaster `name` was trained with the parameters the study now gives it."""
+def is_current(study: StudyContext, name: str, wanted: Forecaster, runs: Sequence[str] = ()) -> bool:
+    """Whether the study's trained forecaster `name` was trained with the parameters the study now gives it and
+    on `runs` (a file stored without its runs counts as trained on the study's own runs)."""
     from selforacle.monitors.base import read_monitor_file
 
     if not study.is_trained(name):
         return False
+    stored = (study.store.step_info(monitor_key(name)) or {}).get("runs")
+    if (sorted(stored) != sorted(runs)) if stored is not None else any("/" in r for r in runs):
+        return False
     # the parameters as written in the file: one it lacks (an older file) counts as different
     have, want = read_monitor_file(study.monitor_file(name)).get("params", {}), wanted.get_params()
     return all(k in have and _same(have[k], want.get(k)) for k in DEFINING)
+
+
+def other_study_runs(folders: Sequence[str | Path], models: Sequence[str],
+                     own: Path) -> tuple[list[StudyRun], dict[str, Path]]:
+    """The runs of other study folders the forecaster also learns from (`--forecaster-data`): each folder's
+    training-track runs of `models`, named 'LABEL/RUN', and where each folder caches their rows (read only).
+    DataError for a folder that is this study, holds no study or no such run."""
+    from selforacle.evaluation.step_keys import FRESH_TRACKS
+    from selforacle.evaluation.store import ResultsStore
+
+    runs, caches = [], {}
+    for i, folder in enumerate(folders, 1):
+        folder = Path(folder)
+        if folder.resolve() == Path(own).resolve():
+            raise DataError(f"--forecaster-data {folder}: the study's own folder")
+        if not (folder / "results.sqlite").is_file():
+            raise DataError(f"--forecaster-data {folder}: no study folder (no results.sqlite)")
+        label = f"{i}-{folder.resolve().name}"
+        with ResultsStore(folder / "results.sqlite", read_only=True) as store:
+            fresh = set((store.step_info(FRESH_TRACKS) or {}).get("tracks", ()))
+            theirs = study_runs(store, folder)
+        mine = [replace(r, name=f"{label}/{r.name}") for r in theirs if r.model in models and r.track not in fresh]
+        if not mine:
+            raise DataError(f"--forecaster-data {folder}: no training-track runs of {', '.join(models)}")
+        runs += mine
+        caches[label] = folder / FEATURES_DIR
+    return runs, caches
+
+
+def forget_driven(study: StudyContext, runs: Sequence[str]) -> None:
+    """Forget the forecaster's closed-loop runs of `runs` (driven by a forecaster since trained again)."""
+    names = set(runs)
+    for key in study.store.steps().get("key", ()):
+        parts = key.split("/")
+        if len(parts) == 5 and parts[0] == "closed-loop" and parts[2] == KIND and parts[4] in names:
+            study.store.forget(key)
 
 
 def _same(a: Any, b: Any) -> bool:
@@ -72,24 +115,29 @@ def study_forecaster(study: StudyContext, ids: dict[str, int]) -> Any:
 
     cfg = study.cfg
     runs = [r for r in study_runs(study.store, study.out) if r.name in ids]
-    folds_ = folds(runs, "track", cfg.models, fresh=cfg.test_tracks)
+    extra, shared = other_study_runs(cfg.forecaster_data, cfg.models, study.out)
+    folds_ = folds(runs, "track", cfg.models, fresh=cfg.test_tracks, extra=extra)
     scheme = ("leave one track out" if len(track_groups(cfg.tracks)) == len(set(cfg.tracks))
               else f"{MAX_FOLDS} folds over tracks")
     atomic_write_json(study.monitor_file(KIND).with_name(f"{KIND}-provenance.json"),
                       {"scheme": f"{scheme}, per driving model"
                                  + ("; the fresh roads scored by a forecaster of every training track"
                                     if cfg.test_tracks else ""),
-                       "fresh_tracks": list(cfg.test_tracks), "folds": provenance(folds_)})
-    data = StudyData(study.store, runs, cache=Path(study.out) / FEATURES_DIR, route="route" in STUDY_SOURCES)
+                       "fresh_tracks": list(cfg.test_tracks), "other_studies": [str(f) for f in cfg.forecaster_data],
+                       "folds": provenance(folds_)})
+    data = StudyData(study.store, [*runs, *extra], cache=Path(study.out) / FEATURES_DIR,
+                     route="route" in STUDY_SOURCES, shared=shared)
     members = {}
     for fold in folds_:
         path = study.monitor_file(fold.name)
         forecaster = Forecaster(**study_params(cfg, fold.model))
-        if not is_current(study, fold.name, forecaster):
+        if not is_current(study, fold.name, forecaster, [*fold.train, *fold.nominal]):
             if study.is_trained(fold.name):
-                study.log(f"training {fold.name} again: its file's parameters differ from the study's")
+                study.log(f"training {fold.name} again: its file's parameters or training runs differ from the "
+                          "study's")
                 for name in fold.test:
                     study.store.forget(score_key("FORECASTER", name))
+                forget_driven(study, fold.test)
             study.log(f"training {fold.name} on {len(fold.train)} runs (threshold: {len(fold.nominal)} nominal)")
             started = time.perf_counter()
             forecaster.fit_runs([data[n] for n in fold.train], [data[n] for n in fold.nominal])
@@ -98,7 +146,8 @@ def study_forecaster(study: StudyContext, ids: dict[str, int]) -> Any:
                 study.store.add_seconds(cost_key("train", "FORECASTER"), time.perf_counter() - started)
                 study.store.put_monitor(fold.name.upper(), KIND, file=str(path), params=forecaster.get_params(),
                                         gamma=forecaster.gamma_.to_dict(), filter_k=forecaster.filter_k_)
-                study.store.mark_done(monitor_key(fold.name), name=fold.name.upper())
+                study.store.mark_done(monitor_key(fold.name), name=fold.name.upper(),
+                                      runs=sorted([*fold.train, *fold.nominal]))
         members[fold.name] = load_monitor(path)
     kind = ByHeldOutTrack(KIND, members)
     for fold in folds_:

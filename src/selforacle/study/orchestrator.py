@@ -72,6 +72,10 @@ class Study:
         self.timings: dict[str, float] = {}
         self.command = command or API_COMMAND
         self.check_fresh_tracks()
+        if config.forecaster_data:  # a wrong folder fails now, not after the simulations
+            from selforacle.study.forecasting import other_study_runs
+
+            other_study_runs(config.forecaster_data, config.models, self.out)
 
     # -- helpers ----------------------------------------------------------------------------------------
     def timed(self, name: str, func: Callable[..., Any], *args: Any) -> Any:
@@ -303,6 +307,7 @@ class Study:
     def config_summary(self) -> dict[str, Any]:
         data = asdict(self.cfg)
         data["out"] = str(self.cfg.out)
+        data["forecaster_data"] = [str(p) for p in self.cfg.forecaster_data]
         data["conditions"] = list(self.cfg.conditions_or_all())
         data["monitors"] = list(self.cfg.monitors_or_default())
         return data

@@ -16,7 +16,7 @@ scoring the study's folds is `selforacle.study.forecasting`.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -110,27 +110,32 @@ def study_runs(store: Any, out: Path) -> list[StudyRun]:
 
 
 def folds(runs: Sequence[StudyRun], scheme: str, models: Sequence[str] | None = None,
-          fresh: Sequence[str] = ()) -> list[Fold]:
+          fresh: Sequence[str] = (), extra: Sequence[StudyRun] = ()) -> list[Fold]:
     """Every fold of `scheme` ('track' or 'condition') for each driving model of `runs` (or of `models`).
 
     Runs of the `fresh` tracks are never learnt from nor calibrated on: with 'track', one more fold per model
-    (FRESH) learns from every other track and scores them; with 'condition' they are left out."""
+    (FRESH) learns from every other track and scores them; with 'condition' they are left out. `extra` runs
+    (another study's, 'track' only) are learnt from and calibrated on by every fold whose scored tracks they
+    avoid, and never scored."""
     if scheme not in SCHEMES:
         raise DataError(f"unknown cross-fit scheme {scheme!r}; choose from {', '.join(SCHEMES)}")
+    if extra and scheme != "track":
+        raise DataError("another study's runs join only the leave-one-track-out folds")
     out = []
     for model in models or sorted({r.model for r in runs}):
         mine = [r for r in runs if r.model == model and r.track not in fresh]
         new = [r.name for r in runs if r.model == model and r.track in fresh]
+        theirs = [r for r in extra if r.model == model and r.track not in fresh]
         if scheme == "track":
             for group in track_groups([r.track for r in mine]):
-                rest = [r for r in mine if r.track not in group]
+                rest = [r for r in (*mine, *theirs) if r.track not in group]
                 out.append(Fold(model, scheme, held_out_label(group),
                                 [r.name for r in rest if r.condition != NOMINAL],
                                 [r.name for r in rest if r.condition == NOMINAL],
                                 [r.name for r in mine if r.track in group]))
             if new:
-                out.append(Fold(model, scheme, FRESH, [r.name for r in mine if r.condition != NOMINAL],
-                                [r.name for r in mine if r.condition == NOMINAL], new))
+                out.append(Fold(model, scheme, FRESH, [r.name for r in (*mine, *theirs) if r.condition != NOMINAL],
+                                [r.name for r in (*mine, *theirs) if r.condition == NOMINAL], new))
         else:
             for condition in sorted({r.condition for r in mine} - {NOMINAL}):
                 out.append(Fold(model, scheme, condition,
@@ -138,7 +143,7 @@ def folds(runs: Sequence[StudyRun], scheme: str, models: Sequence[str] | None = 
                                 [r.name for r in mine if r.condition == NOMINAL],
                                 [r.name for r in mine if r.condition == condition]))
     for fold in out:
-        check_fold(fold, runs)
+        check_fold(fold, [*runs, *extra])
     return out
 
 
@@ -168,11 +173,16 @@ class StudyData:
     .npz files."""
 
     def __init__(self, store: Any, runs: Sequence[StudyRun], inputs: Sequence[str] = (),
-                 cache: Path | None = None, route: bool = False, fps: float = 12.0) -> None:
+                 cache: Path | None = None, route: bool = False, fps: float = 12.0,
+                 shared: Mapping[str, Path] | None = None) -> None:
         self.store, self.runs = store, {r.name: r for r in runs}
         self.inputs = tuple(inputs)
         self.route, self.fps = route, fps
         self.cache = Path(cache) if cache else None
+        #: Other studies' caches, read and never written: the run 'LABEL/NAME' is NAME in shared[LABEL].
+        self.shared = {label: Path(p) for label, p in (shared or {}).items()}
+        if self.shared and self.inputs:
+            raise DataError("another study's runs have no stored values of this study's input monitors")
         self._data: dict[str, RunData] = {}
         self.read_seconds = 0.0
 
@@ -193,10 +203,19 @@ class StudyData:
             self.read_seconds += time.perf_counter() - started
         return self._data[name]
 
-    def _read(self, run: StudyRun) -> RunData:
+    def _cached(self, run: StudyRun) -> tuple[Path | None, Path | None]:
+        """Where the run's rows are cached (None: nowhere) and where they are written (None: not written)."""
+        label, _, name = run.name.rpartition("/")
+        if label in self.shared:
+            path = self.shared[label] / f"{name}.{CACHE_VERSION}.npz"
+            return (path if path.is_file() else None), None
         path = self.cache / f"{run.name}.{CACHE_VERSION}.npz" if self.cache else None
-        if path is not None and path.is_file():
-            z = np.load(path, allow_pickle=False)
+        return (path if path is not None and path.is_file() else None), path
+
+    def _read(self, run: StudyRun) -> RunData:
+        found, path = self._cached(run)
+        if found is not None:
+            z = np.load(found, allow_pickle=False)
             data = RunData(run.name, z["base"], z["misbehaviour"], run.condition, run.track, run.model,
                            {k[6:]: z[k] for k in z.files if k.startswith("extra_")})
         else:
