@@ -50,6 +50,14 @@ def test_same_seed_gives_identical_frames(condition):
         assert np.array_equal(fa["center"], fb["center"])
 
 
+def test_a_closed_simulator_leaves_no_unused_render_states():
+    import panda3d.core as p3d
+
+    frames_at("lake", "fog", [0.0, 5.0, 10.0, 20.0])  # the fog's intensity, so the shader inputs, differ by frame
+    assert p3d.RenderState.get_num_unused_states() == 0  # what a worker would otherwise keep run after run
+    assert p3d.TransformState.get_num_unused_states() == 0
+
+
 def test_different_seeds_change_only_the_particles():
     a = frames_at("lake", "rain", [20.0], seed=1)[0]["center"]
     b = frames_at("lake", "rain", [20.0], seed=2)[0]["center"]

@@ -268,8 +268,24 @@ class Renderer:
         return frames
 
     def close(self) -> None:
-        """Remove the offscreen buffer and the camera rig."""
+        """Remove the offscreen buffer and the camera rig, and release the render and transform states the run
+        left unused (`release_states`)."""
         if self.buffer is not None:
             self._engine.remove_window(self.buffer)
             self.buffer = None
             self.rig.remove_node()
+            release_states(self._p3d)
+
+
+def release_states(p3d: Any) -> int:
+    """Free Panda3D's interned render and transform states that nothing holds any more; returns how many.
+
+    Each frame's camera pose and shader inputs make new states, which Panda3D keeps in its caches: without this a
+    worker process grows by some 80 MB with each run it renders on a pose or weather it had not rendered before
+    (benchmarks/results-worker-memory.md). The pixels do not change."""
+    freed = 0
+    for cls in (p3d.RenderState, p3d.TransformState):
+        cls.clear_cache()  # drop the composition caches, which hold on to the states they composed
+        while (n := cls.garbage_collect()) > 0:
+            freed += n
+    return freed
