@@ -1,6 +1,7 @@
 """The driven closed loop of a study folder split into its training tracks and its fresh roads, and per model.
 
     .venv/bin/python -m benchmarks.closed_loop_split --study DIR [--name closed-loop-generalisation]
+        [--monitor FORECASTER] [--by-condition] [--section TITLE] [--note TEXT]
 
 Reads the driven runs each closed-loop point stored (`closed-loop/<action>/<kind>/<epsilon>/<run>`) and the
 study's fresh roads (`--test-tracks`, kept as the step `config/test-tracks`), read only; a compacted store
@@ -14,11 +15,13 @@ from __future__ import annotations
 
 import argparse
 import math
+import shlex
+import sys
 from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.common import publish
+from benchmarks.common import publish, publish_section
 
 HEAD = ["monitor", "action", "epsilon", "split", "runs", "misbehaviours open loop -> driven", "safety gain (prevented)",
         "availability cost (handed over)", "false handovers per 10 min", "nominal runs with a false handover"]
@@ -47,19 +50,22 @@ def figures(runs: pd.DataFrame) -> list[str]:
             f"{int((nominal['episodes'] > 0).sum())} of {len(nominal)}"]
 
 
-def split_rows(runs: pd.DataFrame, fresh: set[str]) -> list[list[str]]:
+def split_rows(runs: pd.DataFrame, fresh: set[str], by_condition: bool = False) -> list[list[str]]:
     """One row per driven point and split: every run, the training tracks (and their named tracks, when generated
     roads are among them), the fresh roads, each model."""
     runs = runs.assign(split=["fresh roads" if t in fresh else "training tracks" for t in runs["track"]])
     rows = []
     for (monitor, action, eps), point in runs.groupby(["monitor", "action", "epsilon"], sort=False):
-        parts = [("all runs", point)] + [(s, point[point["split"] == s]) for s in ("training tracks", "fresh roads")]
+        parts = [("all runs", point)] + [(s, point[point["split"] == s]) for s in ("training tracks", "fresh roads")
+                                         if fresh]
         named = point[(point["split"] == "training tracks") & ~point["track"].str.startswith("road:")]
         if len(named) < (point["split"] == "training tracks").sum():
             parts.append(("training tracks, named (lake, jungle, mountain)", named))
         parts += [(m, point[point["model"] == m]) for m in sorted(point["model"].unique())]
         parts += [(f"{m}, fresh roads", point[(point["model"] == m) & (point["split"] == "fresh roads")])
                   for m in sorted(point["model"].unique())]
+        if by_condition:
+            parts += [(c, point[point["condition"] == c]) for c in point["condition"].unique()]
         rows += [[monitor, action, f"{eps:g}", name, *figures(part)] for name, part in parts if len(part)]
     return rows
 
@@ -68,17 +74,33 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--study", required=True, type=Path, help="a study folder (or a kept part) with results.sqlite")
     ap.add_argument("--name", default="closed-loop-split")
+    ap.add_argument("--monitor", help="only this driven monitor (display name, e.g. FORECASTER)")
+    ap.add_argument("--by-condition", action="store_true", help="a row per condition too")
+    ap.add_argument("--section", help="write this section of the results file, keeping its others")
+    ap.add_argument("--note", default="", help="a sentence on the folder, after the intro")
     args = ap.parse_args(argv)
     runs, fresh = driven_runs(args.study / "results.sqlite")
+    if args.monitor:
+        runs = runs[runs["monitor"] == args.monitor]
     if runs.empty:
         raise SystemExit(f"{args.study}: no driven closed-loop runs stored")
-    intro = (f"Driven closed-loop points of the study folder `{args.study}`, split into its training tracks and "
-             f"its fresh roads ({', '.join(sorted(fresh)) or 'none'}). Prevented and handed over: the "
+    where = (f"split into its training tracks and its fresh roads ({', '.join(sorted(fresh))})" if fresh
+             else "over all its runs")
+    intro = (f"Driven closed-loop points of the study folder `{args.study}`, {where}. Prevented and handed over: the "
              "unexpected-condition runs; false handovers: healing episodes of the nominal runs per 10 minutes of "
-             "their driving.")
-    publish(args.name, "The closed loop on training tracks and fresh roads",
-            f"python -m benchmarks.closed_loop_split --study {args.study} --name {args.name}", intro,
-            HEAD, split_rows(runs, fresh))
+             f"their driving. {args.note}").strip()
+    given = list(sys.argv[1:] if argv is None else argv)
+    if "--note" in given:  # the note describes the folder; it does not change the figures
+        del given[given.index("--note"):given.index("--note") + 2]
+    command = "python -m benchmarks.closed_loop_split " + " ".join(shlex.quote(a) for a in given)
+    rows = split_rows(runs, fresh, args.by_condition)
+    if args.section:
+        from selforacle.report.tables import markdown_rows
+
+        body = intro + "\n\n" + "\n".join(markdown_rows(HEAD, [[str(v) for v in row] for row in rows]))
+        publish_section(args.name, "The closed loop per split", args.section, command, body)
+    else:
+        publish(args.name, "The closed loop on training tracks and fresh roads", command, intro, HEAD, rows)
 
 
 if __name__ == "__main__":

@@ -384,8 +384,12 @@ def test_another_study_s_runs_train_every_fold_that_scores_none_of_their_tracks(
         trained = store.step_info("monitor/forecaster-dave2-without-lake")
         study_forecaster(study, ids)  # resumed with the same data: nothing trained again
         assert store.step_info("monitor/forecaster-dave2-without-lake") == trained
+        driven, other_kind = "closed-loop/handover/forecaster/0.05/train-a", "closed-loop/handover/sae/0.05/train-a"
+        store.mark_done(driven, action="handover")
+        store.mark_done(other_kind, action="handover")
         study.cfg.forecaster_data = ()  # without the other study: trained again on the study's own runs
         study_forecaster(study, ids)
+        assert not store.is_done(driven) and store.is_done(other_kind)  # its runs are driven again, no other's
         assert store.step_info("monitor/forecaster-dave2-without-lake")["runs"] == ["nominal-b", "test-a", "train-b"]
         assert not np.array_equal(store.scores("FORECASTER")["loss"].to_numpy(), first)
         dave2_only = tmp_path / "dave2-only"
