@@ -151,7 +151,13 @@ def test_the_study_trains_a_forecaster_again_when_its_file_was_made_with_other_p
     path = tmp_path / "f.pt"
     route_forecaster.save(path)
 
+    class Store:
+        def step_info(self, key):
+            return None  # a file stored without its runs: trained on the study's own runs
+
     class Study:
+        store = Store()
+
         def is_trained(self, name):
             return True
 
