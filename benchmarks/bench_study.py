@@ -30,9 +30,8 @@ from pathlib import Path
 import pandas as pd
 
 from benchmarks.common import publish_section
-from selforacle.evaluation.step_keys import TIME
 from selforacle.evaluation.store import ResultsStore
-from selforacle.report.tables import markdown_rows
+from selforacle.report.tables import markdown_rows, study_step_seconds
 
 REPO = Path(__file__).resolve().parents[1]
 #: The commit the speed targets are measured against.
@@ -89,8 +88,7 @@ def step_times(out: Path) -> dict[str, float]:
     """Seconds of each study step, as the study stored them."""
     with ResultsStore(out / "results.sqlite", read_only=True) as store:
         steps = store.steps()
-    return {str(k).removeprefix(TIME): float(info.get("seconds") or 0.0)
-            for k, info in zip(steps["key"], steps["info"], strict=True) if str(k).startswith(TIME)}
+    return study_step_seconds(steps)[0]
 
 
 def equal_logs(a: Path, b: Path) -> tuple[int, list[str]]:

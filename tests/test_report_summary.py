@@ -17,6 +17,8 @@ from selforacle.report.summary import (
     summary_lines,
     time_line,
 )
+from selforacle.report.markdown import header_lines
+from selforacle.report.tables import study_step_seconds
 
 
 def row(monitor, prc, scope="total", tp=10, fn=10, fp=30, tn=150):
@@ -56,6 +58,17 @@ def test_time_line_gives_the_total_and_each_steps_share_largest_first():
                           "info": [{"seconds": 5400.0}, {"seconds": 1800.0}, {"seconds": 999.0}, {"seconds": 0.0}]})
     assert time_line(steps) == "**Time.** 2.0 h of wall time: simulations 75%, training 25%."
     assert time_line(pd.DataFrame({"key": [], "info": []})) is None
+
+
+def test_a_part_timed_inside_a_step_is_not_summed_beside_it():
+    steps = pd.DataFrame({"key": ["time/collect", "time/forecaster", "time/scoring"],
+                          "info": [{"seconds": 1200.0}, {"seconds": 2000.0}, {"seconds": 2400.0}]})
+    assert study_step_seconds(steps) == ({"collect": 1200.0, "scoring": 2400.0},
+                                         {"scoring": {"forecaster": 2000.0}})
+    assert time_line(steps) == "**Time.** 60 min of wall time: scoring 67%, collect 33%."
+    stored = {"fps": 12.0, "labelling": {"window": 30, "reaction": 50, "healing": 60}}
+    (line,) = [li for li in header_lines(stored, steps, [], {}) if li.startswith("Wall time per step")]
+    assert line.endswith("collect 1200 s, scoring 2400 s (of which forecaster 2000 s); total 3600 s.")
 
 
 def test_summary_has_at_most_ten_lines_and_leads_with_the_scope():

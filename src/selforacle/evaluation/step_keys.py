@@ -8,6 +8,9 @@ from __future__ import annotations
 
 #: Prefix of the wall time of each study step (`time/<step>`).
 TIME = "time/"
+#: Steps that folders made before the study stopped timing them on their own were timed inside another step:
+#: their seconds are a part of that step's, never a step beside it (the forecaster's, inside scoring).
+PART_OF = {"forecaster": "scoring"}
 #: Prefix of each monitor's cost (`cost/<what>/<name>`, what: train, score or decode).
 COST = "cost/"
 #: The fresh roads a folder was started with.

@@ -13,7 +13,6 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selforacle.evaluation.step_keys import TIME
 from selforacle.evaluation.store import ResultsStore
 from selforacle.report import plots
 from selforacle.report.closed_loop import closed_loop_markdown, safety_cost_markdown
@@ -32,7 +31,7 @@ from selforacle.report.tables import (
     per_condition_lines,
     protocol_counts_markdown,
     protocol_table_markdown,
-    step_seconds,
+    study_step_seconds,
 )
 
 PROTOCOLS = ("strict", "paper", "nominal")
@@ -133,7 +132,7 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame, invocations: list
                  created: dict[str, Any]) -> list[str]:
     """The study's section: what made it, its grid and labelling, the time per step and the cost per monitor."""
     cfg, lab = results.get("config", {}), results["labelling"]
-    times = step_seconds(steps, TIME)
+    times, parts = study_step_seconds(steps)
     lines = ["## Study", "", *provenance_lines(invocations, created)]
     if cfg:
         lines.append(f"Models {', '.join(cfg['models'])}; tracks {', '.join(cfg['tracks'])}; conditions "
@@ -147,9 +146,15 @@ def header_lines(results: dict[str, Any], steps: pd.DataFrame, invocations: list
                         if cfg.get("forecaster_data") else ""))
     lines += [f"Labelling: window {lab['window']}, reaction {lab['reaction']}, healing {lab['healing']} frames at "
               f"{results['fps']:.1f} fps; each monitor's own filter k. {RESTART_RULE}", "",
-              "Wall time per step (summed over the study's invocations): " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items())
+              "Wall time per step (summed over the study's invocations): "
+              + ", ".join(f"{k} {v:.0f} s" + _parts_text(parts.get(k, {})) for k, v in times.items())
               + f"; total {sum(times.values()):.0f} s.", ""]
     return lines + cost_lines(steps, sum(times.values()))
+
+
+def _parts_text(parts: dict[str, float]) -> str:
+    """' (of which forecaster 509 s)': the parts timed inside a step."""
+    return f" (of which {', '.join(f'{k} {v:.0f} s' for k, v in parts.items())})" if parts else ""
 
 
 def table1_lines(rows: list[dict[str, Any]]) -> list[str]:

@@ -15,9 +15,8 @@ from typing import Any
 
 import pandas as pd
 
-from selforacle.evaluation.step_keys import TIME
 from selforacle.report.closed_loop import driven_handover, headline, target_sentence
-from selforacle.report.tables import ONE_ROAD, TITLES, missing, road_ci, step_seconds, with_ci
+from selforacle.report.tables import ONE_ROAD, TITLES, missing, road_ci, study_step_seconds, with_ci
 from selforacle.sim.conditions import CONDITIONS
 
 #: The most lines the summary has.
@@ -111,7 +110,7 @@ def condition_lines(per_condition: Sequence[Mapping[str, Any]]) -> list[str]:
 
 def time_line(steps: pd.DataFrame) -> str | None:
     """The study's wall time and each step's share of it, largest first."""
-    times = {k: v for k, v in step_seconds(steps, TIME).items() if v > 0}
+    times = {k: v for k, v in study_step_seconds(steps)[0].items() if v > 0}
     total = sum(times.values())
     if not total:
         return None

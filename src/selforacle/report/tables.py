@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from selforacle.evaluation.step_keys import COST
+from selforacle.evaluation.step_keys import COST, PART_OF, TIME
 from selforacle.sim.conditions import ALL_CONDITIONS, STRESSOR_GROUP
 
 #: Counts and rates of each protocol's Table 1, per epsilon (as `selforacle.evaluation.protocol_tables` stores).
@@ -180,6 +180,18 @@ def step_seconds(steps: pd.DataFrame, prefix: str) -> dict[str, float]:
     """Seconds stored under the steps `<prefix>...`, by the rest of the key."""
     return {k.removeprefix(prefix): float(v.get("seconds") or 0.0)
             for k, v in zip(steps.get("key", ()), steps.get("info", ()), strict=True) if k.startswith(prefix)}
+
+
+def study_step_seconds(steps: pd.DataFrame) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+    """The seconds of each study step (`time/...`), and of each part timed inside a step, by step: a part's
+    seconds are its step's already, so only the steps sum to the study's time."""
+    whole, parts = {}, {}
+    for name, seconds in step_seconds(steps, TIME).items():
+        if name in PART_OF:
+            parts.setdefault(PART_OF[name], {})[name] = seconds
+        else:
+            whole[name] = seconds
+    return whole, parts
 
 
 def cost_lines(steps: pd.DataFrame, total_s: float) -> list[str]:

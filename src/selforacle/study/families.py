@@ -122,7 +122,7 @@ class CrossFitted(Family):
                      run_models: dict[str, str]) -> Any | None:
         from selforacle.study.forecasting import study_forecaster
 
-        return study.timed(kind, study_forecaster, study, ids)
+        return study_forecaster(study, ids)  # timed within scoring; its training is in its cost
 
     def reloaded(self, study: StudyContext, kind: str, monitors: dict[str, Any]) -> Any | None:
         from selforacle.study.forecasting import load_study_forecaster
