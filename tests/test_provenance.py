@@ -53,7 +53,8 @@ def test_the_store_keeps_every_invocation_in_order(tmp_path):
 @click.option("--workers", type=int, default=2)
 @click.option("--monitors", default=None)
 @click.option("--quick", is_flag=True)
-def _cmd(out: str, workers: int, monitors: str | None, quick: bool) -> None:
+@click.option("--data", type=click.Path(path_type=Path), multiple=True)
+def _cmd(out: str, workers: int, monitors: str | None, quick: bool, data: tuple[Path, ...]) -> None:
     click.echo(given_command(click.get_current_context()))
 
 
@@ -62,6 +63,8 @@ def test_the_given_command_names_the_options_set_and_hides_the_folder():
     assert result.output.strip() == "selforacle --out DIR --monitors sae,lstm --quick"
     result = CliRunner().invoke(_cmd, ["--workers", "3", "--out", "x y"], prog_name="cmd")
     assert result.output.strip() == "selforacle --out DIR --workers 3"
+    result = CliRunner().invoke(_cmd, ["--out", "o", "--data", "a b", "--data", "c"], prog_name="cmd")
+    assert result.output.strip() == "selforacle --out DIR --data 'a b' --data c"
 
 
 def test_the_study_command_records_its_command_line(tmp_path, monkeypatch):

@@ -51,6 +51,8 @@ def given_command(ctx: click.Context, folder: str = "out") -> str:
         value, name = ctx.params[param.name], max(param.opts, key=len)
         if getattr(param, "is_flag", False):
             words += [name] if value else []
+        elif getattr(param, "multiple", False):  # a repeated option, given once per value
+            words += [w for v in value for w in (name, str(v))]
         else:
             words += [name, "DIR" if param.name == folder else str(value)]
     return shlex.join(words)
