@@ -7,6 +7,7 @@ import pandas as pd
 from hypothesis import given
 from hypothesis import strategies as st
 
+from selforacle.report.markdown import header_lines
 from selforacle.report.summary import (
     MAX_LINES,
     OTHER,
@@ -17,7 +18,6 @@ from selforacle.report.summary import (
     summary_lines,
     time_line,
 )
-from selforacle.report.markdown import header_lines
 from selforacle.report.tables import study_step_seconds
 
 
