@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from benchmarks.common import publish, publish_section
+from benchmarks.common import publish, publish_section, table_body
 
 HEAD = ["monitor", "action", "epsilon", "split", "runs", "misbehaviours open loop -> driven", "safety gain (prevented)",
         "availability cost (handed over)", "false handovers per 10 min", "nominal runs with a false handover"]
@@ -95,10 +95,7 @@ def main(argv: list[str] | None = None) -> None:
     command = "python -m benchmarks.closed_loop_split " + " ".join(shlex.quote(a) for a in given)
     rows = split_rows(runs, fresh, args.by_condition)
     if args.section:
-        from selforacle.report.tables import markdown_rows
-
-        body = intro + "\n\n" + "\n".join(markdown_rows(HEAD, [[str(v) for v in row] for row in rows]))
-        publish_section(args.name, "The closed loop per split", args.section, command, body)
+        publish_section(args.name, "The closed loop per split", args.section, command, table_body(intro, HEAD, rows))
     else:
         publish(args.name, "The closed loop on training tracks and fresh roads", command, intro, HEAD, rows)
 

@@ -51,13 +51,18 @@ def write_results(name: str, title: str, command: str, body: str) -> Path:
     return path
 
 
+def table_body(intro: str, head: list[str] | tuple[str, ...], rows: list) -> str:
+    """`intro`, a blank line, then the markdown table of `rows` (each cell as text) under `head`."""
+    from selforacle.report.tables import markdown_rows
+
+    return intro.strip() + "\n\n" + "\n".join(markdown_rows(list(head), [[str(v) for v in row] for row in rows]))
+
+
 def publish(name: str, title: str, command: str, intro: str, head: list[str] | tuple[str, ...],
             rows: list) -> Path:
     """Write benchmarks/results-<name>.md: `intro`, then the table of `rows` under `head`; print it and where
     it went."""
-    from selforacle.report.tables import markdown_rows
-
-    body = intro.strip() + "\n\n" + "\n".join(markdown_rows(list(head), [[str(v) for v in row] for row in rows]))
+    body = table_body(intro, head, rows)
     print(body)
     path = write_results(name, title, command, body)
     print(f"wrote {path}")

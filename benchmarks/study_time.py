@@ -15,8 +15,7 @@ import re
 from pathlib import Path
 
 from benchmarks.bench_study import step_times
-from benchmarks.common import write_results
-from selforacle.report.tables import markdown_rows
+from benchmarks.common import table_body, write_results
 
 
 def time_log(path: Path) -> dict[str, str]:
@@ -58,7 +57,7 @@ def main(argv: list[str] | None = None) -> None:
              f"(GNU time), CPU {timing.get('Percent of CPU this job got', 'n.a.')}, the largest process's "
              f"resident set {peak_gb:.1f} GB. Seconds per step as the study stored them:")
     costs = report_section(args.study / "report" / "report.md", "Cost per monitor")
-    body = intro + "\n\n" + "\n".join(markdown_rows(["step", "seconds"], rows))
+    body = table_body(intro, ["step", "seconds"], rows)
     if costs:
         body += "\n\n## Cost per monitor\n\n" + costs
     print(body)
